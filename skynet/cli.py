@@ -1,8 +1,7 @@
 """The ``skynet`` command.
 
-Each package registers its own subcommands: a package ``P`` in
-:data:`PACKAGES` that has a module ``P.cli`` with a function
-``register(subparsers)`` adds its parsers there and binds each one to a
+Each package registers its own subcommands: every module named in
+:data:`MODULES` has a function ``register(subparsers)`` that adds its parsers there and binds each one to a
 handler with ``parser.set_defaults(func=handler)``. A handler takes the
 parsed ``argparse.Namespace`` and returns the process exit code.
 
@@ -18,8 +17,12 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-#: Packages whose ``cli`` module contributes subcommands, in help order.
-PACKAGES: tuple[str, ...] = ("agent", "gateway", "rcu", "sitl", "skynet.logcli")
+#: Modules that contribute subcommands (each has ``register(subparsers)``).
+#: A module that does not exist yet is skipped.
+MODULES: tuple[str, ...] = (
+    "agent.cli", "gateway.cli", "rcu.cli", "rcu.planning.cli", "sitl.cli", "skynet.logcli",
+    "skynet.certs_cli",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -28,8 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="SkyNet: formation flight of quadcopters for infrastructure inspection.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for pkg in PACKAGES:
-        modname = pkg if pkg.endswith("cli") else f"{pkg}.cli"
+    for modname in MODULES:
         try:
             mod = importlib.import_module(modname)
         except ModuleNotFoundError as exc:

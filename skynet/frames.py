@@ -1,0 +1,92 @@
+"""Frames: WGS84, the site's local ENU frame, and NED.
+
+The one place where frames are converted (ARCHITECTURE.md, "Frames and
+units"). Mission files and plans use local ENU in metres with the origin at
+a WGS84 point of the site; z up is height above the origin. MAVLink uses
+NED and WGS84. Geodetic conversion is pymap3d's (WGS84 ellipsoid), not
+hand-rolled trigonometry. Functions take scalars or numpy arrays.
+
+Yaw conventions: ENU yaw is measured from east, counter-clockwise (rad);
+NED/compass heading from north, clockwise. ``yaw_enu = pi/2 - heading``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pymap3d
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class Origin:
+    """The WGS84 point of the local ENU origin: latitude, longitude (deg) and
+    height above the WGS84 ellipsoid (m)."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+
+    def __post_init__(self) -> None:
+        if not (-90.0 <= self.lat_deg <= 90.0 and -180.0 <= self.lon_deg <= 180.0):
+            raise ValueError(f"origin ({self.lat_deg}, {self.lon_deg}) is not a WGS84 lat/lon in degrees")
+        if not math.isfinite(self.alt_m):
+            raise ValueError("origin altitude is not finite")
+
+    @classmethod
+    def from_seq(cls, seq) -> "Origin":
+        lat, lon, alt = (float(x) for x in seq)
+        return cls(lat, lon, alt)
+
+
+def geodetic_to_enu(lat_deg, lon_deg, alt_m, origin: Origin) -> np.ndarray:
+    """WGS84 (deg, deg, m) -> local ENU (m). Returns shape (..., 3)."""
+    e, n, u = pymap3d.geodetic2enu(lat_deg, lon_deg, alt_m, origin.lat_deg, origin.lon_deg, origin.alt_m)
+    return np.stack([np.asarray(e, float), np.asarray(n, float), np.asarray(u, float)], axis=-1)
+
+
+def enu_to_geodetic(pos_enu_m, origin: Origin) -> np.ndarray:
+    """Local ENU (..., 3) in m -> WGS84 (lat deg, lon deg, alt m), shape (..., 3)."""
+    p = np.asarray(pos_enu_m, float)
+    lat, lon, alt = pymap3d.enu2geodetic(p[..., 0], p[..., 1], p[..., 2],
+                                         origin.lat_deg, origin.lon_deg, origin.alt_m)
+    return np.stack([np.asarray(lat, float), np.asarray(lon, float), np.asarray(alt, float)], axis=-1)
+
+
+def geodetic_to_ned(lat_deg, lon_deg, alt_m, origin: Origin) -> np.ndarray:
+    """WGS84 -> NED (m) about ``origin``. Returns shape (..., 3)."""
+    return enu_to_ned(geodetic_to_enu(lat_deg, lon_deg, alt_m, origin))
+
+
+def ned_to_geodetic(pos_ned_m, origin: Origin) -> np.ndarray:
+    """NED (m) about ``origin`` -> WGS84 (lat deg, lon deg, alt m)."""
+    return enu_to_geodetic(ned_to_enu(pos_ned_m), origin)
+
+
+def enu_to_ned(v_enu) -> np.ndarray:
+    """Vector(s) in ENU -> NED: (e, n, u) -> (n, e, -u). Positions, velocities alike."""
+    v = np.asarray(v_enu, float)
+    return np.stack([v[..., 1], v[..., 0], -v[..., 2]], axis=-1)
+
+
+def ned_to_enu(v_ned) -> np.ndarray:
+    """Vector(s) in NED -> ENU: (n, e, d) -> (e, n, -d)."""
+    v = np.asarray(v_ned, float)
+    return np.stack([v[..., 1], v[..., 0], -v[..., 2]], axis=-1)
+
+
+def heading_to_yaw_enu(heading_rad):
+    """Compass heading (from north, clockwise) -> ENU yaw (from east, CCW), wrapped to (-pi, pi]."""
+    return wrap_pi(np.pi / 2 - np.asarray(heading_rad, float))
+
+
+def yaw_enu_to_heading(yaw_enu_rad):
+    """ENU yaw -> compass heading in [0, 2 pi)."""
+    return np.mod(np.pi / 2 - np.asarray(yaw_enu_rad, float), 2 * np.pi)
+
+
+def wrap_pi(a):
+    """Wrap angle(s) to (-pi, pi]."""
+    a = np.asarray(a, float)
+    return np.pi - np.mod(np.pi - a, 2 * np.pi)
