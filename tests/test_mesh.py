@@ -1,0 +1,199 @@
+"""skynet.mesh with real Zenoh sessions: in-process and across processes on
+loopback (explicit tcp endpoints on free ports, multicast scouting off)."""
+
+from __future__ import annotations
+
+import asyncio
+import hashlib
+import json
+import signal
+import time
+
+import pytest
+
+from conftest import PROCS
+from skynet import config, keys
+from skynet.mesh import (Mesh, MeshClosed, MeshConfig, Mode, Policy, QoS, QueryTimeout,
+                         RemoteError)
+
+PEER = str(PROCS / "meshpeer.py")
+
+
+def ep(port: int) -> str:
+    return f"tcp/127.0.0.1:{port}"
+
+
+def local_cfg(port: int | None = None, connect: tuple[str, ...] = ()) -> MeshConfig:
+    return MeshConfig(listen=(ep(port),) if port else ("tcp/127.0.0.1:0",), connect=connect)
+
+
+# --------------------------------------------------------------------------- config
+
+
+def test_config_builds_from_toml_table_and_names_bad_endpoint() -> None:
+    cfg = config.build(MeshConfig, {"mode": "client", "connect": ["tcp/127.0.0.1:7447"]})
+    assert cfg.mode is Mode.CLIENT and cfg.connect == ("tcp/127.0.0.1:7447",)
+    assert cfg.multicast_scouting is False
+    with pytest.raises(config.ConfigError, match="mesh.*tcp:1.2.3.4:5"):
+        config.build(MeshConfig, {"listen": ["tcp:1.2.3.4:5"]}, file="x.toml", key="mesh")
+    with pytest.raises(config.ConfigError, match="mode"):
+        config.build(MeshConfig, {"mode": "bridge"})
+    z = cfg.to_zenoh()
+    assert json.loads(z.get_json("transport/link/tx/lease")) == 1000
+    assert json.loads(z.get_json("scouting/multicast/enabled")) is False
+
+
+async def test_client_without_router_fails_to_open(free_port: int) -> None:
+    cfg = MeshConfig(mode=Mode.CLIENT, connect=(ep(free_port),), open_timeout_s=20)
+    from skynet.mesh import MeshOpenError
+    with pytest.raises(MeshOpenError):
+        await Mesh.connect(cfg)
+
+
+# --------------------------------------------------------------------------- in process
+
+
+async def test_state_policy_keeps_newest_per_key_and_counts_drops() -> None:
+    async with Mesh.open(local_cfg()) as mesh:
+        sub = mesh.subscribe("t/state/*", QoS.STATE)
+        assert sub.policy is Policy.LATEST
+        n = 200
+        # no await in this loop: the consumer cannot run, so samples pile up
+        for i in range(n):
+            mesh.put("t/state/a", b"%d" % i, QoS.STATE)
+            mesh.put("t/state/b", b"%d" % (1000 + i), QoS.STATE)
+        got: dict[str, list[int]] = {"t/state/a": [], "t/state/b": []}
+        while not (got["t/state/a"][-1:] == [n - 1] and got["t/state/b"][-1:] == [1000 + n - 1]):
+            s = await sub.recv(10)
+            got[s.key].append(int(s.payload))
+        for seqs in got.values():
+            assert seqs == sorted(seqs)  # newest only: never goes back
+        delivered = len(got["t/state/a"]) + len(got["t/state/b"])
+        assert sub.received == 2 * n  # local best effort does not lose
+        assert sub.dropped == sub.received - delivered
+        assert sub.dropped > 0
+        assert mesh.stats().dropped >= sub.dropped
+
+
+async def test_queue_policy_bounded_counts_drops() -> None:
+    async with Mesh.open(local_cfg()) as mesh:
+        sub = mesh.subscribe("t/ctl", QoS.CONTROL, maxsize=10)
+        assert sub.policy is Policy.QUEUE
+        for i in range(50):
+            mesh.put("t/ctl", b"%d" % i, QoS.CONTROL)
+        # wait until all 50 reached the subscription without consuming
+        deadline = time.monotonic() + 10
+        while sub.received < 50 and time.monotonic() < deadline:
+            await asyncio.sleep(0.01)
+        assert sub.received == 50 and sub.dropped == 40
+        got = [int((await sub.recv(5)).payload) for _ in range(10)]
+        assert got == list(range(10))  # FIFO, the new ones were dropped
+        assert sub.pending() == 0
+
+
+async def test_subscription_ends_when_closed_and_mesh_closes() -> None:
+    mesh = await Mesh.connect(local_cfg())
+    sub = mesh.subscribe("t/x")
+    pub = mesh.publisher("t/x", QoS.CONTROL)
+    pub.put(b"one")
+    assert (await sub.recv(5)).payload == b"one"
+    await mesh.close()
+    assert [s async for s in sub] == []
+    with pytest.raises(MeshClosed):
+        mesh.put("t/x", b"two")
+    with pytest.raises(MeshClosed):
+        pub.put(b"three")
+    await mesh.close()  # idempotent
+
+
+async def test_query_in_process_ok_error_and_timeouts() -> None:
+    async with Mesh.open(local_cfg()) as mesh:
+        async def handler(key: str, payload: bytes | None) -> bytes:
+            if payload == b"boom":
+                raise ValueError("boom!")
+            return b"ack " + (payload or b"-")
+
+        async def slow(key: str, payload: bytes | None) -> bytes:
+            await asyncio.sleep(30)
+            return b"late"
+
+        mesh.queryable("t/svc/*", handler)
+        mesh.queryable("t/slow", slow)
+        assert await mesh.request("t/svc/a", b"hi", timeout=5) == b"ack hi"
+        [r] = await mesh.query("t/svc/b", timeout=5)
+        assert r.ok and r.key == "t/svc/b" and r.payload == b"ack -"
+        with pytest.raises(RemoteError, match="boom!"):
+            await mesh.request("t/svc/a", b"boom", timeout=5)
+        with pytest.raises(QueryTimeout):  # nobody serves this key
+            await mesh.query("t/nobody", timeout=0.5)
+        t0 = time.monotonic()
+        with pytest.raises(QueryTimeout):  # served, but too late
+            await mesh.query("t/slow", timeout=0.5)
+        assert time.monotonic() - t0 < 10
+
+
+# --------------------------------------------------------------------------- processes
+
+
+def test_three_processes_exchange_uavstate_reliably_in_order(spawn, free_ports) -> None:
+    ports = free_ports(3)
+    count = 300
+    procs = []
+    for i, port in enumerate(ports, start=1):
+        args = [PEER, "exchange", "--id", str(i), "--peers", "1,2,3", "--count", str(count),
+                "--listen", ep(port)]
+        for other in ports[: i - 1]:
+            args += ["--connect", ep(other)]
+        procs.append(spawn(*args))
+    for p in procs:
+        p.wait_line("READY", 60)
+    results = [json.loads(p.wait_line("RESULT", 120).split(" ", 1)[1]) for p in procs]
+    for p in procs:
+        assert p.stop(20) == 0, p.stderr
+    for r in results:
+        assert r["bad"] == 0 and r["dropped"] == 0 and r["published"] == count
+        assert set(r["counts"]) == {"1", "2", "3"} - {str(r["id"])}
+        assert all(c == count for c in r["counts"].values()), r
+        assert all(r["in_order"].values()) and all(r["complete"].values()), r
+
+
+async def test_query_across_processes_large_payload_and_error(spawn, free_port) -> None:
+    server = spawn(PEER, "serve", "--listen", ep(free_port))
+    await server.await_line("READY", 60)
+    async with Mesh.open(local_cfg(connect=(ep(free_port),))) as mesh:
+        # the server's token tells us its queryables are declared to us
+        async with mesh.liveliness(keys.alive_all("t", "serve")) as lv:
+            assert (await lv.recv(30)).alive
+        assert await mesh.request("t/q/echo", b"hello", timeout=10) == (
+            b"5 " + hashlib.sha256(b"hello").hexdigest().encode())
+        photo = bytes(range(256)) * (24 * 1024 * 1024 // 256)  # 24 MiB
+        reply = await mesh.request("t/q/echo", photo, timeout=60, qos=QoS.BULK)
+        assert reply == f"{len(photo)} {hashlib.sha256(photo).hexdigest()}".encode()
+        with pytest.raises(RemoteError, match="refused on purpose"):
+            await mesh.request("t/q/fail", b"x", timeout=10)
+        with pytest.raises(QueryTimeout):
+            await mesh.request("t/q/nobody", b"x", timeout=1)
+    server.stop()
+
+
+@pytest.mark.parametrize("how", ["sigkill", "sigstop"])
+async def test_liveliness_leave_within_2s_when_peer_dies(spawn, free_port, how) -> None:
+    """SIGKILL closes the peer's socket; SIGSTOP keeps it open, so the leave
+    comes from the transport lease (1 s in MeshConfig's defaults)."""
+    async with Mesh.open(local_cfg(free_port)) as mesh:
+        child = spawn(PEER, "token", "--role", "uav", "--id", "7", "--connect", ep(free_port))
+        await child.await_line("READY", 60)
+        key = keys.alive("t", "uav", 7)
+        # subscribe after the token exists: history reports it as a join
+        async with mesh.liveliness(keys.alive_all("t")) as lv:
+            ev = await lv.recv(30)
+            assert ev.key == key and ev.alive
+            assert key in await mesh.members(keys.alive_all("t"))
+            t0 = time.monotonic()
+            child.signal(signal.SIGKILL if how == "sigkill" else signal.SIGSTOP)
+            ev = await lv.recv(30)
+            dt = time.monotonic() - t0
+        assert ev.key == key and not ev.alive
+        assert dt < 2.0, f"leave seen after {dt:.2f} s"
+    child.signal(signal.SIGCONT)
+    child.kill()
