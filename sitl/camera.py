@@ -1,0 +1,357 @@
+"""The SITL camera: a GoPro Hero 4 on a 1-axis (pitch) gimbal that renders
+the synthetic site (sitl/world.py) by ray casting.
+
+Pinhole model from the mission's ``[camera]`` section (resolution, focal
+length, sensor size; eq. 4.1-4.2 choose the standoff from these). The gimbal
+stabilises roll and pitch and follows the vehicle's yaw, like the Solo
+gimbal (thesis 4.4.6): the optical axis points at the vehicle's heading,
+tilted by the gimbal pitch (0 = horizontal, -pi/2 = straight down).
+
+Frames. The vehicle pose given to :meth:`SiteCamera.capture` is in the
+vehicle's home-relative ENU frame; the world is in the site ENU frame. The
+camera is placed explicitly: ``home_enu_m`` is the vehicle's home in site
+ENU (the SITL knows it: it spawns the vehicle there), or, with
+``site_origin`` given, the WGS84 fix (lat, lon, alt above the ellipsoid) is
+converted by skynet.frames instead. Attitude: ``att_rpy_rad`` is roll, pitch,
+yaw with yaw in ``attitude_frame`` "ned" (compass heading, MAVLink ATTITUDE)
+or "enu" (0 = east, counter-clockwise, skynet.messages.UavState).
+
+Each capture writes ``IMG_{index:04d}.jpg`` (EXIF GPS tags, make/model,
+focal length) and, first, the sidecar ``IMG_{index:04d}.json`` with the
+camera pose and intrinsics: the fields of skynet.messages.Photo an agent
+needs (:func:`read_capture_meta`, :meth:`Capture.photo_fields`). The same
+JSON is also in the JPEG's EXIF ImageDescription, so the bytes alone carry
+their pose.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import math
+import os
+import pathlib
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from PIL import Image
+
+from skynet import frames
+from skynet.site import camera_rotation_enu, matrix_to_quat_xyzw, pixel_rays
+
+from .world import World
+
+META_VERSION = 1
+_ENU_TO_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+_FRD_TO_CAM = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])  # (f, r, d) -> (x=r, y=d, z=f)
+_TINT_CONCRETE = np.array([1.0, 0.98, 0.94], np.float32)
+_TINT_GROUND = np.array([0.80, 0.88, 0.62], np.float32)
+_TINT_SKY = np.array([0.78, 0.86, 1.0], np.float32)
+
+
+class CameraError(RuntimeError):
+    """A capture that could not be rendered or written."""
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class CameraModel:
+    """Pinhole camera. Defaults: a GoPro Hero 4 Black with the thesis' focal
+    length (34.4 mm, section 4.5, read as 35 mm-equivalent, i.e. on a 36 x 27 mm
+    4:3 frame: 55 deg horizontal field of view) at a demo resolution of
+    640 x 480. 4000 x 3000 (12 MP) is the real sensor's."""
+
+    width_px: int = 640
+    height_px: int = 480
+    focal_length_mm: float = 34.4
+    sensor_width_mm: float = 36.0
+    sensor_height_mm: float = 27.0
+
+    def __post_init__(self) -> None:
+        if min(self.width_px, self.height_px) < 8 or min(self.focal_length_mm, self.sensor_width_mm,
+                                                         self.sensor_height_mm) <= 0:
+            raise CameraError(f"invalid camera model {self}")
+
+    @property
+    def intrinsics(self) -> tuple[float, float, float, float]:
+        """(fx, fy, cx, cy) in pixels."""
+        return (self.focal_length_mm / self.sensor_width_mm * self.width_px,
+                self.focal_length_mm / self.sensor_height_mm * self.height_px,
+                0.5 * self.width_px, 0.5 * self.height_px)
+
+    def scaled(self, width_px: int, height_px: int) -> "CameraModel":
+        return dataclasses.replace(self, width_px=int(width_px), height_px=int(height_px))
+
+    def footprint_m(self, distance_m: float) -> tuple[float, float]:
+        """Width and height of the surface patch seen perpendicularly at
+        ``distance_m`` (m): a_fov of eq. 4.2 solved for a_fov."""
+        return (distance_m * self.sensor_width_mm / self.focal_length_mm,
+                distance_m * self.sensor_height_mm / self.focal_length_mm)
+
+    @classmethod
+    def from_mission(cls, mission_or_camera: Any) -> "CameraModel":
+        """From a mission's ``[camera]`` section (duck-typed; missing keys keep
+        the defaults). Accepts ``resolution`` [w, h] or width/height keys,
+        focal length in mm, sensor size [w, h] in mm."""
+        cam = getattr(mission_or_camera, "camera", mission_or_camera)
+        if cam is None:
+            return cls()
+
+        def get(*names: str) -> Any:
+            for n in names:
+                v = cam.get(n) if isinstance(cam, dict) else getattr(cam, n, None)
+                if v is not None:
+                    return v
+            return None
+
+        kw: dict[str, Any] = {}
+        res = get("resolution_px", "resolution")
+        if res is not None and not isinstance(res, (int, float)):
+            kw["width_px"], kw["height_px"] = int(res[0]), int(res[1])
+        for key, names in (("width_px", ("width_px", "width")), ("height_px", ("height_px", "height")),
+                           ("focal_length_mm", ("focal_length_mm", "focal_mm", "focal_length")),
+                           ("sensor_width_mm", ("sensor_width_mm",)), ("sensor_height_mm", ("sensor_height_mm",))):
+            v = get(*names)
+            if v is not None:
+                kw[key] = type(getattr(cls(), key))(v)
+        sensor = get("sensor_size_mm", "sensor_mm", "sensor_size")
+        if sensor is not None:
+            if isinstance(sensor, (int, float)):
+                kw["sensor_width_mm"] = float(sensor)
+                w, h = kw.get("width_px", 640), kw.get("height_px", 480)
+                kw["sensor_height_mm"] = float(sensor) * h / w
+            else:
+                kw["sensor_width_mm"], kw["sensor_height_mm"] = float(sensor[0]), float(sensor[1])
+        return cls(**kw)
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class Capture:
+    """One photo: the file, when and where it was taken, and the camera pose.
+
+    ``cam_quat_xyzw`` rotates camera-frame vectors (x right, y down, z
+    forward) into site ENU, as skynet.messages.Photo wants. ``q_ned_wxyz``
+    is the camera attitude for MAVLink CAMERA_IMAGE_CAPTURED (w, x, y, z;
+    camera body forward-right-down -> NED)."""
+
+    index: int
+    t_ns: int
+    path: pathlib.Path
+    file_url: str
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    cam_pos_enu_m: tuple[float, float, float]
+    cam_quat_xyzw: tuple[float, float, float, float]
+    q_ned_wxyz: tuple[float, float, float, float]
+    intrinsics: tuple[float, float, float, float]
+    width: int
+    height: int
+
+    def photo_fields(self) -> dict[str, Any]:
+        """The camera fields of skynet.messages.Photo for this capture."""
+        return {"cam_pos_enu_m": self.cam_pos_enu_m, "cam_quat_xyzw": self.cam_quat_xyzw,
+                "intrinsics": self.intrinsics, "width": self.width, "height": self.height}
+
+    def meta(self) -> dict[str, Any]:
+        return {"version": META_VERSION, "index": self.index, "t_ns": self.t_ns,
+                "lat_deg": self.lat_deg, "lon_deg": self.lon_deg, "alt_m": self.alt_m,
+                "frame": "site ENU m; camera x right, y down, z forward",
+                "cam_pos_enu_m": list(self.cam_pos_enu_m), "cam_quat_xyzw": list(self.cam_quat_xyzw),
+                "q_ned_wxyz": list(self.q_ned_wxyz), "intrinsics": list(self.intrinsics),
+                "width": self.width, "height": self.height}
+
+
+def read_capture_meta(jpeg_path: str | pathlib.Path) -> dict[str, Any]:
+    """The sidecar metadata of a capture (``IMG_0001.jpg`` -> ``IMG_0001.json``):
+    cam_pos_enu_m, cam_quat_xyzw, intrinsics, width, height, lat/lon/alt, t_ns.
+    Falls back to the JSON in the JPEG's EXIF ImageDescription."""
+    p = pathlib.Path(jpeg_path)
+    side = p.with_suffix(".json")
+    try:
+        return json.loads(side.read_text())
+    except FileNotFoundError:
+        pass
+    with Image.open(p) as im:
+        desc = im.getexif().get(0x010E)
+    if not desc:
+        raise CameraError(f"{p}: no sidecar {side.name} and no pose in EXIF")
+    return json.loads(desc)
+
+
+def _dms(value: float) -> tuple[float, float, float]:
+    v = abs(value)
+    d = math.floor(v)
+    m = math.floor((v - d) * 60)
+    return float(d), float(m), round((v - d - m / 60) * 3600, 4)
+
+
+def _exif(cap: Capture, model: CameraModel, description: str) -> Image.Exif:
+    exif = Image.Exif()
+    exif[0x010F] = "GoPro"
+    exif[0x0110] = "HERO4 Black (SkyNet SITL)"
+    exif[0x010E] = description
+    exif[0x0131] = "skynet sitl"
+    ex = exif.get_ifd(0x8769)
+    ex[0x920A] = float(model.focal_length_mm)               # FocalLength
+    from datetime import datetime, timezone
+    ts = datetime.fromtimestamp(cap.t_ns / 1e9, tz=timezone.utc).strftime("%Y:%m:%d %H:%M:%S")
+    ex[0x9003] = ts                                          # DateTimeOriginal
+    gps = exif.get_ifd(0x8825)
+    gps[0x0000] = b"\x02\x03\x00\x00"                        # GPSVersionID 2.3
+    gps[0x0001] = "N" if cap.lat_deg >= 0 else "S"
+    gps[0x0002] = _dms(cap.lat_deg)
+    gps[0x0003] = "E" if cap.lon_deg >= 0 else "W"
+    gps[0x0004] = _dms(cap.lon_deg)
+    gps[0x0005] = b"\x00" if cap.alt_m >= 0 else b"\x01"
+    gps[0x0006] = abs(float(cap.alt_m))
+    gps[0x0012] = "WGS-84"
+    return exif
+
+
+def _fsync_write(path: pathlib.Path, data: bytes) -> None:
+    """Write via a temporary file and rename, so a reader never sees half a file."""
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+class SiteCamera:
+    """Renders the world from a vehicle's pose and writes geotagged JPEGs.
+
+    ``home_enu_m``: the vehicle's home-relative frame origin in site ENU (m).
+    ``site_origin``: if given, the capture's WGS84 fix places the camera
+    instead (via skynet.frames). ``mount_offset_m``: camera position relative
+    to the vehicle centre in the vehicle's yaw frame (forward, left, up), m.
+    """
+
+    def __init__(self, world: World, out_dir: str | pathlib.Path, model: CameraModel = CameraModel(), *,
+                 home_enu_m: Sequence[float] = (0.0, 0.0, 0.0), site_origin: frames.Origin | None = None,
+                 gimbal_pitch_rad: float = 0.0, attitude_frame: str = "ned",
+                 mount_offset_m: Sequence[float] = (0.05, 0.0, -0.1), noise: float = 0.008,
+                 jpeg_quality: int = 90, seed: int = 0) -> None:
+        if attitude_frame not in ("ned", "enu"):
+            raise CameraError(f"attitude_frame must be 'ned' or 'enu', not {attitude_frame!r}")
+        self.world = world
+        self.out_dir = pathlib.Path(out_dir)
+        self.model = model
+        self.home_enu_m = np.asarray(home_enu_m, float)
+        self.site_origin = site_origin
+        self.gimbal_pitch_rad = float(gimbal_pitch_rad)
+        self.attitude_frame = attitude_frame
+        self.mount_offset_m = np.asarray(mount_offset_m, float)
+        self.noise = float(noise)
+        self.jpeg_quality = int(jpeg_quality)
+        self.seed = int(seed)
+        self._grid: tuple[np.ndarray, np.ndarray] | None = None
+
+    # ---- gimbal ---------------------------------------------------------
+
+    def set_gimbal_pitch(self, pitch_rad: float) -> None:
+        """Gimbal pitch (rad, 0 = horizontal, negative = down), clamped to the
+        Solo gimbal's range [-90 deg, 0 deg]."""
+        self.gimbal_pitch_rad = float(np.clip(pitch_rad, -math.pi / 2, 0.0))
+
+    # ---- pose -----------------------------------------------------------
+
+    def pose(self, pos_enu_m: Sequence[float], att_rpy_rad: Sequence[float],
+             lat_deg: float | None = None, lon_deg: float | None = None,
+             alt_m: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Camera position in site ENU (3,) m and camera -> ENU rotation (3, 3)
+        for a vehicle at home-relative ENU ``pos_enu_m`` with ``att_rpy_rad``."""
+        yaw = float(att_rpy_rad[2])
+        yaw_enu = frames.heading_to_yaw_enu(yaw) if self.attitude_frame == "ned" else frames.wrap_pi(yaw)
+        if self.site_origin is not None and lat_deg is not None:
+            body = frames.geodetic_to_enu(lat_deg, lon_deg, alt_m, self.site_origin).reshape(3)
+        else:
+            body = self.home_enu_m + np.asarray(pos_enu_m, float)
+        c, s = math.cos(yaw_enu), math.sin(yaw_enu)
+        f, l, u = self.mount_offset_m
+        cam = body + np.array([c * f - s * l, s * f + c * l, u])
+        return cam, camera_rotation_enu(yaw_enu, self.gimbal_pitch_rad)
+
+    # ---- rendering ------------------------------------------------------
+
+    def _pixels(self) -> tuple[np.ndarray, np.ndarray]:
+        if self._grid is None:
+            w, h = self.model.width_px, self.model.height_px
+            rows, cols = np.mgrid[0:h, 0:w]
+            self._grid = (cols.ravel() + 0.5, rows.ravel() + 0.5)
+        return self._grid
+
+    def render(self, cam_pos_enu_m: np.ndarray, rot_cam_to_enu: np.ndarray,
+               rng: np.random.Generator | None = None) -> np.ndarray:
+        """RGB image (H, W, 3) uint8 of the world from a camera pose (site ENU)."""
+        w, h = self.model.width_px, self.model.height_px
+        intr = self.model.intrinsics
+        cols, rows = self._pixels()
+        dirs = pixel_rays(rot_cam_to_enu, intr, cols, rows)
+        origin = np.asarray(cam_pos_enu_m, float)
+        hits = self.world.site.raycast(origin, dirs)
+        n = dirs.shape[0]
+        rgb = np.empty((n, 3), np.float32)
+        norm_d = np.linalg.norm(dirs, axis=1)
+        fpix = 1.0 / intr[0]
+        hit = hits.hit
+        idx = np.flatnonzero(hit)
+        if idx.size:
+            nrm = hits.normal[idx]
+            dd = dirs[idx] / norm_d[idx, None]
+            cos_i = np.sum(nrm * dd, axis=1)
+            nrm = np.where(cos_i[:, None] > 0, -nrm, nrm)   # back face of a thin polygon
+            rng_m = hits.t[idx] * norm_d[idx]
+            # pixel footprint on the surface: range x angular pixel size / obliquity
+            fp = rng_m * fpix / norm_d[idx] / np.maximum(np.abs(cos_i), 0.25)
+            alb = self.world.albedo(hits.surface[idx], hits.uv_m[idx], fp)
+            light = 0.6 + 0.4 * np.maximum(0.0, nrm @ self.world.sun_dir_enu)
+            rgb[idx] = (alb * light)[:, None] * _TINT_CONCRETE
+        miss = np.flatnonzero(~hit)
+        if miss.size:
+            dz = dirs[miss, 2]
+            down = dz < -1e-6
+            gi = miss[down]
+            if gi.size and origin[2] > 0:
+                t = -origin[2] / dirs[gi, 2]
+                xy = origin[:2] + t[:, None] * dirs[gi, :2]
+                fp = t * norm_d[gi] * fpix
+                rgb[gi] = (0.85 * self.world.ground_albedo(xy, fp))[:, None] * _TINT_GROUND
+            si = miss[~down] if origin[2] > 0 else miss
+            el = np.clip(dirs[si, 2] / norm_d[si], 0.0, 1.0)
+            rgb[si] = (0.78 + 0.15 * el)[:, None] * _TINT_SKY
+        if rng is not None and self.noise > 0:
+            rgb += rng.normal(0.0, self.noise, (n, 1)).astype(np.float32)
+        return (np.clip(rgb, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8).reshape(h, w, 3)
+
+    # ---- capture --------------------------------------------------------
+
+    def capture(self, index: int, t_ns: int, pos_enu_m: Sequence[float], att_rpy_rad: Sequence[float],
+                lat: float, lon: float, alt: float) -> Capture:
+        """Render and write photo ``index`` taken at ``t_ns`` (UTC ns) by a
+        vehicle at home-relative ENU ``pos_enu_m`` (m) with ``att_rpy_rad``
+        and WGS84 fix (lat, lon deg; alt m above the ellipsoid). Returns the
+        :class:`Capture` (file path and url, camera pose for MAVLink and the
+        Photo message)."""
+        cam_pos, rot = self.pose(pos_enu_m, att_rpy_rad, lat, lon, alt)
+        rng = np.random.default_rng([self.seed, int(index)])
+        img = self.render(cam_pos, rot, rng)
+        r_ned = _ENU_TO_NED @ rot @ _FRD_TO_CAM
+        qx, qy, qz, qw = matrix_to_quat_xyzw(r_ned)
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        path = (self.out_dir / f"IMG_{int(index):04d}.jpg").resolve()
+        cap = Capture(int(index), int(t_ns), path, path.as_uri(), float(lat), float(lon), float(alt),
+                      tuple(map(float, cam_pos)), matrix_to_quat_xyzw(rot), (qw, qx, qy, qz),
+                      tuple(map(float, self.model.intrinsics)), self.model.width_px, self.model.height_px)
+        meta = json.dumps(cap.meta())
+        buf = io.BytesIO()
+        try:
+            Image.fromarray(img, "RGB").save(buf, "JPEG", quality=self.jpeg_quality,
+                                             exif=_exif(cap, self.model, meta))
+            _fsync_write(path.with_suffix(".json"), meta.encode())
+            _fsync_write(path, buf.getvalue())
+        except OSError as exc:
+            raise CameraError(f"cannot write {path}: {exc}") from exc
+        return cap

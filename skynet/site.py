@@ -1,0 +1,411 @@
+"""Geometry of the inspected structures, shared by the SITL world and the RCU.
+
+Everything is in the site's local ENU frame (metres, z up, ARCHITECTURE.md
+"Frames and units"). Two primitives:
+
+* :class:`Cylinder` - a pier or pole: centre (x, y), radius, height above
+  its base (the mission's ``[[obstacle]]`` entries). Only the lateral
+  surface is a target; surface coordinates are ``u`` = arc length from the
+  +x (east) direction counter-clockwise, ``v`` = height above the base (m).
+* :class:`Polygon` - a planar convex or concave polygon (deck faces, pier
+  faces) with an outward normal. Surface coordinates are metres along the
+  in-plane axes ``axis_u`` (first edge) and ``axis_v = normal x axis_u``
+  from the first vertex. :func:`rectangle` builds the common case.
+
+:meth:`Site.raycast` casts many rays at once (numpy, vectorised over rays,
+looped over the few surfaces) and returns the nearest hit per ray. It is
+pure: no I/O, no randomness.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import numpy as np
+
+_EPS = 1e-9
+
+
+class SiteError(ValueError):
+    """An invalid surface definition (degenerate polygon, non-positive radius...)."""
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class Cylinder:
+    """A vertical cylinder: centre (x, y) in ENU m, radius m, height m above ``base_z_m``."""
+
+    name: str
+    center_xy_m: tuple[float, float]
+    radius_m: float
+    height_m: float
+    base_z_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (self.radius_m > 0 and self.height_m > 0):
+            raise SiteError(f"cylinder {self.name!r}: radius and height must be > 0")
+
+    @property
+    def circumference_m(self) -> float:
+        return 2.0 * math.pi * self.radius_m
+
+    def point_at(self, uv_m: np.ndarray) -> np.ndarray:
+        """Surface coordinates (..., 2) in m -> ENU points (..., 3)."""
+        uv = np.asarray(uv_m, float)
+        th = uv[..., 0] / self.radius_m
+        cx, cy = self.center_xy_m
+        return np.stack([cx + self.radius_m * np.cos(th), cy + self.radius_m * np.sin(th),
+                         self.base_z_m + uv[..., 1]], axis=-1)
+
+    def normal_at(self, uv_m: np.ndarray) -> np.ndarray:
+        """Outward unit normals (..., 3) at surface coordinates (..., 2)."""
+        th = np.asarray(uv_m, float)[..., 0] / self.radius_m
+        return np.stack([np.cos(th), np.sin(th), np.zeros_like(th)], axis=-1)
+
+    def extent_uv_m(self) -> tuple[float, float]:
+        return self.circumference_m, self.height_m
+
+    def _hit(self, o: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Entry distance t (inf on a miss) and uv of each ray. Only the
+        outward-facing (entry) intersection counts: a camera never sits
+        inside a pier, and the inner wall is not a target."""
+        cx, cy = self.center_xy_m
+        ox, oy = o[:, 0] - cx, o[:, 1] - cy
+        a = d[:, 0] ** 2 + d[:, 1] ** 2
+        b = 2.0 * (ox * d[:, 0] + oy * d[:, 1])
+        c = ox * ox + oy * oy - self.radius_m ** 2
+        disc = b * b - 4.0 * a * c
+        ok = (disc >= 0) & (a > _EPS)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            t = (-b - np.sqrt(np.where(ok, disc, 0.0))) / (2.0 * np.where(ok, a, 1.0))
+        z = o[:, 2] + t * d[:, 2]
+        ok &= (t > _EPS) & (z >= self.base_z_m) & (z <= self.base_z_m + self.height_m)
+        t = np.where(ok, t, np.inf)
+        px = ox + np.where(ok, t, 0.0) * d[:, 0]
+        py = oy + np.where(ok, t, 0.0) * d[:, 1]
+        th = np.mod(np.arctan2(py, px), 2.0 * math.pi)
+        uv = np.stack([self.radius_m * th, z - self.base_z_m], axis=-1)
+        return t, uv
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class Polygon:
+    """A planar polygon: vertices (K, 3) in ENU m, counter-clockwise seen from
+    the outward side (so the right-hand normal points out). Both sides block
+    rays (occlusion); ``normal`` says which side is the inspected face."""
+
+    name: str
+    vertices_enu_m: tuple[tuple[float, float, float], ...]
+    normal: tuple[float, float, float] = dataclasses.field(init=False)
+    axis_u: tuple[float, float, float] = dataclasses.field(init=False)
+    axis_v: tuple[float, float, float] = dataclasses.field(init=False)
+    _uv2: tuple[tuple[float, float], ...] = dataclasses.field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        p = np.asarray(self.vertices_enu_m, float)
+        if p.ndim != 2 or p.shape[0] < 3 or p.shape[1] != 3 or not np.all(np.isfinite(p)):
+            raise SiteError(f"polygon {self.name!r}: need >= 3 finite ENU vertices")
+        # Newell's method: robust normal of a (possibly non-convex) polygon.
+        q = np.roll(p, -1, axis=0)
+        n = np.array([np.sum((p[:, 1] - q[:, 1]) * (p[:, 2] + q[:, 2])),
+                      np.sum((p[:, 2] - q[:, 2]) * (p[:, 0] + q[:, 0])),
+                      np.sum((p[:, 0] - q[:, 0]) * (p[:, 1] + q[:, 1]))])
+        area2 = np.linalg.norm(n)
+        if area2 < 1e-9:
+            raise SiteError(f"polygon {self.name!r}: degenerate (zero area)")
+        n = n / area2
+        if np.max(np.abs((p - p[0]) @ n)) > 1e-6 * max(1.0, np.ptp(p)):
+            raise SiteError(f"polygon {self.name!r}: vertices are not coplanar")
+        eu = p[1] - p[0]
+        eu = eu - (eu @ n) * n
+        eu = eu / np.linalg.norm(eu)
+        ev = np.cross(n, eu)
+        object.__setattr__(self, "vertices_enu_m", tuple(tuple(map(float, v)) for v in p))
+        object.__setattr__(self, "normal", tuple(map(float, n)))
+        object.__setattr__(self, "axis_u", tuple(map(float, eu)))
+        object.__setattr__(self, "axis_v", tuple(map(float, ev)))
+        rel = p - p[0]
+        object.__setattr__(self, "_uv2", tuple((float(r @ eu), float(r @ ev)) for r in rel))
+
+    @property
+    def origin_enu_m(self) -> np.ndarray:
+        return np.asarray(self.vertices_enu_m[0], float)
+
+    @property
+    def uv_polygon_m(self) -> np.ndarray:
+        """The outline in surface coordinates (K, 2), m."""
+        return np.asarray(self._uv2, float)
+
+    def point_at(self, uv_m: np.ndarray) -> np.ndarray:
+        uv = np.asarray(uv_m, float)
+        return (self.origin_enu_m + uv[..., 0:1] * np.asarray(self.axis_u)
+                + uv[..., 1:2] * np.asarray(self.axis_v))
+
+    def normal_at(self, uv_m: np.ndarray) -> np.ndarray:
+        uv = np.asarray(uv_m, float)
+        return np.broadcast_to(np.asarray(self.normal), uv.shape[:-1] + (3,)).copy()
+
+    def extent_uv_m(self) -> tuple[float, float]:
+        """Width and height of the outline's bounding box in surface coordinates (m)."""
+        uv = self.uv_polygon_m
+        return float(np.ptp(uv[:, 0])), float(np.ptp(uv[:, 1]))
+
+    def contains_uv(self, uv: np.ndarray) -> np.ndarray:
+        """Even-odd point-in-polygon test for surface coordinates (N, 2)."""
+        poly = self.uv_polygon_m
+        x, y = uv[:, 0], uv[:, 1]
+        inside = np.zeros(len(uv), bool)
+        for (x0, y0), (x1, y1) in zip(poly, np.roll(poly, -1, axis=0)):
+            crosses = (y0 > y) != (y1 > y)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                xint = x0 + (y - y0) * (x1 - x0) / (y1 - y0)
+            inside ^= crosses & (x < xint)
+        return inside
+
+    def _hit(self, o: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n = np.asarray(self.normal)
+        denom = d @ n
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = ((self.origin_enu_m - o) @ n) / denom
+        ok = (np.abs(denom) > _EPS) & (t > _EPS)
+        t = np.where(ok, t, np.inf)
+        rel = o + np.where(ok, t, 0.0)[:, None] * d - self.origin_enu_m
+        uv = np.stack([rel @ np.asarray(self.axis_u), rel @ np.asarray(self.axis_v)], axis=-1)
+        idx = np.flatnonzero(ok)
+        if idx.size:
+            inside = self.contains_uv(uv[idx])
+            t[idx[~inside]] = np.inf
+        return t, uv
+
+
+Surface = Cylinder | Polygon
+
+
+def rectangle(name: str, corner_enu_m: Sequence[float], edge_u_m: Sequence[float],
+              edge_v_m: Sequence[float]) -> Polygon:
+    """A rectangle from one corner and two edge vectors (ENU m). The outward
+    normal is ``edge_u x edge_v`` (right-hand rule); surface u runs along
+    ``edge_u``, v along the in-plane perpendicular."""
+    c = np.asarray(corner_enu_m, float)
+    eu, ev = np.asarray(edge_u_m, float), np.asarray(edge_v_m, float)
+    return Polygon(name, (tuple(c), tuple(c + eu), tuple(c + eu + ev), tuple(c + ev)))
+
+
+def facing(name: str, center_enu_m: Sequence[float], normal: Sequence[float],
+           width_m: float, height_m: float) -> Polygon:
+    """A rectangle centred on ``center_enu_m`` with outward ``normal``. For a
+    non-vertical normal u is horizontal; for a vertical one u is east."""
+    n = np.asarray(normal, float)
+    n = n / np.linalg.norm(n)
+    up = np.array([0.0, 0.0, 1.0])
+    u = np.cross(up, n)
+    if np.linalg.norm(u) < 1e-6:           # horizontal face (deck top/underside)
+        u = np.array([1.0, 0.0, 0.0]) if n[2] > 0 else np.array([-1.0, 0.0, 0.0])
+    u = u / np.linalg.norm(u)
+    v = np.cross(n, u)
+    c = np.asarray(center_enu_m, float) - 0.5 * width_m * u - 0.5 * height_m * v
+    return rectangle(name, c, width_m * u, height_m * v)
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class Hits:
+    """Nearest hit per ray: distance ``t`` along the (not necessarily unit)
+    direction (inf on a miss), hit point (N, 3) ENU m, surface index (N,)
+    (-1 on a miss), surface coordinates (N, 2) m, outward normal (N, 3)."""
+
+    t: np.ndarray
+    point_enu_m: np.ndarray
+    surface: np.ndarray
+    uv_m: np.ndarray
+    normal: np.ndarray
+
+    @property
+    def hit(self) -> np.ndarray:
+        return self.surface >= 0
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class Site:
+    """The inspected structures: an ordered tuple of surfaces (ids = indices)."""
+
+    surfaces: tuple[Surface, ...]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "surfaces", tuple(self.surfaces))
+
+    def index(self, name: str) -> int:
+        for i, s in enumerate(self.surfaces):
+            if s.name == name:
+                return i
+        raise KeyError(name)
+
+    def point_at(self, surface: int, uv_m: np.ndarray) -> np.ndarray:
+        return self.surfaces[surface].point_at(uv_m)
+
+    def normal_at(self, surface: int, uv_m: np.ndarray) -> np.ndarray:
+        return self.surfaces[surface].normal_at(uv_m)
+
+    def raycast(self, origins: np.ndarray, dirs: np.ndarray) -> Hits:
+        """Nearest hit of rays ``origins + t * dirs`` (both (N, 3) or
+        broadcastable, ENU m), t > 0. Returns :class:`Hits`."""
+        d = np.asarray(dirs, float).reshape(-1, 3)
+        o = np.broadcast_to(np.asarray(origins, float), d.shape)
+        n = d.shape[0]
+        best_t = np.full(n, np.inf)
+        best_s = np.full(n, -1, dtype=np.int32)
+        best_uv = np.zeros((n, 2))
+        for i, s in enumerate(self.surfaces):
+            t, uv = s._hit(o, d)
+            closer = t < best_t
+            best_t = np.where(closer, t, best_t)
+            best_s[closer] = i
+            best_uv[closer] = uv[closer]
+        hit = best_s >= 0
+        pts = o + np.where(hit, best_t, 0.0)[:, None] * d
+        normals = np.zeros((n, 3))
+        for i, s in enumerate(self.surfaces):
+            m = best_s == i
+            if np.any(m):
+                normals[m] = s.normal_at(best_uv[m])
+        return Hits(best_t, pts, best_s, best_uv, normals)
+
+    def wrap_du(self, surface: int, du_m: np.ndarray) -> np.ndarray:
+        """Difference of u coordinates on ``surface``, wrapped for cylinders
+        (the seam at u = 0 = circumference)."""
+        s = self.surfaces[surface]
+        if isinstance(s, Cylinder):
+            c = s.circumference_m
+            return np.mod(np.asarray(du_m) + 0.5 * c, c) - 0.5 * c
+        return np.asarray(du_m)
+
+    @classmethod
+    def from_mission(cls, mission: Any) -> "Site":
+        """Build from a mission (duck-typed: rcu.planning.mission.Mission).
+
+        Obstacles (``name``, ``center`` [x, y], ``radius``, ``height``)
+        become cylinders; inspection surfaces that carry explicit polygon
+        vertices become polygons. See :func:`site_from_parts`."""
+        return site_from_parts(getattr(mission, "obstacles", ()) or (),
+                               getattr(mission, "inspection", None))
+
+
+def _get(obj: Any, *names: str, default: Any = None) -> Any:
+    for n in names:
+        if isinstance(obj, dict) and n in obj:
+            return obj[n]
+        if hasattr(obj, n):
+            return getattr(obj, n)
+    return default
+
+
+def site_from_parts(obstacles: Iterable[Any], inspection: Any = None) -> Site:
+    """Cylinders from obstacle records (attribute or dict access:
+    name, center/center_xy_m, radius/radius_m, height/height_m, base/base_z_m)
+    and polygons from ``inspection.surfaces`` records with ``vertices``
+    (K x 3 ENU m) or ``corner``/``edge_u``/``edge_v``."""
+    surfaces: list[Surface] = []
+    for i, ob in enumerate(obstacles):
+        name = str(_get(ob, "name", default=f"obstacle{i}"))
+        c = _get(ob, "center_xy_m", "center", "centre")
+        r = _get(ob, "radius_m", "radius")
+        h = _get(ob, "height_m", "height")
+        base = _get(ob, "base_z_m", "base_m", "base", default=0.0)
+        if c is None or r is None or h is None:
+            raise SiteError(f"obstacle {name!r}: needs center, radius and height")
+        surfaces.append(Cylinder(name, (float(c[0]), float(c[1])), float(r), float(h), float(base)))
+    for j, sf in enumerate(_get(inspection, "surfaces", default=()) or ()):
+        name = str(_get(sf, "name", default=f"surface{j}"))
+        verts = _get(sf, "vertices_enu_m", "vertices")
+        if verts is not None:
+            poly = Polygon(name, tuple(tuple(map(float, v)) for v in verts))
+            want = _get(sf, "normal", "normal_enu")
+            if want is not None and np.dot(poly.normal, np.asarray(want, float)) < 0:
+                poly = Polygon(name, tuple(reversed(poly.vertices_enu_m)))
+            surfaces.append(poly)
+            continue
+        corner = _get(sf, "corner_enu_m", "corner")
+        eu, ev = _get(sf, "edge_u_m", "edge_u"), _get(sf, "edge_v_m", "edge_v")
+        if corner is not None and eu is not None and ev is not None:
+            surfaces.append(rectangle(name, corner, eu, ev))
+    return Site(tuple(surfaces))
+
+
+# ---- pinhole camera geometry (shared by sitl/camera and rcu/detect) ----
+#
+# Camera frame: x right, y down, z forward along the optical axis (the Photo
+# message's convention). Pixel (col, row) index i covers [i, i+1), so its
+# centre is at i + 0.5; the principal point (cx, cy) is in the same units.
+
+def camera_rotation_enu(yaw_enu_rad: float, pitch_rad: float, roll_rad: float = 0.0) -> np.ndarray:
+    """Camera -> ENU rotation (3, 3) for an optical axis pointing at ENU yaw
+    (0 = east, counter-clockwise) and pitch (positive up, e.g. a gimbal at
+    -pi/2 looks straight down), rolled by ``roll_rad`` about the optical axis
+    (positive: image x axis tilts up, i.e. clockwise as seen from behind)."""
+    cy, sy = math.cos(yaw_enu_rad), math.sin(yaw_enu_rad)
+    cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
+    fwd = np.array([cp * cy, cp * sy, sp])
+    right = np.array([sy, -cy, 0.0])
+    down = np.cross(fwd, right)
+    if roll_rad:
+        cr, sr = math.cos(roll_rad), math.sin(roll_rad)
+        right, down = cr * right - sr * down, sr * right + cr * down
+    return np.stack([right, down, fwd], axis=1)
+
+
+def quat_xyzw_to_matrix(q: Sequence[float]) -> np.ndarray:
+    """Unit quaternion (x, y, z, w) -> rotation matrix (3, 3)."""
+    x, y, z, w = (float(v) for v in q)
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    if not n > 0:
+        raise ValueError("zero quaternion")
+    x, y, z, w = x / n, y / n, z / n, w / n
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def matrix_to_quat_xyzw(r: np.ndarray) -> tuple[float, float, float, float]:
+    """Rotation matrix (3, 3) -> unit quaternion (x, y, z, w), w >= 0."""
+    m = np.asarray(r, float)
+    tr = m[0, 0] + m[1, 1] + m[2, 2]
+    if tr > 0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q = ((m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s)
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+        q = (0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s)
+    elif m[1, 1] > m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+        q = ((m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s)
+    else:
+        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+        q = ((m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s)
+    qa = np.asarray(q)
+    qa = qa / np.linalg.norm(qa)
+    if qa[3] < 0:
+        qa = -qa
+    return tuple(float(v) for v in qa)  # type: ignore[return-value]
+
+
+def pixel_rays(rot_cam_to_enu: np.ndarray, intrinsics: Sequence[float],
+               cols: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """ENU directions (N, 3) through pixel positions (cols, rows in pixels,
+    centre of pixel i at i + 0.5) for intrinsics (fx, fy, cx, cy). The
+    directions have unit z in the camera frame, so a hit's ``t`` is its depth."""
+    fx, fy, cx, cy = (float(v) for v in intrinsics)
+    c = np.stack([(np.asarray(cols, float) - cx) / fx, (np.asarray(rows, float) - cy) / fy,
+                  np.ones(np.shape(cols))], axis=-1)
+    return c @ np.asarray(rot_cam_to_enu, float).T
+
+
+def project(points_enu_m: np.ndarray, cam_pos_enu_m: Sequence[float], rot_cam_to_enu: np.ndarray,
+            intrinsics: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+    """ENU points (N, 3) -> pixel positions (N, 2) and depth (N,) m (<= 0: behind)."""
+    fx, fy, cx, cy = (float(v) for v in intrinsics)
+    pc = (np.asarray(points_enu_m, float).reshape(-1, 3) - np.asarray(cam_pos_enu_m, float)) @ np.asarray(rot_cam_to_enu)
+    z = pc[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        px = np.stack([fx * pc[:, 0] / z + cx, fy * pc[:, 1] / z + cy], axis=-1)
+    return px, z
