@@ -280,6 +280,8 @@ class UavStatus(Message):
     drops: int = _f(lo=0, hi=2**62)
     capture_enabled: bool = _f(default=True)
     mission_id: str = _f(maxlen=128, default="")
+    at_slot: bool = _f(default=False)
+    progress_s: float = _f(lo=-1e6, hi=1e7, default=0.0)
 
 
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
