@@ -1,0 +1,402 @@
+"""Per-process MCAP log: one writer thread fed from a bounded queue.
+
+Usage::
+
+    with McapLog("agent1.mcap") as log:
+        log.raw(key, sample.payload, sample.t_ns)            # msgpack, a channel per key
+        log.location_fix("/uav1/fix", t_ns, lat, lon, alt)   # foxglove.LocationFix (JSON)
+        log.poses("/formation", t_ns, "enu", [((x, y, z), (qx, qy, qz, qw)), ...])
+        log.image("/uav1/camera", t_ns, jpeg_bytes, "uav1_camera")
+        log.log(LogLevel.INFO, "agent1", "phase -> formation", t_ns)
+        log.event("/events/phase", {"phase": "formation"}, t_ns)
+
+Every method only enqueues and returns at once: it never blocks the event
+loop. When the queue is full the record is dropped and counted in
+``dropped`` (a slow disk must not stall flight control). The writer thread
+owns the ``mcap.writer.Writer``.
+
+Crash safety: a chunk is closed and flushed to the OS when it holds
+``chunk_bytes`` (default 1 MiB) or when its first message is
+``chunk_seconds`` old (default 1 s) -- checked on every record and by a
+timer when idle. A process killed with SIGKILL therefore loses at most the
+chunk in progress (~1 s), and the file reads with ``mcap.stream_reader``
+(or ``make_reader`` on a non-seekable stream) up to the last closed chunk.
+``close()`` drains the queue and writes the summary section.
+
+Channels: ``raw()`` writes topic = the mesh key, message encoding
+``msgpack``, a schema named after the message (``skynet.UavState``, ...;
+schema encoding empty, data empty: msgpack is self-describing). Foxglove
+well-known schemas (foxglove.LocationFix, PosesInFrame, CompressedImage,
+Log) use message encoding ``json`` and their JSON schema; ``event()`` writes
+our own JSON events on schema ``skynet.Event``. Log times (``log_time``) are
+the given ``t_ns`` (UTC ns); ``publish_time`` equals it.
+"""
+
+from __future__ import annotations
+
+import base64
+import enum
+import json
+import math
+import pathlib
+import queue
+import threading
+import time
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from mcap.writer import CompressionType, Writer
+
+__all__ = ["McapLog", "LogLevel", "McapLogError", "FOXGLOVE_SCHEMAS"]
+
+
+class McapLogError(RuntimeError):
+    """The log cannot be written (file cannot be opened, writer thread failed)."""
+
+
+class LogLevel(enum.IntEnum):
+    """foxglove.LogLevel."""
+
+    UNKNOWN = 0
+    DEBUG = 1
+    INFO = 2
+    WARNING = 3
+    ERROR = 4
+    FATAL = 5
+
+
+# --------------------------------------------------------------------------- schemas
+
+_TIME = {"type": "object", "title": "time",
+         "properties": {"sec": {"type": "integer", "minimum": 0},
+                        "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999}}}
+_VEC3 = {"title": "foxglove.Vector3", "type": "object",
+         "properties": {a: {"type": "number"} for a in "xyz"}, "required": ["x", "y", "z"]}
+_QUAT = {"title": "foxglove.Quaternion", "type": "object",
+         "properties": {a: {"type": "number"} for a in "xyzw"},
+         "required": ["x", "y", "z", "w"]}
+
+
+def _enum(title: str, names: Sequence[str]) -> dict[str, Any]:
+    return {"title": title, "oneOf": [{"title": n, "const": i} for i, n in enumerate(names)]}
+
+
+#: JSON schemas of the Foxglove well-known types we write (field names after
+#: github.com/foxglove/foxglove-sdk schemas/jsonschema; optional fields we do
+#: not write are left out).
+FOXGLOVE_SCHEMAS: dict[str, dict[str, Any]] = {
+    "foxglove.LocationFix": {
+        "title": "foxglove.LocationFix", "type": "object",
+        "properties": {
+            "timestamp": _TIME, "frame_id": {"type": "string"},
+            "latitude": {"type": "number"}, "longitude": {"type": "number"},
+            "altitude": {"type": "number"},
+            "position_covariance": {"type": "array", "items": {"type": "number"},
+                                    "minItems": 9, "maxItems": 9},
+            "position_covariance_type": _enum(
+                "foxglove.PositionCovarianceType",
+                ["UNKNOWN", "APPROXIMATED", "DIAGONAL_KNOWN", "KNOWN"]),
+            "heading": {"type": "number"},
+            "velocity": _VEC3,
+        },
+        "required": ["timestamp", "frame_id", "latitude", "longitude", "altitude",
+                     "position_covariance", "position_covariance_type"],
+    },
+    "foxglove.PosesInFrame": {
+        "title": "foxglove.PosesInFrame", "type": "object",
+        "properties": {
+            "timestamp": _TIME, "frame_id": {"type": "string"},
+            "poses": {"type": "array", "items": {
+                "title": "foxglove.Pose", "type": "object",
+                "properties": {"position": _VEC3, "orientation": _QUAT},
+                "required": ["position", "orientation"]}},
+        },
+        "required": ["timestamp", "frame_id", "poses"],
+    },
+    "foxglove.CompressedImage": {
+        "title": "foxglove.CompressedImage", "type": "object",
+        "properties": {
+            "timestamp": _TIME, "frame_id": {"type": "string"},
+            "data": {"type": "string", "contentEncoding": "base64"},
+            "format": {"type": "string"},
+        },
+        "required": ["timestamp", "frame_id", "data", "format"],
+    },
+    "foxglove.Log": {
+        "title": "foxglove.Log", "type": "object",
+        "properties": {
+            "timestamp": _TIME,
+            "level": _enum("foxglove.LogLevel", [m.name for m in LogLevel]),
+            "message": {"type": "string"}, "name": {"type": "string"},
+            "file": {"type": "string"}, "line": {"type": "integer", "minimum": 0},
+        },
+        "required": ["timestamp", "level", "message", "name", "file", "line"],
+    },
+    "skynet.Event": {"title": "skynet.Event", "type": "object"},
+}
+
+#: schema names of raw mesh payloads, by the key kind of skynet.keys.parse
+_RAW_SCHEMAS = {"state": "skynet.UavState", "status": "skynet.UavStatus",
+                "cmd": "skynet.Command", "photo": "skynet.Photo",
+                "detection": "skynet.Detection", "plan": "skynet.Plan",
+                "link": "skynet.Link", "alive": "skynet.Alive"}
+
+
+def raw_schema_name(key: str) -> str:
+    """The schema name for a raw payload on mesh ``key``."""
+    from skynet import keys  # light module, imported late to keep this one standalone
+
+    try:
+        return _RAW_SCHEMAS.get(keys.parse(key).kind, "skynet.msgpack")
+    except keys.KeyError_:
+        return "skynet.msgpack"
+
+
+def _stamp(t_ns: int) -> dict[str, int]:
+    return {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000}
+
+
+def _finite(x: float) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None  # JSON has no NaN
+
+
+# --------------------------------------------------------------------------- the log
+
+
+_STOP = object()
+
+
+class McapLog:
+    """An MCAP file written by one owned thread.
+
+    ``path``: output file (parent directories are created). ``chunk_bytes``
+    and ``chunk_seconds`` bound each chunk. ``queue_max`` records may wait;
+    beyond that records are dropped and counted in ``dropped``. Counters:
+    ``enqueued``, ``written`` (handed to the MCAP writer), ``flushed``
+    (inside chunks already flushed to the file: what survives SIGKILL),
+    ``dropped`` (queue full) and ``bad`` (records that could not be encoded,
+    e.g. NaN in a JSON field).
+    """
+
+    def __init__(self, path: str | pathlib.Path, *, chunk_bytes: int = 1 << 20,
+                 chunk_seconds: float = 1.0, queue_max: int = 10_000,
+                 compression: str = "zstd", profile: str = "") -> None:
+        if chunk_bytes < 1024 or chunk_seconds <= 0:
+            raise ValueError("chunk_bytes must be >= 1024 and chunk_seconds > 0")
+        self.path = pathlib.Path(path)
+        self.chunk_seconds = float(chunk_seconds)
+        self.enqueued = 0
+        self.written = 0
+        self.flushed = 0
+        self.dropped = 0
+        self.bad = 0
+        self.error: BaseException | None = None
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._fh = open(self.path, "wb")  # noqa: SIM115 (owned by the thread)
+        except OSError as exc:
+            raise McapLogError(f"{self.path}: cannot open for writing: {exc}") from None
+        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
+                "none": CompressionType.NONE}.get(compression)
+        if comp is None:
+            raise ValueError(f"compression {compression!r} is not zstd, lz4 or none")
+        self._writer = Writer(self._fh, chunk_size=chunk_bytes, compression=comp)
+        self._writer.start(profile=profile, library="skynet.mcaplog")
+        self._fh.flush()
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._q: queue.Queue[Any] = queue.Queue(maxsize=queue_max)
+        self._closed = False
+        self._lock = threading.Lock()
+        self._thread = threading.Thread(target=self._run, name=f"mcap:{self.path.name}",
+                                        daemon=True)
+        self._thread.start()
+
+    # ------------------------------------------------------------- producer API
+    def _put(self, rec: tuple[Any, ...]) -> bool:
+        if self._closed:
+            return False
+        try:
+            self._q.put_nowait(rec)
+        except queue.Full:
+            self.dropped += 1
+            return False
+        self.enqueued += 1
+        return True
+
+    def raw(self, key: str, payload: bytes, t_ns: int, schema: str | None = None) -> bool:
+        """A raw mesh payload (msgpack) on the channel named ``key``."""
+        return self._put(("msgpack", key, schema or raw_schema_name(key), bytes(payload),
+                          int(t_ns)))
+
+    def location_fix(self, topic: str, t_ns: int, lat_deg: float, lon_deg: float, alt_m: float,
+                     *, frame_id: str = "", covariance_enu_m2: Sequence[float] | None = None,
+                     heading_rad: float | None = None,
+                     vel_enu_mps: Sequence[float] | None = None) -> bool:
+        """foxglove.LocationFix: WGS84 position (deg, m); covariance ENU m^2
+        row-major (9 values, type KNOWN) or unknown; heading clockwise from north."""
+        cov = [0.0] * 9 if covariance_enu_m2 is None else [float(c) for c in covariance_enu_m2]
+        if len(cov) != 9:
+            raise ValueError("covariance_enu_m2 needs 9 values")
+        msg: dict[str, Any] = {
+            "timestamp": _stamp(t_ns), "frame_id": frame_id,
+            "latitude": _finite(lat_deg), "longitude": _finite(lon_deg),
+            "altitude": _finite(alt_m), "position_covariance": cov,
+            "position_covariance_type": 0 if covariance_enu_m2 is None else 3,
+        }
+        if heading_rad is not None:
+            msg["heading"] = _finite(heading_rad)
+        if vel_enu_mps is not None:
+            vx, vy, vz = (float(v) for v in vel_enu_mps)
+            msg["velocity"] = {"x": vx, "y": vy, "z": vz}
+        return self._json(topic, "foxglove.LocationFix", msg, t_ns)
+
+    def poses(self, topic: str, t_ns: int, frame_id: str,
+              poses: Sequence[tuple[Sequence[float], Sequence[float]]]) -> bool:
+        """foxglove.PosesInFrame: ``poses`` as (position xyz m, quaternion xyzw)."""
+        items = []
+        for pos, quat in poses:
+            x, y, z = (float(v) for v in pos)
+            qx, qy, qz, qw = (float(v) for v in quat)
+            items.append({"position": {"x": x, "y": y, "z": z},
+                          "orientation": {"x": qx, "y": qy, "z": qz, "w": qw}})
+        return self._json(topic, "foxglove.PosesInFrame",
+                          {"timestamp": _stamp(t_ns), "frame_id": frame_id, "poses": items}, t_ns)
+
+    def image(self, topic: str, t_ns: int, data: bytes, frame_id: str,
+              fmt: str = "jpeg") -> bool:
+        """foxglove.CompressedImage; ``data`` is base64-encoded on the writer thread."""
+        return self._put(("image", topic, bytes(data), frame_id, fmt, int(t_ns)))
+
+    def log(self, level: LogLevel | int, name: str, message: str, t_ns: int | None = None,
+            *, file: str = "", line: int = 0) -> bool:
+        """foxglove.Log."""
+        t = time.time_ns() if t_ns is None else int(t_ns)
+        return self._json("/log", "foxglove.Log", {
+            "timestamp": _stamp(t), "level": int(LogLevel(level)), "message": str(message),
+            "name": str(name), "file": str(file), "line": int(line)}, t)
+
+    def event(self, topic: str, data: Mapping[str, Any], t_ns: int | None = None) -> bool:
+        """One of our own JSON events (decisions, phases) on ``topic``."""
+        t = time.time_ns() if t_ns is None else int(t_ns)
+        return self._json(topic, "skynet.Event", dict(data), t)
+
+    def _json(self, topic: str, schema: str, msg: dict[str, Any], t_ns: int) -> bool:
+        return self._put(("json", topic, schema, msg, int(t_ns)))
+
+    # ------------------------------------------------------------- lifecycle
+    def close(self, timeout: float = 30.0) -> None:
+        """Drain the queue, write the summary and close the file."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+        deadline = time.monotonic() + timeout
+        while self._thread.is_alive():
+            try:
+                self._q.put(_STOP, timeout=0.1)  # the queue drains while the thread lives
+                break
+            except queue.Full:
+                if time.monotonic() > deadline:
+                    break
+        self._thread.join(max(0.0, deadline - time.monotonic()))
+        if self._thread.is_alive():
+            raise McapLogError(f"{self.path}: writer did not finish within {timeout} s")
+        if self.error is not None:
+            raise McapLogError(f"{self.path}: writer failed: {self.error!r}") from self.error
+
+    def __enter__(self) -> McapLog:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ------------------------------------------------------------- writer thread
+    def _run(self) -> None:
+        chunk_start: float | None = None  # monotonic time of the chunk's first message
+        unflushed = 0
+        try:
+            while True:
+                timeout = None
+                if chunk_start is not None:
+                    timeout = max(0.0, chunk_start + self.chunk_seconds - time.monotonic())
+                try:
+                    rec = self._q.get(timeout=timeout)
+                except queue.Empty:
+                    rec = None
+                if rec is _STOP:
+                    break
+                if rec is not None:
+                    chunks_before = self._chunk_count()
+                    try:
+                        self._write(rec)
+                    except (ValueError, TypeError, KeyError):  # a bad record, not a bad log
+                        self.bad += 1
+                        continue
+                    self.written += 1
+                    unflushed += 1
+                    if chunk_start is None:
+                        chunk_start = time.monotonic()
+                    if self._chunk_count() != chunks_before:
+                        # the writer closed a full chunk (size bound), this record in it
+                        self._fh.flush()
+                        self.flushed += unflushed
+                        unflushed = 0
+                        chunk_start = None
+                if chunk_start is not None and time.monotonic() - chunk_start >= self.chunk_seconds:
+                    self._writer.flush()  # ends the chunk and flushes the file object
+                    self.flushed += unflushed
+                    unflushed = 0
+                    chunk_start = None
+            self._writer.finish()
+            self.flushed += unflushed
+        except BaseException as exc:  # reported by close(); the process keeps flying
+            self.error = exc
+            self._closed = True
+        finally:
+            try:
+                self._fh.close()
+            except OSError:
+                pass
+
+    def _chunk_count(self) -> int:
+        # Writer keeps its statistics private; the chunk count tells us when
+        # it closed a chunk on its own (size bound)
+        return self._writer._Writer__statistics.chunk_count  # type: ignore[attr-defined]
+
+    def _schema(self, name: str, encoding: str, data: bytes) -> int:
+        sid = self._schemas.get(name)
+        if sid is None:
+            sid = self._schemas[name] = self._writer.register_schema(name, encoding, data)
+        return sid
+
+    def _channel(self, topic: str, schema: str, enc: str) -> int:
+        ck = f"{topic}\0{schema}\0{enc}"
+        cid = self._channels.get(ck)
+        if cid is None:
+            if enc == "json":
+                sid = self._schema(schema, "jsonschema",
+                                   json.dumps(FOXGLOVE_SCHEMAS[schema]).encode())
+            else:
+                sid = self._schema(schema, "", b"")
+            cid = self._channels[ck] = self._writer.register_channel(topic, enc, sid)
+        return cid
+
+    def _write(self, rec: tuple[Any, ...]) -> None:
+        kind = rec[0]
+        if kind == "msgpack":
+            _, topic, schema, payload, t_ns = rec
+            cid = self._channel(topic, schema, "msgpack")
+            data = payload
+        elif kind == "json":
+            _, topic, schema, msg, t_ns = rec
+            cid = self._channel(topic, schema, "json")
+            data = json.dumps(msg, separators=(",", ":"), allow_nan=False).encode()
+        else:  # image
+            _, topic, jpeg, frame_id, fmt, t_ns = rec
+            cid = self._channel(topic, "foxglove.CompressedImage", "json")
+            data = json.dumps({"timestamp": _stamp(t_ns), "frame_id": frame_id,
+                               "data": base64.b64encode(jpeg).decode("ascii"),
+                               "format": fmt}, separators=(",", ":")).encode()
+        self._writer.add_message(channel_id=cid, log_time=t_ns, data=data, publish_time=t_ns)
