@@ -41,6 +41,22 @@ def test_config_builds_from_toml_table_and_names_bad_endpoint() -> None:
     z = cfg.to_zenoh()
     assert json.loads(z.get_json("transport/link/tx/lease")) == 1000
     assert json.loads(z.get_json("scouting/multicast/enabled")) is False
+    assert json.loads(MeshConfig().to_zenoh().get_json("mode")) == "peer"
+
+
+def test_zenoh_config_file_kept_where_fields_are_unset() -> None:
+    deploy = PROCS.parent.parent / "deploy" / "zenoh"
+    z = MeshConfig(zenoh_config=deploy / "client.json5").to_zenoh()
+    assert json.loads(z.get_json("mode")) == "client"
+    assert json.loads(z.get_json("transport/link/tx/lease")) == 5000
+    z = MeshConfig(zenoh_config=deploy / "router.json5", lease_ms=2000,
+                   listen=("tcp/127.0.0.1:9999",)).to_zenoh()
+    assert json.loads(z.get_json("mode")) == "router"
+    assert json.loads(z.get_json("transport/link/tx/lease")) == 2000
+    assert json.loads(z.get_json("listen/endpoints")) == ["tcp/127.0.0.1:9999"]
+    for name in ("peer", "router", "client"):
+        zc = MeshConfig(zenoh_config=deploy / f"{name}.json5").to_zenoh()
+        assert json.loads(zc.get_json("scouting/multicast/enabled")) is False
 
 
 async def test_client_without_router_fails_to_open(free_port: int) -> None:
