@@ -1,0 +1,60 @@
+"""From a camera's capture report to a geotagged Photo message.
+
+A MAVLink camera reports each capture with CAMERA_IMAGE_CAPTURED (position,
+attitude quaternion, image index and a ``file_url``). The image is read
+from that file; its camera pose and intrinsics come from the capture's
+metadata: the sidecar ``IMG_nnnn.json`` next to the JPEG, or the same JSON
+in the JPEG's EXIF ImageDescription (what our SITL camera writes; see
+sitl/camera.py). Positions are in the site's local ENU frame (m); the
+quaternion (x, y, z, w) rotates camera-frame vectors (x right, y down,
+z forward) into ENU.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import pathlib
+import urllib.parse
+
+from PIL import Image
+
+from skynet import frames, messages
+
+from .autopilot.base import PhotoCaptured
+
+
+def capture_path(file_url: str) -> pathlib.Path:
+    """``file:///a/b.jpg`` or ``/a/b.jpg`` -> a local path."""
+    if file_url.startswith("file:"):
+        return pathlib.Path(urllib.parse.unquote(urllib.parse.urlparse(file_url).path))
+    return pathlib.Path(file_url)
+
+
+def read_meta(path: pathlib.Path, jpeg: bytes) -> dict:
+    side = path.with_suffix(".json")
+    if side.exists():
+        return json.loads(side.read_text())
+    with Image.open(io.BytesIO(jpeg)) as im:
+        desc = im.getexif().get(0x010E)
+    if not desc:
+        raise ValueError(f"{path}: no sidecar {side.name} and no camera pose in the EXIF")
+    return json.loads(desc)
+
+
+def photo_from_capture(cap: PhotoCaptured, *, uav_id: int, mission_id: str, origin: frames.Origin,
+                       header: dict, att_rpy_rad) -> messages.Photo:
+    """Build the Photo for one capture (blocking file I/O: run it in a thread)."""
+    path = capture_path(cap.file_url)
+    jpeg = path.read_bytes()
+    meta = read_meta(path, jpeg)
+    pos = frames.geodetic_to_enu(cap.lat_deg, cap.lon_deg, cap.alt_m, origin)
+    return messages.Photo(
+        **header, uav_id=uav_id, photo_seq=cap.index, photo_id=f"{mission_id}/{uav_id}/{cap.index}",
+        mission_id=mission_id, capture_t_ns=int(meta.get("t_ns", cap.t_utc_ns)),
+        lat_deg=cap.lat_deg, lon_deg=cap.lon_deg, alt_m=cap.alt_m,
+        pos_enu_m=tuple(float(x) for x in pos), att_rpy_rad=tuple(float(x) for x in att_rpy_rad),
+        cam_pos_enu_m=tuple(float(x) for x in meta["cam_pos_enu_m"]),
+        cam_quat_xyzw=tuple(float(x) for x in meta["cam_quat_xyzw"]),
+        intrinsics=tuple(float(x) for x in meta["intrinsics"]),
+        width=int(meta["width"]), height=int(meta["height"]), jpeg=jpeg)

@@ -1,0 +1,146 @@
+"""The agent's configuration (``skynet agent --config uavN.toml``).
+
+Example (deploy/agent-uav1.toml)::
+
+    uav_id = 1
+    site = "bridge"
+    mission = "bridge-ch6"
+
+    [autopilot]
+    url = "tcp:127.0.0.1:5760"
+    backend = "pymavlink"          # or "mavsdk"
+
+    [mesh]
+    mode = "peer"
+    listen = ["tcp/127.0.0.1:7461"]
+    connect = ["tcp/127.0.0.1:7447"]
+
+    [photos]
+    queue_dir = "/var/lib/skynet/uav1/photos"
+    budget_bytes = 2_000_000_000
+
+    [log]
+    dir = "/var/log/skynet"
+
+    [failsafe]
+    neighbour_lost = "hold"        # after hold_timeout_s: "continue" or "land"
+    ...
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import pathlib
+
+from skynet import config
+from skynet.mesh import MeshConfig
+
+from .keeper import KeeperParams
+
+
+class Backend(enum.Enum):
+    PYMAVLINK = "pymavlink"
+    MAVSDK = "mavsdk"
+
+
+class AfterHold(enum.Enum):
+    """What members do once a lost neighbour has not come back in time."""
+
+    CONTINUE = "continue"  # refit the formation with the members left and fly on
+    LAND = "land"
+    HOLD = "hold"          # keep holding
+
+
+class OnStop(enum.Enum):
+    """What SIGTERM does to an airborne vehicle before the agent exits."""
+
+    HOLD = "hold"
+    LAND = "land"
+
+
+class VehicleFailsafe(enum.Enum):
+    """The autopilot's own companion-link failsafe (FS_GCS_ENABLE) set at start."""
+
+    KEEP = "keep"      # leave the vehicle's parameter alone
+    BRAKE = "brake"    # 7: brake, or land if brake is not possible
+    LAND = "land"      # 5
+    RTL = "rtl"        # 1
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class AutopilotConfig:
+    url: str = "tcp:127.0.0.1:5760"
+    backend: Backend = Backend.PYMAVLINK
+    connect_timeout_s: float = 30.0
+    ready_timeout_s: float = 180.0
+    arm_timeout_s: float = 90.0
+    source_system: int = 255
+    target_rate_hz: float = 10.0
+    signing_key_file: pathlib.Path | None = None
+    vehicle_failsafe: VehicleFailsafe = VehicleFailsafe.BRAKE
+    gcs_timeout_s: float = 5.0
+
+    def __post_init__(self) -> None:
+        if not 5.0 <= self.target_rate_hz <= 50.0:
+            raise ValueError("autopilot.target_rate_hz must be within 5..50 Hz (GUIDED needs a stream)")
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class PhotoConfig:
+    queue_dir: pathlib.Path = pathlib.Path("photos")
+    budget_bytes: int = 1_000_000_000
+    send_timeout_s: float = 30.0
+    capture: bool = True
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class LogConfig:
+    dir: pathlib.Path = pathlib.Path("logs")
+    level: str = "info"
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class FailsafeConfig:
+    stale_s: float = 1.0             # a neighbour's state older than this counts as lost
+    hold_timeout_s: float = 20.0     # how long to hold for a lost neighbour
+    after_hold: AfterHold = AfterHold.CONTINUE
+    low_battery_pct: float = 20.0    # land below this
+    rcu_lost_s: float = 10.0         # report the RCU lost after this (flight goes on)
+    on_stop: OnStop = OnStop.HOLD
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class FlightConfig:
+    takeoff_alt_m: float = 0.0       # 0: the plan's slot altitude
+    transfer_speed_mps: float = 2.0
+    slot_tolerance_m: float = 0.6
+    state_rate_hz: float = 25.0
+    status_rate_hz: float = 2.0
+    autostart: bool = False          # start without a takeoff command (bench/tests)
+    wait_all_at_slot: bool = True
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class AgentConfig:
+    uav_id: int
+    site: str
+    mission: str
+    autopilot: AutopilotConfig = AutopilotConfig()
+    mesh: MeshConfig = MeshConfig()
+    photos: PhotoConfig = PhotoConfig()
+    log: LogConfig = LogConfig()
+    failsafe: FailsafeConfig = FailsafeConfig()
+    flight: FlightConfig = FlightConfig()
+    keeper: KeeperParams = KeeperParams()
+    members: tuple[int, ...] = ()    # the formation's uav ids; empty: taken from the plan
+    plan_file: pathlib.Path | None = None  # fly this plan instead of asking the RCU
+    plan_timeout_s: float = 120.0
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.uav_id <= 255:
+            raise ValueError(f"uav_id {self.uav_id} is not in 1..255")
+
+
+def load(path: str | pathlib.Path) -> AgentConfig:
+    return config.load(AgentConfig, path)

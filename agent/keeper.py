@@ -1,0 +1,115 @@
+"""Formation keeping: shared path progress and bounded error correction (pure).
+
+Each agent flies its own reference T_n = T_F*(s) + ΔT_n (5.18), i.e. the
+plan's P_n*(s) (6.8), at the path progress ``s`` (seconds of plan time).
+
+**Shared progress, decentralised.** Every member publishes its own ``s`` in
+UavState. Each tick a member advances its ``s`` at a rate in [0, 1] of plan
+time per second, the product of two factors:
+
+* its own lag: when its tracking error exceeds ``err_free_m`` the rate falls,
+  reaching 0 at ``err_stop_m``, so a member that cannot keep up (wind, a slow
+  vehicle) slows its own reference instead of running away from itself;
+* consensus: the rate falls linearly with how far it *leads* the slowest
+  fresh member, reaching 0 at ``lead_max_s``, so no member gets ahead of the
+  slowest one by more than ``lead_max_s`` of plan time.
+
+So when one UAV lags, its ``s`` lags, and the others slow down rather than
+stretch the shape. There is no leader: each member runs the same rule on
+the members it hears from, and a member whose state is stale (lost) drops
+out of the minimum, so losing any one member does not stop the others (the
+failsafe decides whether they hold first). A member that rejoins adopts the
+slowest fresh ``s`` it hears (:func:`rejoin_progress`).
+
+**Error correction.** The command sent to the autopilot is the reference
+plus a bounded correction of the inertial error e_n (5.16): the position
+target leads by ``k_pos·e_n`` and the velocity feed-forward adds ``k_vel·e_n``,
+each clipped to a maximum length, so a large error never yields a violent
+command. e_n^F (5.17) is reported in the formation frame fitted from the
+members' measured positions (the inverse kinematics of 4.3.3).
+
+Units: positions ENU m, velocities ENU m/s, ``s`` and times in seconds.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from skynet import formation
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class KeeperParams:
+    """Tuning of formation keeping (see module docstring)."""
+
+    err_free_m: float = 0.6
+    err_stop_m: float = 3.0
+    lead_max_s: float = 1.0
+    k_pos: float = 0.5
+    k_vel: float = 0.4
+    max_pos_corr_m: float = 1.5
+    max_vel_corr_mps: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.err_free_m < self.err_stop_m:
+            raise ValueError("need 0 <= err_free_m < err_stop_m")
+        if self.lead_max_s <= 0:
+            raise ValueError("lead_max_s must be positive")
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class Command:
+    """What to send the autopilot: position and velocity targets (ENU)."""
+
+    pos_enu_m: np.ndarray
+    vel_enu_mps: np.ndarray
+    err_enu_m: np.ndarray
+    rate: float
+
+
+def progress_rate(s_self: float, s_fresh_others, err_m: float, p: KeeperParams) -> float:
+    """Rate of plan time per second for this member, in [0, 1]."""
+    lag = 1.0 - (err_m - p.err_free_m) / (p.err_stop_m - p.err_free_m)
+    s_min = min([s_self, *[float(s) for s in s_fresh_others]])
+    lead = s_self - s_min
+    cons = 1.0 - lead / p.lead_max_s
+    return float(np.clip(lag, 0.0, 1.0) * np.clip(cons, 0.0, 1.0))
+
+
+def advance(s_self: float, s_fresh_others, err_m: float, dt_s: float, duration_s: float,
+            p: KeeperParams) -> tuple[float, float]:
+    """Advance own progress by one tick; returns (new s, rate). Clamped to [0, duration]."""
+    rate = progress_rate(s_self, s_fresh_others, err_m, p)
+    return float(min(max(s_self + rate * dt_s, 0.0), duration_s)), rate
+
+
+def rejoin_progress(s_fresh_others, fallback_s: float = 0.0) -> float:
+    """The progress a (re)joining member adopts: the slowest fresh member's."""
+    others = [float(s) for s in s_fresh_others]
+    return min(others) if others else fallback_s
+
+
+def _clip_norm(v: np.ndarray, max_len: float) -> np.ndarray:
+    n = float(np.linalg.norm(v))
+    return v if n <= max_len or n == 0.0 else v * (max_len / n)
+
+
+def correct(ref_pos_enu_m, ref_vel_enu_mps, pos_enu_m, rate: float, p: KeeperParams) -> Command:
+    """Bounded correction of the inertial error e_n = P_n,d - P_n (5.16).
+
+    The reference velocity is scaled by the progress ``rate`` (the reference
+    moves at that fraction of plan speed)."""
+    ref = np.asarray(ref_pos_enu_m, float)
+    err = formation.error_inertial(ref, np.asarray(pos_enu_m, float))
+    pos_cmd = ref + _clip_norm(p.k_pos * err, p.max_pos_corr_m)
+    vel_cmd = rate * np.asarray(ref_vel_enu_mps, float) + _clip_norm(p.k_vel * err, p.max_vel_corr_mps)
+    return Command(pos_cmd, vel_cmd, err, rate)
+
+
+def formation_frame_error(err_enu_m, members_enu_m, offsets, yaw_hint_rad: float) -> np.ndarray:
+    """e_n^F = R_FO e_n (5.17), with R_OF fitted from the members' measured
+    positions (rows NaN for members not heard from)."""
+    fit = formation.fit(members_enu_m, offsets, yaw_hint_rad=yaw_hint_rad)
+    return formation.error_formation(err_enu_m, fit.r_of)
