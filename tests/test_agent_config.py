@@ -1,0 +1,29 @@
+"""The shipped agent config loads; mistakes name the key."""
+
+import pathlib
+
+import pytest
+
+from agent import config
+from skynet.config import ConfigError
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def test_example_config_loads():
+    cfg = config.load(ROOT / "deploy/etc/agent-uav1.toml")
+    assert cfg.uav_id == 1 and cfg.autopilot.url.startswith("tcp:")
+    assert cfg.failsafe.after_hold is config.AfterHold.CONTINUE
+
+
+def test_bad_values_are_named(tmp_path):
+    p = tmp_path / "a.toml"
+    p.write_text('uav_id = 1\nsite = "b"\nmission = "m"\n[autopilot]\nbackend = "dji"\n')
+    with pytest.raises(ConfigError, match=r"autopilot.backend.*'pymavlink', 'mavsdk'"):
+        config.load(p)
+    p.write_text('uav_id = 0\nsite = "b"\nmission = "m"\n')
+    with pytest.raises(ConfigError, match="uav_id 0"):
+        config.load(p)
+    p.write_text('uav_id = 1\nsite = "b"\nmission = "m"\n[mesh]\nlisten = ["127.0.0.1:7447"]\n')
+    with pytest.raises(ConfigError, match="mesh"):
+        config.load(p)
