@@ -1,0 +1,204 @@
+"""The attitude study of thesis section 3.6: a step from level hover to (phi, theta, psi) =
+(-10, 10, 45) deg for every controller in three scenarios, with settling time (2 % band), overshoot,
+steady-state error, a chattering index and the range of the adaptive gains.
+
+As in the thesis (3.6.1, and (3.11) "u_z is assumed to balance with the gravity"), the study integrates
+the rotational dynamics alone, with the control torques applied directly (no motor lag or limit): the
+0.5 N m yaw disturbance of 3.6.1 is larger than the yaw torque a Solo's propellers can produce
+(c * sum F ~ 0.24 N m), so the full vehicle could not reproduce that scenario. The plant is the full
+rotational model of :mod:`sitl.dynamics` (gyroscopic, propeller and friction torques); controllers see
+the nominal parameters.
+
+Pure: :func:`simulate` and :func:`run_study` return arrays and dicts; :func:`plot_study` writes PNGs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from sitl.control.attitude import ControllerKind, SlidingGains, make_attitude_controller
+from sitl.dynamics import PAYLOAD_MAX_KG, Plant, QuadParams, rk4_attitude_list, table_3_2_delta_inertia
+
+STEP_DEG = (-10.0, 10.0, 45.0)     # thesis 3.6.1
+DISTURBANCE_NM = 0.5               # thesis 3.6.1, on each axis
+SCENARIOS = ("nominal", "disturbance", "parametric")
+AXES = ("roll", "pitch", "yaw")
+# 5 kHz: close to the continuous-time simulation of the thesis. The sign-based laws leave a discrete
+# limit cycle of size ~alpha dt / I; at 5 kHz its boundary layer (0.05 rad/s) is small enough that the
+# 2 % band (0.2 deg on roll) is reachable. The SITL flies the same laws at 400 Hz with a wider layer.
+STUDY_DT_S = 2e-4
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class Trace:
+    """One simulated step response: time (s), attitude (rad, N x 3), body rates (rad/s), torques (N m),
+    adaptive gains (N x 3, NaN for fixed-gain laws)."""
+
+    t_s: np.ndarray
+    att_rad: np.ndarray
+    rates_radps: np.ndarray
+    torque_nm: np.ndarray
+    gains: np.ndarray
+
+
+def scenario_params(name: str, nominal: QuadParams) -> tuple[QuadParams, tuple]:
+    """Plant parameters and constant body-torque disturbance (N m) of a scenario."""
+    if name == "nominal":
+        return nominal, (0.0, 0.0, 0.0)
+    if name == "disturbance":
+        return nominal, (DISTURBANCE_NM,) * 3
+    if name == "parametric":
+        return nominal.with_payload(PAYLOAD_MAX_KG, table_3_2_delta_inertia(nominal)), (0.0, 0.0, 0.0)
+    raise ValueError(f"unknown scenario {name!r}; expected one of {SCENARIOS}")
+
+
+def simulate(kind: ControllerKind | str, scenario: str, duration_s: float = 3.0, dt_s: float = STUDY_DT_S,
+             nominal: QuadParams | None = None, step_deg=STEP_DEG) -> Trace:
+    """Step response of one controller in one scenario (control and integration at ``dt_s``)."""
+    nominal = nominal or QuadParams()
+    plant_params, dist = scenario_params(scenario, nominal)
+    plant = Plant(plant_params)
+    ctrl = make_attitude_controller(kind, nominal, SlidingGains.for_dt(dt_s))
+    ref = tuple(math.radians(v) for v in step_deg)
+    n = int(round(duration_s / dt_s)) + 1
+    t = np.arange(n) * dt_s
+    att = np.zeros((n, 3))
+    rates = np.zeros((n, 3))
+    torque = np.zeros((n, 3))
+    gains = np.full((n, 3), np.nan)
+    s = [0.0] * 6
+    for k in range(n):
+        att[k], rates[k] = s[0:3], s[3:6]
+        u = ctrl.update((s[0], s[1], s[2]), (s[3], s[4], s[5]), ref, dt_s)
+        torque[k] = u
+        g = ctrl.gains
+        if g is not None:
+            gains[k] = g
+        s = rk4_attitude_list(s, u, dt_s, plant, dist)
+    return Trace(t, att, rates, torque, gains)
+
+
+def metrics(trace: Trace, step_deg=STEP_DEG, band: float = 0.02, tail_s: float = 0.5) -> dict:
+    """Settling time (s, last entry into the +-band*step band), overshoot (% of the step), steady-state
+    error (deg, mean |e| over the last ``tail_s``), chatter (RMS of d tau/dt over all axes, N m/s) and
+    the adaptive-gain range [lo, hi] (None for fixed-gain laws)."""
+    t = trace.t_s
+    dt = float(t[1] - t[0])
+    tail = t >= t[-1] - tail_s
+    settling, overshoot, sse = {}, {}, {}
+    for i, axis in enumerate(AXES):
+        step = math.radians(step_deg[i])
+        e = trace.att_rad[:, i] - step
+        outside = np.nonzero(np.abs(e) > band * abs(step))[0]
+        if outside.size == 0:
+            settling[axis] = 0.0
+        elif outside[-1] == len(t) - 1:
+            settling[axis] = float("inf")
+        else:
+            settling[axis] = float(t[outside[-1] + 1])
+        beyond = (trace.att_rad[:, i] - step) * math.copysign(1.0, step)
+        overshoot[axis] = float(max(0.0, beyond.max()) / abs(step) * 100.0)
+        sse[axis] = float(np.degrees(np.abs(e[tail]).mean()))
+    dtau = np.diff(trace.torque_nm, axis=0) / dt
+    chatter = float(np.sqrt(np.mean(dtau ** 2)))
+    finite = trace.gains[np.isfinite(trace.gains)]
+    gain_range = [float(finite.min()), float(finite.max())] if finite.size else None
+    return {"settling_s": settling, "overshoot_pct": overshoot, "sse_deg": sse, "chatter": chatter,
+            "gain_range": gain_range}
+
+
+def run_study(controllers=tuple(ControllerKind), scenarios=SCENARIOS, duration_s: float = 3.0,
+              dt_s: float = STUDY_DT_S) -> tuple[dict, dict]:
+    """Every controller in every scenario. Returns (the ``--json`` object, {(scenario, kind): Trace})."""
+    out: dict = {"scenarios": {}}
+    traces = {}
+    for sc in scenarios:
+        out["scenarios"][sc] = {}
+        for kind in controllers:
+            tr = simulate(kind, sc, duration_s, dt_s)
+            traces[(sc, str(ControllerKind(kind)))] = tr
+            out["scenarios"][sc][str(ControllerKind(kind))] = metrics(tr)
+    return out, traces
+
+
+def format_table(result: dict) -> str:
+    """A plain-text table of :func:`run_study`'s result."""
+    head = (f"{'scenario':<12}{'ctrl':<7}{'Ts roll':>8}{'Ts pitch':>9}{'Ts yaw':>8}{'OS% r':>7}{'OS% p':>7}"
+            f"{'OS% y':>7}{'sse r':>7}{'sse p':>7}{'sse y':>7}{'chatter':>10}  gains")
+    lines = [head, "-" * len(head)]
+    for sc, ctrls in result["scenarios"].items():
+        for kind, m in ctrls.items():
+            ts, os_, ss = m["settling_s"], m["overshoot_pct"], m["sse_deg"]
+            gr = "-" if m["gain_range"] is None else f"{m['gain_range'][0]:.3f}..{m['gain_range'][1]:.3f}"
+            lines.append(f"{sc:<12}{kind:<7}{ts['roll']:>8.3f}{ts['pitch']:>9.3f}{ts['yaw']:>8.3f}"
+                         f"{os_['roll']:>7.2f}{os_['pitch']:>7.2f}{os_['yaw']:>7.2f}"
+                         f"{ss['roll']:>7.3f}{ss['pitch']:>7.3f}{ss['yaw']:>7.3f}{m['chatter']:>10.1f}  {gr}")
+    return "\n".join(lines)
+
+
+def plot_study(traces: dict, out_dir) -> list:
+    """PNG figures like Fig. 3.3-3.17: per scenario, angles and rates of all controllers; torques;
+    adaptive gains. Returns the written paths."""
+    import pathlib
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    scenarios = sorted({sc for sc, _ in traces}, key=SCENARIOS.index)
+    kinds = [k for k in (str(c) for c in ControllerKind) if any(kk == k for _, kk in traces)]
+    for sc in scenarios:
+        fig, axes = plt.subplots(2, 3, figsize=(13, 6.5), sharex=True)
+        for kind in kinds:
+            tr = traces[(sc, kind)]
+            for i in range(3):
+                axes[0, i].plot(tr.t_s, np.degrees(tr.att_rad[:, i]), label=kind)
+                axes[1, i].plot(tr.t_s, np.degrees(tr.rates_radps[:, i]), label=kind)
+        for i, axis in enumerate(AXES):
+            axes[0, i].axhline(STEP_DEG[i], color="k", lw=0.6, ls="--")
+            axes[0, i].set_title(f"{axis} angle (deg)")
+            axes[1, i].set_title(f"{'pqr'[i].upper()} body rate (deg/s)")
+            axes[1, i].set_xlabel("t (s)")
+        axes[0, 0].legend(loc="best", fontsize=8)
+        fig.suptitle(f"Attitude step response, {sc} (cf. Fig. 3.3, 3.5, 3.6, 3.14-3.16)")
+        fig.tight_layout()
+        p = out / f"attitude_{sc}.png"
+        fig.savefig(p, dpi=90)
+        plt.close(fig)
+        paths.append(p)
+        fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+        for kind in kinds:
+            tr = traces[(sc, kind)]
+            for i in range(3):
+                axes[i].plot(tr.t_s, tr.torque_nm[:, i], label=kind, lw=0.7)
+        for i, axis in enumerate(AXES):
+            axes[i].set_ylabel(f"u_{axis} (N m)")
+            axes[i].set_xlim(0, 1.0)
+        axes[-1].set_xlabel("t (s)")
+        axes[0].legend(loc="best", fontsize=8)
+        fig.suptitle(f"Control torques, {sc}, first second (cf. Fig. 3.4, 3.9, 3.13)")
+        fig.tight_layout()
+        p = out / f"torque_{sc}.png"
+        fig.savefig(p, dpi=90)
+        plt.close(fig)
+        paths.append(p)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+    for j, kind in enumerate(("adtsm", "aqcsm")):
+        for sc in scenarios:
+            if (sc, kind) in traces:
+                axes[j].plot(traces[(sc, kind)].t_s, traces[(sc, kind)].gains[:, 0], label=sc)
+        axes[j].set_title(f"{kind} adaptive gain alpha_1 (cf. Fig. 3.7)")
+        axes[j].set_xlabel("t (s)")
+        axes[j].legend(fontsize=8)
+    fig.tight_layout()
+    p = out / "adaptive_gains.png"
+    fig.savefig(p, dpi=90)
+    plt.close(fig)
+    paths.append(p)
+    return paths
