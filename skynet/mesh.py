@@ -97,6 +97,11 @@ __all__ = [
 #: Payloads larger than this are sent from a worker thread (bytes).
 LARGE_PAYLOAD = 64 * 1024
 
+#: Run subscription callbacks on Zenoh's own thread (False) or on a helper
+#: thread that zenoh-python adds (True). Our callbacks are short and never
+#: block, so the direct call saves a thread hop (see bench/mesh_latency.py).
+_INDIRECT = False
+
 
 # --------------------------------------------------------------------------- errors
 
@@ -729,7 +734,8 @@ class Mesh:
         policy = (qos_or_policy if isinstance(qos_or_policy, Policy)
                   else _ZENOH_QOS[qos_or_policy].policy)
         sub = Subscription(self._loop, keyexpr, policy, maxsize)
-        sub._zsub = self._s.declare_subscriber(keyexpr, zenoh.handlers.Callback(sub._on_sample))
+        sub._zsub = self._s.declare_subscriber(
+            keyexpr, zenoh.handlers.Callback(sub._on_sample, indirect=_INDIRECT))
         self._register(sub)
         return sub
 

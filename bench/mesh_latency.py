@@ -1,0 +1,297 @@
+"""Mesh latency benchmark (issue 2): one-way UavState latency over Zenoh peers.
+
+    .venv/bin/python bench/mesh_latency.py [--seconds 20] [--hz 50] [--procs 3,10]
+
+1. Floor: a raw UDP ping-pong between two processes on 127.0.0.1 at the same
+   rate and payload size; one-way latency measured on the shared clock
+   (``time.time_ns`` at send, embedded, and at receive) and RTT/2.
+2. For each process count N: N peer processes (explicit tcp endpoints on
+   loopback, full mesh, multicast scouting off) each publish UavState at
+   ``--hz`` with the STATE class and subscribe to all the others'. One-way
+   latency = receive time - ``UavState.t_ns`` on the same machine clock, at
+   two points: in the Zenoh callback ("zenoh") and after the hand-off to the
+   asyncio consumer ("app").
+3. msgpack encode/decode time per UavState.
+
+Prints a table with ratios to the UDP floor. The machine is shared and has two
+cores: with 10 processes the numbers mostly measure CPU contention.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import timeit
+from pathlib import Path
+
+HERE = Path(__file__).resolve()
+
+
+def free_ports(n: int) -> list[int]:
+    socks = []
+    for _ in range(n):
+        s = socket.socket()
+        s.bind(("127.0.0.1", 0))
+        socks.append(s)
+    ports = [s.getsockname()[1] for s in socks]
+    for s in socks:
+        s.close()
+    return ports
+
+
+def make_state(uid: int, seq: int):
+    from skynet.messages import UavState
+
+    return UavState(sender=f"uav{uid}", seq=seq, t_ns=time.time_ns(), uav_id=uid,
+                    pos_enu_m=(12.5, -3.25, 30.0), lat_deg=45.06, lon_deg=7.66, alt_m=310.0,
+                    vel_enu_mps=(1.5, 0.2, -0.1), att_rpy_rad=(0.01, -0.02, 1.2), mode="GUIDED",
+                    armed=True, battery_pct=87.5, battery_v=16.2, progress_s=42.0,
+                    mono_ns=time.monotonic_ns())
+
+
+def pct(xs: list[float], q: float) -> float:
+    if not xs:
+        return float("nan")
+    s = sorted(xs)
+    return s[min(len(s) - 1, int(round(q / 100 * (len(s) - 1))))]
+
+
+# --------------------------------------------------------------------------- UDP floor
+
+
+def udp_echo(port: int, out: str, count: int) -> None:
+    """Child: echo datagrams back; record one-way latency of each."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", port))
+    print("READY", flush=True)
+    lat = []
+    for _ in range(count):
+        data, addr = sock.recvfrom(65536)
+        t = time.time_ns()
+        lat.append((t - int.from_bytes(data[:8], "little")) / 1e6)
+        sock.sendto(data, addr)
+    Path(out).write_text(json.dumps(lat))
+
+
+def udp_floor(seconds: float, hz: float, size: int) -> dict[str, list[float]]:
+    port = free_ports(1)[0]
+    count = max(50, int(seconds * hz))
+    with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as f:
+        out = f.name
+    child = subprocess.Popen([sys.executable, str(HERE), "--udp-echo", str(port), out,
+                              str(count)], stdout=subprocess.PIPE, text=True)
+    assert child.stdout is not None
+    child.stdout.readline()
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.settimeout(5)
+    pad = b"\0" * max(0, size - 8)
+    rtt_half = []
+    period = 1.0 / hz
+    nxt = time.monotonic()
+    for _ in range(count):
+        t0 = time.time_ns()
+        sock.sendto(t0.to_bytes(8, "little") + pad, ("127.0.0.1", port))
+        sock.recvfrom(65536)
+        rtt_half.append((time.time_ns() - t0) / 2e6)
+        nxt += period
+        time.sleep(max(0.0, nxt - time.monotonic()))
+    child.wait(30)
+    one_way = json.loads(Path(out).read_text())
+    os.unlink(out)
+    return {"one_way": one_way, "rtt_half": rtt_half}
+
+
+# --------------------------------------------------------------------------- mesh workers
+
+
+async def mesh_worker(a: argparse.Namespace) -> None:
+    from skynet import keys
+    from skynet.mesh import Mesh, MeshConfig, QoS
+    from skynet.messages import UavState
+
+    site = "bench"
+    cfg = MeshConfig(listen=(f"tcp/127.0.0.1:{a.port}",),
+                     connect=tuple(f"tcp/127.0.0.1:{p}" for p in a.connect_ports))
+    async with Mesh.open(cfg) as mesh:
+        sub = mesh.subscribe(keys.uav_state_all(site), QoS.STATE)
+        mesh.token(keys.alive(site, "uav", a.id))
+        seen: set[str] = set()
+        async with mesh.liveliness(keys.alive_all(site, "uav")) as lv:
+            while len(seen) < a.n:
+                ev = await lv.recv(120)
+                if ev.alive:
+                    seen.add(ev.key)
+        print("READY", flush=True)
+        await asyncio.to_thread(sys.stdin.readline)  # GO
+        pub = mesh.publisher(keys.uav_state(site, a.id), QoS.STATE)
+        zenoh_ms: list[float] = []
+        app_ms: list[float] = []
+        got = 0
+
+        async def receive() -> None:
+            nonlocal got
+            async for s in sub:
+                t_app = time.time_ns()
+                m = UavState.decode(s.payload)
+                if m.uav_id == a.id:
+                    continue
+                got += 1
+                zenoh_ms.append((s.t_ns - m.t_ns) / 1e6)
+                app_ms.append((t_app - m.t_ns) / 1e6)
+
+        async def publish() -> None:
+            period = 1.0 / a.hz
+            n = int(a.seconds * a.hz)
+            t_next = time.monotonic()
+            for seq in range(n):
+                pub.put(make_state(a.id, seq).encode())
+                t_next += period
+                await asyncio.sleep(max(0.0, t_next - time.monotonic()))
+            await asyncio.sleep(1.0)  # let the last samples of the others arrive
+
+        rx = asyncio.create_task(receive())
+        await publish()
+        rx.cancel()
+        Path(a.out).write_text(json.dumps({
+            "zenoh": zenoh_ms, "app": app_ms, "received": got, "published": pub.published,
+            "dropped": sub.dropped}))
+        print("DONE", flush=True)
+        await asyncio.to_thread(sys.stdin.read)
+
+
+def mesh_run(n: int, seconds: float, hz: float) -> dict[str, object]:
+    ports = free_ports(n)
+    tmp = Path(tempfile.mkdtemp(prefix="meshbench"))
+    procs = []
+    for i in range(n):
+        cmd = [sys.executable, str(HERE), "--mesh-worker", "--id", str(i + 1), "--n", str(n),
+               "--port", str(ports[i]), "--seconds", str(seconds), "--hz", str(hz),
+               "--out", str(tmp / f"w{i}.json")]
+        for p in ports[:i]:
+            cmd += ["--connect-port", str(p)]
+        procs.append(subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                      text=True))
+    try:
+        for p in procs:
+            line = p.stdout.readline()  # type: ignore[union-attr]
+            if not line.startswith("READY"):
+                raise RuntimeError(f"worker failed to start ({line!r})")
+        for p in procs:
+            p.stdin.write("GO\n")  # type: ignore[union-attr]
+            p.stdin.flush()  # type: ignore[union-attr]
+        for p in procs:
+            p.stdout.readline()  # type: ignore[union-attr]  # DONE
+    finally:
+        for p in procs:
+            if p.stdin and not p.stdin.closed:
+                p.stdin.close()
+        for p in procs:
+            try:
+                p.wait(20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+    zen: list[float] = []
+    app: list[float] = []
+    received = published = dropped = 0
+    for i in range(n):
+        d = json.loads((tmp / f"w{i}.json").read_text())
+        zen += d["zenoh"]
+        app += d["app"]
+        received += d["received"]
+        published += d["published"]
+        dropped += d["dropped"]
+    expected = published * (n - 1)
+    return {"zenoh": zen, "app": app, "received": received, "expected": expected,
+            "dropped": dropped}
+
+
+# --------------------------------------------------------------------------- msgpack
+
+
+def codec_times() -> tuple[float, float, int]:
+    from skynet.messages import UavState
+
+    m = make_state(1, 1)
+    data = m.encode()
+    n = 20000
+    enc = min(timeit.repeat(m.encode, number=n, repeat=3)) / n * 1e6
+    dec = min(timeit.repeat(lambda: UavState.decode(data), number=n, repeat=3)) / n * 1e6
+    return enc, dec, len(data)
+
+
+# --------------------------------------------------------------------------- main
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seconds", type=float, default=20.0, help="publishing time per run (s)")
+    ap.add_argument("--hz", type=float, default=50.0, help="publishing rate per process")
+    ap.add_argument("--procs", default="3,10", help="process counts, comma separated")
+    # internal modes
+    ap.add_argument("--udp-echo", nargs=3, metavar=("PORT", "OUT", "COUNT"), help=argparse.SUPPRESS)
+    ap.add_argument("--mesh-worker", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--id", type=int, default=1, help=argparse.SUPPRESS)
+    ap.add_argument("--n", type=int, default=1, help=argparse.SUPPRESS)
+    ap.add_argument("--port", type=int, default=0, help=argparse.SUPPRESS)
+    ap.add_argument("--connect-port", dest="connect_ports", type=int, action="append",
+                    default=[], help=argparse.SUPPRESS)
+    ap.add_argument("--out", default="", help=argparse.SUPPRESS)
+    a = ap.parse_args()
+    if a.udp_echo:
+        udp_echo(int(a.udp_echo[0]), a.udp_echo[1], int(a.udp_echo[2]))
+        return 0
+    if a.mesh_worker:
+        asyncio.run(mesh_worker(a))
+        return 0
+
+    enc_us, dec_us, size = codec_times()
+    print(f"UavState: {size} B; msgpack encode {enc_us:.1f} us, decode {dec_us:.1f} us "
+          f"per message (encode() / decode() with validation)")
+    print(f"load average before the run: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
+    t0 = time.monotonic()
+    floor = udp_floor(a.seconds, a.hz, size)
+    base = {k: (pct(v, 50), pct(v, 99), max(v)) for k, v in floor.items()}
+    rows = [("UDP ping-pong, 2 procs", "one-way", floor["one_way"], "", base["one_way"]),
+            ("UDP ping-pong, 2 procs", "RTT/2", floor["rtt_half"], "", base["one_way"])]
+    runs = {}
+    for n in [int(x) for x in a.procs.split(",") if x]:
+        r = mesh_run(n, a.seconds, a.hz)
+        runs[n] = r
+        delivered = f"{r['received']}/{r['expected']} ({r['dropped']} replaced)"
+        rows.append((f"Zenoh STATE, {n} procs", "zenoh cb", r["zenoh"], delivered,
+                     base["one_way"]))
+        rows.append((f"Zenoh STATE, {n} procs", "app (asyncio)", r["app"], delivered,
+                     base["one_way"]))
+    print(f"{a.seconds:g} s at {a.hz:g} Hz per process; wall time {time.monotonic() - t0:.0f} s")
+    print()
+    hdr = (f"{'setup':<24} {'measured at':<14} {'n':>6} {'p50 ms':>8} {'p99 ms':>8} "
+           f"{'max ms':>8} {'p50/UDP':>8} {'p99/UDP':>8}  delivered (newest-only drops)")
+    print(hdr)
+    print("-" * len(hdr))
+    for name, where, xs, delivered, (b50, b99, _) in rows:
+        p50, p99, mx = pct(xs, 50), pct(xs, 99), max(xs) if xs else float("nan")
+        print(f"{name:<24} {where:<14} {len(xs):>6} {p50:>8.3f} {p99:>8.3f} {mx:>8.3f} "
+              f"{p50 / b50:>8.1f} {p99 / b99:>8.1f}  {delivered}")
+    print()
+    if 3 in runs:
+        p99 = pct(runs[3]["zenoh"], 99)
+        ok = p99 < 2.0
+        ratio = p99 / base["one_way"][1]
+        print(f"target p99 < 2 ms with 3 processes (zenoh cb): {p99:.3f} ms -> "
+              f"{'met' if ok else 'NOT met'}; within 5x of the UDP floor p99: {ratio:.1f}x -> "
+              f"{'met' if ratio <= 5 else 'NOT met'}")
+        p99a = pct(runs[3]["app"], 99)
+        print(f"  at the asyncio consumer: p99 {p99a:.3f} ms ({p99a / base['one_way'][1]:.1f}x)")
+    print("note: shared 2-core machine; numbers are noisy, the 10-process run is CPU-bound.")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
