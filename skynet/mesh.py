@@ -68,6 +68,20 @@ Statistics: ``sub.received``, ``sub.delivered``, ``sub.dropped`` per
 subscription, ``pub.published`` per publisher and :meth:`Mesh.stats` for the
 whole session (to be copied into UavStatus).
 
+Lifecycle: ``Mesh.open(cfg)`` is the async context manager; ``await
+Mesh.connect(cfg)`` and ``await mesh.close()`` are the same in two steps.
+Closing undeclares everything (subscription iterators end, tokens vanish)
+and closes the session within ``cfg.close_timeout_s``. Reconnection is
+Zenoh's: peers and routers retry their ``connect`` endpoints in the
+background, so a peer opens even when nobody listens yet; a client fails to
+open (MeshOpenError) when its router is unreachable, and the owning service
+decides whether to retry.
+
+Photos: ``await mesh.request(keys.uav_photo(site, uav, seq), photo.encode(),
+qos=QoS.BULK, timeout=...)`` with a timeout sized for the link (32 MiB over
+a few Mbit/s takes tens of seconds); the RCU replies with a PhotoAck once
+stored.
+
 Errors: :class:`MeshError` and subclasses (:class:`MeshOpenError`,
 :class:`MeshClosed`, :class:`QueryTimeout`, :class:`RemoteError`).
 """

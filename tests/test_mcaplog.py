@@ -93,7 +93,8 @@ def test_write_read_back_and_compare(tmp_path: pathlib.Path) -> None:
         summary = make_reader(fh).get_summary()
     stored = {s.name: s for s in summary.schemas.values()}
     assert stored["foxglove.LocationFix"].encoding == "jsonschema"
-    assert json.loads(stored["foxglove.LocationFix"].data) == FOXGLOVE_SCHEMAS["foxglove.LocationFix"]
+    fix_schema = json.loads(stored["foxglove.LocationFix"].data)
+    assert fix_schema == FOXGLOVE_SCHEMAS["foxglove.LocationFix"]
     # every required field of each Foxglove message is present
     for topic, (schema, msg, _) in js.items():
         for field in FOXGLOVE_SCHEMAS[schema].get("required", []):
