@@ -182,6 +182,9 @@ class McapLog:
     def __init__(self, path: str | pathlib.Path, *, chunk_bytes: int = 1 << 20,
                  chunk_seconds: float = 1.0, queue_max: int = 10_000,
                  compression: str = "zstd", profile: str = "") -> None:
+        if not hasattr(Writer, "flush"):  # Writer.flush ends the chunk in progress
+            raise McapLogError("the installed mcap package has no Writer.flush; "
+                               "upgrade mcap (1.6 works)")
         if chunk_bytes < 1024 or chunk_seconds <= 0:
             raise ValueError("chunk_bytes must be >= 1024 and chunk_seconds > 0")
         self.path = pathlib.Path(path)
@@ -328,7 +331,7 @@ class McapLog:
                 if rec is _STOP:
                     break
                 if rec is not None:
-                    chunks_before = self._chunk_count()
+                    pos = self._fh.tell()
                     try:
                         self._write(rec)
                     except (ValueError, TypeError, KeyError):  # a bad record, not a bad log
@@ -338,8 +341,9 @@ class McapLog:
                     unflushed += 1
                     if chunk_start is None:
                         chunk_start = time.monotonic()
-                    if self._chunk_count() != chunks_before:
-                        # the writer closed a full chunk (size bound), this record in it
+                    if self._fh.tell() != pos:
+                        # the writer only writes to the file when it closes a chunk: it
+                        # closed a full one (size bound), this record in it
                         self._fh.flush()
                         self.flushed += unflushed
                         unflushed = 0
@@ -359,11 +363,6 @@ class McapLog:
                 self._fh.close()
             except OSError:
                 pass
-
-    def _chunk_count(self) -> int:
-        # Writer keeps its statistics private; the chunk count tells us when
-        # it closed a chunk on its own (size bound)
-        return self._writer._Writer__statistics.chunk_count  # type: ignore[attr-defined]
 
     def _schema(self, name: str, encoding: str, data: bytes) -> int:
         sid = self._schemas.get(name)
