@@ -119,6 +119,7 @@ class FlightConfig:
     status_rate_hz: float = 2.0
     autostart: bool = False          # start without a takeoff command (bench/tests)
     wait_all_at_slot: bool = True
+    time_scale: float = 1.0          # plan seconds per wall second (= the SITL's --speedup)
 
 
 @dataclasses.dataclass(frozen=True, slots=True)

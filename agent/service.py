@@ -623,7 +623,8 @@ class Agent:
         others_s = [n.state.progress_s for n in fresh.values()]
         ref_pos, ref_vel = self.plan.reference(self.id, self.s)
         self.err_m = float(np.linalg.norm(np.asarray(ref_pos) - self.pos_enu))
-        self.s, self.rate = keeper.advance(self.s, others_s, self.err_m, dt, self.plan.duration_s,
+        self.s, self.rate = keeper.advance(self.s, others_s, self.err_m, dt * self.cfg.flight.time_scale,
+                                           self.plan.duration_s,
                                            self.cfg.keeper)
         ref_pos, ref_vel = self.plan.reference(self.id, self.s)
         cmd = keeper.correct(ref_pos, ref_vel, self.pos_enu, self.rate, self.cfg.keeper)
