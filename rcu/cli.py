@@ -1,0 +1,86 @@
+"""``skynet rcu`` (the RCU daemon) and ``skynet report RUN_DIR`` (the mission report)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("rcu", help="run the RCU daemon: plan service, photo intake, defect detection",
+                       description="The remote computational unit: serves the plan on "
+                                   "skynet/{site}/plan/{mission}, stores photos from "
+                                   "skynet/{site}/uav/*/photo/* durably, detects defects and "
+                                   "publishes them on skynet/{site}/rcu/detection/{uav}/{seq}.")
+    p.add_argument("--config", required=True, help="RCU TOML file (see deploy/etc/rcu.toml)")
+    p.add_argument("--mission", metavar="MISSION.toml", help="plan this mission at start (mission_file)")
+    p.add_argument("--plan", metavar="PLAN.json", help="serve this plan instead of planning (plan_file)")
+    p.add_argument("--store", metavar="DIR", help="state directory: photos, index, plan, log ([store] dir)")
+    p.add_argument("--connect", metavar="ENDPOINT", action="append",
+                   help="gateway endpoint, e.g. tcp/127.0.0.1:7447 (repeatable; replaces [mesh] connect)")
+    p.add_argument("--log-dir", metavar="DIR", help="where rcu.mcap goes ([log] dir; default: the store)")
+    p.set_defaults(func=run_rcu)
+
+    r = sub.add_parser("report", help="write the mission report (HTML + PNG) of a run directory",
+                       description="Reads RUN_DIR/{plan,logs,rcu,world} and writes RUN_DIR/report/index.html "
+                                   "with PNG plots; opens from the file system.")
+    r.add_argument("run_dir", metavar="RUN_DIR")
+    r.add_argument("--mission", metavar="MISSION.toml",
+                   help="mission file for obstacles and r_Q (default: RUN_DIR/plan/mission.toml or the store's)")
+    r.add_argument("--out", metavar="DIR", help="output directory (default RUN_DIR/report)")
+    r.add_argument("--json", action="store_true", help="also print summarise(RUN_DIR) as JSON")
+    r.set_defaults(func=run_report)
+
+
+def run_rcu(args: argparse.Namespace) -> int:
+    import dataclasses
+    import pathlib
+
+    from skynet.config import ConfigError
+
+    from . import config as rcu_config
+
+    try:
+        cfg = rcu_config.load(args.config)
+        if args.mission:
+            cfg = dataclasses.replace(cfg, mission_file=pathlib.Path(args.mission))
+        if args.plan:
+            cfg = dataclasses.replace(cfg, plan_file=pathlib.Path(args.plan))
+        if args.store:
+            cfg = dataclasses.replace(cfg, store=dataclasses.replace(cfg.store, dir=pathlib.Path(args.store)))
+        if args.connect:
+            cfg = dataclasses.replace(cfg, mesh=dataclasses.replace(cfg.mesh, connect=tuple(args.connect)))
+        if args.log_dir:
+            cfg = dataclasses.replace(cfg, log=dataclasses.replace(cfg.log, dir=pathlib.Path(args.log_dir)))
+    except (ConfigError, ValueError) as exc:
+        print(f"skynet rcu: {exc}", file=sys.stderr)
+        return 2
+    from .service import RcuError, main
+
+    try:
+        return main(cfg)
+    except RcuError as exc:
+        print(f"skynet rcu: {exc}", file=sys.stderr)
+        return 2
+    except (OSError, RuntimeError, ValueError) as exc:
+        print(f"skynet rcu: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
+
+
+def run_report(args: argparse.Namespace) -> int:
+    import json
+    import pathlib
+
+    from .report import ReportError, summarise, write_report
+
+    run_dir = pathlib.Path(args.run_dir)
+    try:
+        index = write_report(run_dir, out_dir=pathlib.Path(args.out) if args.out else None,
+                             mission_file=pathlib.Path(args.mission) if args.mission else None)
+    except ReportError as exc:
+        print(f"skynet report: {exc}", file=sys.stderr)
+        return 2
+    print(f"report: {index}")
+    if args.json:
+        print(json.dumps(summarise(run_dir), indent=1))
+    return 0
