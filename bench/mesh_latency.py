@@ -120,7 +120,9 @@ async def mesh_worker(a: argparse.Namespace) -> None:
     cfg = MeshConfig(listen=(f"tcp/127.0.0.1:{a.port}",),
                      connect=tuple(f"tcp/127.0.0.1:{p}" for p in a.connect_ports))
     async with Mesh.open(cfg) as mesh:
-        sub = mesh.subscribe(keys.uav_state_all(site), QoS.STATE)
+        if a.switch_interval_ms:
+            sys.setswitchinterval(a.switch_interval_ms / 1000)
+        sub = mesh.subscribe(keys.uav_state_all(site), QoS.STATE, remote_only=True)
         mesh.token(keys.alive(site, "uav", a.id))
         seen: set[str] = set()
         async with mesh.liveliness(keys.alive_all(site, "uav")) as lv:
@@ -166,14 +168,15 @@ async def mesh_worker(a: argparse.Namespace) -> None:
         await asyncio.to_thread(sys.stdin.read)
 
 
-def mesh_run(n: int, seconds: float, hz: float) -> dict[str, object]:
+def mesh_run(n: int, seconds: float, hz: float, switch_ms: float) -> dict[str, object]:
     ports = free_ports(n)
     tmp = Path(tempfile.mkdtemp(prefix="meshbench"))
     procs = []
     for i in range(n):
         cmd = [sys.executable, str(HERE), "--mesh-worker", "--id", str(i + 1), "--n", str(n),
                "--port", str(ports[i]), "--seconds", str(seconds), "--hz", str(hz),
-               "--out", str(tmp / f"w{i}.json")]
+               "--out", str(tmp / f"w{i}.json"), "--switch-interval-ms",
+               str(switch_ms)]
         for p in ports[:i]:
             cmd += ["--connect-port", str(p)]
         procs.append(subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
@@ -234,6 +237,8 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=20.0, help="publishing time per run (s)")
     ap.add_argument("--hz", type=float, default=50.0, help="publishing rate per process")
     ap.add_argument("--procs", default="3,10", help="process counts, comma separated")
+    ap.add_argument("--switch-interval-ms", type=float, default=0.0,
+                    help="sys.setswitchinterval in the mesh workers (0: Python's 5 ms)")
     # internal modes
     ap.add_argument("--udp-echo", nargs=3, metavar=("PORT", "OUT", "COUNT"), help=argparse.SUPPRESS)
     ap.add_argument("--mesh-worker", action="store_true", help=argparse.SUPPRESS)
@@ -262,7 +267,7 @@ def main() -> int:
             ("UDP ping-pong, 2 procs", "RTT/2", floor["rtt_half"], "", base["one_way"])]
     runs = {}
     for n in [int(x) for x in a.procs.split(",") if x]:
-        r = mesh_run(n, a.seconds, a.hz)
+        r = mesh_run(n, a.seconds, a.hz, a.switch_interval_ms)
         runs[n] = r
         delivered = f"{r['received']}/{r['expected']} ({r['dropped']} replaced)"
         rows.append((f"Zenoh STATE, {n} procs", "zenoh cb", r["zenoh"], delivered,

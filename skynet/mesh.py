@@ -742,14 +742,16 @@ class Mesh:
 
     # -- subscribe
     def subscribe(self, keyexpr: str, qos_or_policy: QoS | Policy = QoS.CONTROL, *,
-                  maxsize: int = 1024) -> Subscription:
-        """Subscribe to ``keyexpr``; see the module docstring for the policies."""
+                  maxsize: int = 1024, remote_only: bool = False) -> Subscription:
+        """Subscribe to ``keyexpr``; see the module docstring for the policies.
+        ``remote_only`` skips this session's own publications."""
         self._check()
         policy = (qos_or_policy if isinstance(qos_or_policy, Policy)
                   else _ZENOH_QOS[qos_or_policy].policy)
         sub = Subscription(self._loop, keyexpr, policy, maxsize)
         sub._zsub = self._s.declare_subscriber(
-            keyexpr, zenoh.handlers.Callback(sub._on_sample, indirect=_INDIRECT))
+            keyexpr, zenoh.handlers.Callback(sub._on_sample, indirect=_INDIRECT),
+            allowed_origin=zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY)
         self._register(sub)
         return sub
 

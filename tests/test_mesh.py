@@ -72,6 +72,7 @@ async def test_client_without_router_fails_to_open(free_port: int) -> None:
 async def test_state_policy_keeps_newest_per_key_and_counts_drops() -> None:
     async with Mesh.open(local_cfg()) as mesh:
         sub = mesh.subscribe("t/state/*", QoS.STATE)
+        remote = mesh.subscribe("t/state/*", QoS.STATE, remote_only=True)
         assert sub.policy is Policy.LATEST
         n = 200
         # no await in this loop: the consumer cannot run, so samples pile up
@@ -89,6 +90,7 @@ async def test_state_policy_keeps_newest_per_key_and_counts_drops() -> None:
         assert sub.dropped == sub.received - delivered
         assert sub.dropped > 0
         assert mesh.stats().dropped >= sub.dropped
+        assert remote.received == 0  # our own publications are local
 
 
 async def test_queue_policy_bounded_counts_drops() -> None:
