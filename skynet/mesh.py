@@ -639,7 +639,10 @@ class Mesh:
         """Open the session within ``cfg.open_timeout_s``; raise MeshOpenError."""
         _init_zenoh_log()
         loop = asyncio.get_running_loop()
-        zconf = cfg.to_zenoh()
+        try:
+            zconf = cfg.to_zenoh()
+        except zenoh.ZError as exc:  # a value Zenoh's config schema rejects
+            raise MeshOpenError(f"invalid Zenoh configuration: {exc}") from None
         fut = loop.run_in_executor(None, zenoh.open, zconf)
         try:
             session = await asyncio.wait_for(asyncio.shield(fut), cfg.open_timeout_s)
@@ -841,6 +844,8 @@ class Mesh:
 
         kwargs: dict[str, Any] = dict(
             target=zenoh.QueryTarget.ALL if all_targets else zenoh.QueryTarget.BEST_MATCHING,
+            # every reply as it comes: no merging of same-key replies, no waiting
+            consolidation=zenoh.ConsolidationMode.NONE,
             timeout=timeout, congestion_control=z.congestion, priority=z.priority,
             express=z.express)
         if payload is not None:
