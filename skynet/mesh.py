@@ -366,7 +366,7 @@ class Publisher:
 class Subscription:
     """An async iterator of :class:`Sample` (or :class:`LivelinessEvent` for
     liveliness subscriptions). Ends when closed (or the mesh closes) and the
-    buffer is drained. Use as ``async with`` to close on exit."""
+    buffer is drained. Use as ``async with`` (or ``with``) to close on exit."""
 
     def __init__(self, loop: asyncio.AbstractEventLoop, keyexpr: str, policy: Policy,
                  maxsize: int, liveliness: bool = False) -> None:
@@ -481,6 +481,12 @@ class Subscription:
         self._event.set()
         if self._on_close is not None:
             self._on_close(self)
+
+    def __enter__(self) -> Subscription:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     async def __aenter__(self) -> Subscription:
         return self

@@ -144,6 +144,13 @@ async def test_query_in_process_ok_error_and_timeouts() -> None:
             await mesh.request("t/svc/a", b"boom", timeout=5)
         with pytest.raises(QueryTimeout):  # nobody serves this key
             await mesh.query("t/nobody", timeout=0.5)
+        # two queryables on one key: BEST_MATCHING asks one, all_targets both
+        async def other(key: str, payload: bytes | None) -> bytes:
+            return b"other"
+        mesh.queryable("t/svc/*", other)
+        both = await mesh.query("t/svc/c", b"x", timeout=5, all_targets=True)
+        assert sorted(r.payload for r in both) == [b"ack x", b"other"]
+        assert all(r.ok for r in both)
         t0 = time.monotonic()
         with pytest.raises(QueryTimeout):  # served, but too late
             await mesh.query("t/slow", timeout=0.5)
