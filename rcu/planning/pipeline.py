@@ -1,0 +1,157 @@
+"""The planning pipeline: mission -> :class:`~rcu.planning.plan.Plan` (pure; no I/O).
+
+1. candidate IWPs (6.1-6.3), 2. the swarm cost J = J_F + J_R (5.6-5.15,
+6.4-6.5), 3. the optimiser (θ-PSO by default), 4. the centroid reference
+and per-UAV trajectories with reconfiguration phases (6.6-6.9),
+5. slot assignment and transfer paths, 6. camera triggers (4.1-4.3),
+7. the independent feasibility check. An infeasible result is still a
+Plan, with ``plan.feasible`` False and the worst violation in
+``plan.feasibility``; callers must look (the CLI exits 3).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from skynet import formation as fm
+
+from . import assessment, feasibility, init_assign, iwp as iwp_mod, trajectory
+from .cost import CostModel
+from .mission import Mission
+from .optimisers import Progress, optimise
+from .plan import Plan, Reconfiguration, UavPlan
+
+
+def build_cost(m: Mission, iwps: list[iwp_mod.Iwp]) -> CostModel:
+    """The vectorised cost model of mission ``m`` with candidate ``iwps``."""
+    c, r, h = m.obstacle_arrays()
+    lo, hi = m.bounds
+    # Waypoints stay r_F + r_Q inside the site so every member does (the box is convex).
+    r_f = fm.formation_radius(m.offsets)
+    margin = np.array([1.0, 1.0, 0.0]) * (r_f + m.formation.uav_radius)
+    margin = np.minimum(margin, 0.49 * (hi - lo))
+    lo, hi = lo + margin, hi - margin
+    lo = np.minimum(lo, np.minimum(m.start, m.target))
+    hi = np.maximum(hi, np.maximum(m.start, m.target))
+    p = m.planner
+    return CostModel(
+        start=m.start, target=m.target, lo=lo, hi=hi, waypoints=p.waypoints, centers=c, radii=r, heights=h,
+        r_q=m.formation.uav_radius + p.margin_m, r_f=r_f, z_band=tuple(m.leg.altitude),
+        beta=tuple(p.beta), beta_r=p.beta_r, segments_per_leg=p.segments_per_leg,
+        iwp_xy=np.array([i.xy for i in iwps], float).reshape(-1, 2),
+        iwp_zone_m=np.array([i.hold_m for i in iwps], float),
+        iwp_r_f=np.array([i.half_width_m + m.reconfiguration.clearance_m for i in iwps], float))
+
+
+def initial_population(m: Mission, cm: CostModel, n: int, rng: np.random.Generator) -> np.ndarray:
+    """(n, 3v) particles: waypoints evenly along the straight start-target line plus
+    Gaussian noise of ``init_spread`` times the site size per axis, clipped to the box."""
+    v = cm.waypoints
+    frac = np.arange(1, v + 1) / (v + 1)
+    line = m.start + frac[:, None] * (m.target - m.start)                  # (v, 3)
+    sigma = m.planner.init_spread * (cm.hi - cm.lo)
+    w = line[None] + rng.normal(0.0, 1.0, (n, v, 3)) * sigma
+    w = np.clip(w, cm.lo, cm.hi)
+    return cm.encode(w)
+
+
+def plan_mission(mission: Mission, *, algorithm: str | None = None, seed: int | None = None,
+                 rng: np.random.Generator | None = None, particles: int | None = None,
+                 iterations: int | None = None, waypoints: int | None = None,
+                 progress: Progress | None = None) -> Plan:
+    """Plan ``mission``; keyword arguments override its ``[planner]`` settings.
+
+    ``rng`` wins over ``seed``; with neither, ``[planner] seed`` is used, so the
+    same mission and seed always give the same plan. ``progress(k, n, best)``
+    is called after each optimiser iteration.
+    """
+    t0 = time.perf_counter()
+    m = mission.replace_planner(algorithm=algorithm, seed=seed, particles=particles, iterations=iterations,
+                                waypoints=waypoints)
+    p = m.planner
+    seed_used = None if rng is not None else p.seed
+    if rng is None:
+        rng = np.random.default_rng(p.seed)
+    candidates = iwp_mod.find_iwps(m)
+    cm = build_cost(m, candidates)
+    x0 = initial_population(m, cm, p.particles, rng)
+    res = optimise(p.algorithm, cm, cm.lo_vec, cm.hi_vec, x0, p.iterations, rng, progress=progress,
+                   inertia=p.inertia, c1=p.c1, c2=p.c2)
+    terms = {k: float(v[0]) for k, v in cm.terms(res.x[None]).items()}
+    path = cm.full_path(res.x)
+
+    ids = m.formation.ids
+    offsets = m.offsets
+    dt = 0.1
+    while True:
+        ref = trajectory.centroid_reference(path, speed_mps=m.leg.ground_speed_mps, accel_mps2=m.leg.accel_mps2,
+                                            spacing_m=p.sample_spacing_m, smoothing_m=p.smoothing_m, dt=dt)
+        used = [c for c in candidates if iwp_mod.passes(c, ref.path_xyz[:, :2])]
+        phases = [_phases(ref, c, m) for c in used]
+        # Slot assignment from the take-off positions (initialisation).
+        slots_enu = fm.positions(ref.pos[0], fm.yaw_rotation(ref.yaw[0]), offsets)
+        takeoff = m.takeoff
+        if takeoff is not None:
+            perm, init_summary = init_assign.assign(takeoff, slots_enu, m.formation.uav_radius)
+        else:
+            perm, init_summary = np.arange(len(ids)), {"naive_crossings": 0, "crossings": 0, "total_distance_m": 0.0}
+        samples = {}
+        for i, uid in enumerate(ids):
+            slot = int(perm[i])
+            rc = [(ph, np.asarray(c.offsets[slot])) for ph, c in zip(phases, used)]
+            samples[uid] = trajectory.member_samples(ref, offsets[slot], rc)[0]
+        step = max(trajectory.max_step(s) for s in samples.values())
+        if step <= 0.5 or dt < 1e-3:
+            break
+        dt *= 0.9 * 0.5 / step
+
+    reconf = []
+    for ph, c in zip(phases, used):
+        j = int(np.argmin(np.linalg.norm(ref.pos[:, :2] - np.array(c.xy), axis=1)))
+        dd, dv, new = {}, {}, {}
+        for i, uid in enumerate(ids):
+            slot = int(perm[i])
+            new[uid] = tuple(float(x) for x in c.offsets[slot])
+            pair_d, pair_v = [], []
+            for a, b in ((ph[0], ph[1]), (ph[2], ph[3])):
+                d_n = trajectory.path_length_between(samples[uid], a, b)
+                d_f = trajectory.path_length_between(ref.as_array(), a, b)
+                pair_d.append(d_n - d_f)
+                pair_v.append((d_n - d_f) / max(b - a, 1e-9))
+            dd[uid], dv[uid] = tuple(pair_d), tuple(pair_v)
+        reconf.append(Reconfiguration((c.xy[0], c.xy[1], float(ref.pos[j, 2])), c.shape, c.obstacles, c.gap_m,
+                                      tuple(float(x) for x in ph), new, dd, dv))
+
+    triggers, summary = assessment.assess(m, samples)
+    if m.camera is not None:
+        summary["primitives_total"] = sum(s["primitives"] for s in summary["surfaces"])
+    feas = feasibility.check(m, ref.t, {u: s[:, 1:4] for u, s in samples.items()})
+    uavs = []
+    for i, uid in enumerate(ids):
+        slot = int(perm[i])
+        tk = None if takeoff is None else tuple(float(x) for x in takeoff[i])
+        tr = (init_assign.transfer_path(takeoff[i], slots_enu[slot], m.formation.transfer_speed_mps)
+              if takeoff is not None else np.zeros((0, 4)))
+        uavs.append(UavPlan(uid, slot, tuple(float(x) for x in offsets[slot]), samples[uid], tk, tr,
+                            tuple(triggers[uid])))
+    init_summary["assignment"] = {str(uid): int(perm[i]) for i, uid in enumerate(ids)}
+    costs = {"J": terms["J"], "J1": terms["J1"], "J2": terms["J2"], "J3": terms["J3"], "JR": terms["JR"],
+             "initial": res.initial_cost, "beta": list(p.beta), "beta_r": p.beta_r,
+             "optimiser_s": res.elapsed_s, "candidate_iwps": len(candidates)}
+    return Plan(m.id, m.site.name, tuple(float(x) for x in m.site.origin), m.leg.ground_speed_mps, p.algorithm,
+                seed_used, path, ref.as_array(), tuple(uavs),
+                tuple(reconf), costs, res.history, res.evaluations, time.perf_counter() - t0,
+                res.iterations_to_converge, feas.to_dict(), summary, init_summary)
+
+
+def _phases(ref: trajectory.CentroidRef, c: iwp_mod.Iwp, m: Mission) -> tuple[float, float, float, float]:
+    """t1..t4 (s) around IWP ``c``: transition, hold (c.hold_m each side), transition."""
+    j = int(np.argmin(np.linalg.norm(ref.path_xyz[:, :2] - np.array(c.xy), axis=1)))
+    s_j = float(ref.path_s[j])
+    tr = m.reconfiguration.transition_m
+    s_end = float(ref.path_s[-1])
+    s = np.clip([s_j - c.hold_m - tr, s_j - c.hold_m, s_j + c.hold_m, s_j + c.hold_m + tr], 0.0, s_end)
+    t = ref.time_at_s(s)
+    return tuple(float(x) for x in t)
