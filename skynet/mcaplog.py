@@ -187,6 +187,10 @@ class McapLog:
                                "upgrade mcap (1.6 works)")
         if chunk_bytes < 1024 or chunk_seconds <= 0:
             raise ValueError("chunk_bytes must be >= 1024 and chunk_seconds > 0")
+        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
+                "none": CompressionType.NONE}.get(compression)
+        if comp is None:
+            raise ValueError(f"compression {compression!r} is not zstd, lz4 or none")
         self.path = pathlib.Path(path)
         self.chunk_seconds = float(chunk_seconds)
         self.enqueued = 0
@@ -200,10 +204,6 @@ class McapLog:
             self._fh = open(self.path, "wb")  # noqa: SIM115 (owned by the thread)
         except OSError as exc:
             raise McapLogError(f"{self.path}: cannot open for writing: {exc}") from None
-        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
-                "none": CompressionType.NONE}.get(compression)
-        if comp is None:
-            raise ValueError(f"compression {compression!r} is not zstd, lz4 or none")
         self._writer = Writer(self._fh, chunk_size=chunk_bytes, compression=comp)
         self._writer.start(profile=profile, library="skynet.mcaplog")
         self._fh.flush()
@@ -273,10 +273,10 @@ class McapLog:
         return self._put(("image", topic, bytes(data), frame_id, fmt, int(t_ns)))
 
     def log(self, level: LogLevel | int, name: str, message: str, t_ns: int | None = None,
-            *, file: str = "", line: int = 0) -> bool:
-        """foxglove.Log."""
+            *, file: str = "", line: int = 0, topic: str = "/log") -> bool:
+        """foxglove.Log on ``topic``; ``t_ns`` defaults to now (UTC ns)."""
         t = time.time_ns() if t_ns is None else int(t_ns)
-        return self._json("/log", "foxglove.Log", {
+        return self._json(topic, "foxglove.Log", {
             "timestamp": _stamp(t), "level": int(LogLevel(level)), "message": str(message),
             "name": str(name), "file": str(file), "line": int(line)}, t)
 
