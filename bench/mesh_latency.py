@@ -145,6 +145,8 @@ async def mesh_worker(a: argparse.Namespace) -> None:
                 if m.uav_id == a.id:
                     continue
                 got += 1
+                if m.seq < a.warmup * a.hz:
+                    continue  # first publications resolve routes: not steady state
                 zenoh_ms.append((s.t_ns - m.t_ns) / 1e6)
                 app_ms.append((t_app - m.t_ns) / 1e6)
 
@@ -168,7 +170,8 @@ async def mesh_worker(a: argparse.Namespace) -> None:
         await asyncio.to_thread(sys.stdin.read)
 
 
-def mesh_run(n: int, seconds: float, hz: float, switch_ms: float) -> dict[str, object]:
+def mesh_run(n: int, seconds: float, hz: float, switch_ms: float,
+             warmup: float) -> dict[str, object]:
     ports = free_ports(n)
     tmp = Path(tempfile.mkdtemp(prefix="meshbench"))
     procs = []
@@ -176,7 +179,7 @@ def mesh_run(n: int, seconds: float, hz: float, switch_ms: float) -> dict[str, o
         cmd = [sys.executable, str(HERE), "--mesh-worker", "--id", str(i + 1), "--n", str(n),
                "--port", str(ports[i]), "--seconds", str(seconds), "--hz", str(hz),
                "--out", str(tmp / f"w{i}.json"), "--switch-interval-ms",
-               str(switch_ms)]
+               str(switch_ms), "--warmup", str(warmup)]
         for p in ports[:i]:
             cmd += ["--connect-port", str(p)]
         procs.append(subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
@@ -237,6 +240,8 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=20.0, help="publishing time per run (s)")
     ap.add_argument("--hz", type=float, default=50.0, help="publishing rate per process")
     ap.add_argument("--procs", default="3,10", help="process counts, comma separated")
+    ap.add_argument("--warmup", type=float, default=1.0,
+                    help="leave out each sender's first WARMUP s of samples from the stats")
     ap.add_argument("--switch-interval-ms", type=float, default=0.0,
                     help="sys.setswitchinterval in the mesh workers (0: Python's 5 ms)")
     # internal modes
@@ -267,14 +272,16 @@ def main() -> int:
             ("UDP ping-pong, 2 procs", "RTT/2", floor["rtt_half"], "", base["one_way"])]
     runs = {}
     for n in [int(x) for x in a.procs.split(",") if x]:
-        r = mesh_run(n, a.seconds, a.hz, a.switch_interval_ms)
+        r = mesh_run(n, a.seconds, a.hz, a.switch_interval_ms, a.warmup)
         runs[n] = r
         delivered = f"{r['received']}/{r['expected']} ({r['dropped']} replaced)"
         rows.append((f"Zenoh STATE, {n} procs", "zenoh cb", r["zenoh"], delivered,
                      base["one_way"]))
         rows.append((f"Zenoh STATE, {n} procs", "app (asyncio)", r["app"], delivered,
                      base["one_way"]))
-    print(f"{a.seconds:g} s at {a.hz:g} Hz per process; wall time {time.monotonic() - t0:.0f} s")
+    print(f"{a.seconds:g} s at {a.hz:g} Hz per process (first {a.warmup:g} s of each sender "
+          f"left out of the latency stats); wall time {time.monotonic() - t0:.0f} s; "
+          f"load average after: {os.getloadavg()[0]:.2f}")
     print()
     hdr = (f"{'setup':<24} {'measured at':<14} {'n':>6} {'p50 ms':>8} {'p99 ms':>8} "
            f"{'max ms':>8} {'p50/UDP':>8} {'p99/UDP':>8}  delivered (newest-only drops)")
