@@ -1,0 +1,180 @@
+"""The mission report: a synthetic RUN_DIR written with McapLog -> ``skynet report``.
+
+The run is built so every summarise() number is known in advance: two UAVs
+flying the planner's trajectories 3 m apart except one moment at 1.4 m,
+keeper errors 0.1/0.2/0.3 m, UavStates received 5 ms after they were sent,
+LinkReports of 5 ms (UAV-UAV) and 30/40 ms (UAV-RCU), three photos captured
+and two acknowledged by the RCU, two true defects of which one is found,
+plus one false positive.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import pathlib
+import re
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from skynet import keys, messages
+from skynet.mcaplog import LogLevel, McapLog
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+MISSION = ROOT / "deploy" / "missions" / "bridge-ch6.toml"
+SITE = "bridge"
+T0 = 1_800_000_000_000_000_000   # ns
+
+
+def _state(uid: int, seq: int, t_ns: int, pos) -> messages.UavState:
+    return messages.UavState(sender=f"uav{uid}", seq=seq, t_ns=t_ns, uav_id=uid,
+                             pos_enu_m=tuple(float(x) for x in pos), lat_deg=-33.87, lon_deg=151.19,
+                             alt_m=35.0, vel_enu_mps=(0.0, 0.0, 0.0), att_rpy_rad=(0.0, 0.0, 0.0),
+                             mode="GUIDED", armed=True, battery_pct=90.0, battery_v=16.0)
+
+
+def _photo(uid: int, seq: int) -> messages.Photo:
+    from skynet.site import camera_rotation_enu, matrix_to_quat_xyzw
+
+    q = matrix_to_quat_xyzw(camera_rotation_enu(0.0, 0.0))   # looking east at pier 5's west face
+    return messages.Photo(sender=f"uav{uid}", seq=seq, t_ns=T0, uav_id=uid, photo_seq=seq,
+                          photo_id=f"bridge-ch6/{uid}/{seq}", mission_id="bridge-ch6", capture_t_ns=T0,
+                          lat_deg=-33.87, lon_deg=151.19, alt_m=35.0, pos_enu_m=(45.0, 70.0, 10.0),
+                          att_rpy_rad=(0.0, 0.0, 0.0), cam_pos_enu_m=(45.0, 70.0, 10.0), cam_quat_xyzw=q,
+                          intrinsics=(500.0, 500.0, 320.0, 240.0), width=640, height=480, jpeg=b"\xff\xd8fake")
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory) -> pathlib.Path:
+    from rcu.detect import Found
+    from rcu.planning.mission import load_mission
+    from rcu.planning.pipeline import plan_mission
+    from rcu.service import DetectionIndex
+
+    rd = tmp_path_factory.mktemp("run")
+    for d in ("plan", "logs", "rcu", "world"):
+        (rd / d).mkdir()
+    plan = plan_mission(load_mission(MISSION), particles=10, iterations=5)
+    (rd / "plan" / "plan.json").write_text(plan.to_json())
+    shutil.copy(MISSION, rd / "plan" / "mission.toml")
+
+    # two agents, 20 states each at 10 Hz, uav2 3 m east of uav1 except at k = 10 (1.4 m)
+    base = plan.uav(1).samples
+    n = 20
+    pos1 = [base[min(k * 5, len(base) - 1), 1:4] for k in range(n)]
+    pos2 = [p + np.array([3.0 if k != 10 else 1.4, 0.0, 0.0]) for k, p in enumerate(pos1)]
+    errs = {1: [0.1, 0.2, 0.3], 2: [0.1, 0.2, 0.3]}
+    for uid, own, other, oid in ((1, pos1, pos2, 2), (2, pos2, pos1, 1)):
+        with McapLog(rd / "logs" / f"agent-uav{uid}-20261212T000000.mcap") as log:
+            log.event("/agent/phase", {"old": "preflight", "new": "takeoff", "reason": "cmd", "s": 0.0}, T0)
+            log.event("/agent/phase", {"old": "takeoff", "new": "formation", "reason": "go", "s": 0.0},
+                      T0 + 500_000_000)
+            for k in range(n):
+                t = T0 + k * 100_000_000
+                log.raw(keys.uav_state(SITE, uid), _state(uid, k, t, own[k]).encode(), t)
+                # the other UAV's state, received 5 ms after it was sent
+                log.raw(keys.uav_state(SITE, oid), _state(oid, k, t, other[k]).encode(), t + 5_000_000)
+            for j, e in enumerate(errs[uid]):
+                log.event("/agent/keeper", {"s": float(j), "rate": 1.0, "err_m": e}, T0 + 600_000_000 + j * 10**8)
+            log.event("/agent/phase", {"old": "formation", "new": "done", "reason": "end", "s": 3.0},
+                      T0 + 2 * 10**9)
+            for seq in ((1, 2) if uid == 1 else (1,)):
+                pid = f"bridge-ch6/{uid}/{seq}"
+                log.event("/agent/photo", {"photo_id": pid, "bytes": 100, "queued": 1}, T0 + seq * 10**8)
+            log.event("/agent/photo_ack", {"photo_id": f"bridge-ch6/{uid}/1", "duplicate": False,
+                                           "latency_s": 0.05}, T0 + 3 * 10**8)
+            log.log(LogLevel.INFO, "agent", "hello", T0)
+    with McapLog(rd / "logs" / "gateway.mcap") as log:
+        for i, (a, b, d) in enumerate((("uav1", "uav2", 5.0), ("uav1", "rcu", 30.0), ("uav2", "rcu", 40.0))):
+            rep = messages.LinkReport(sender="gateway", seq=i, t_ns=T0, a=a, b=b, n=10, delay_ms=d,
+                                      jitter_ms=1.0, loss_pct=0.0)
+            log.raw(keys.link(SITE, "report", a, b), rep.encode(), T0 + i)
+    # the RCU's log: two photos received and acknowledged (uav1/1, uav2/1)
+    with McapLog(rd / "logs" / "rcu.mcap") as log:
+        for uid in (1, 2):
+            key = keys.uav_photo(SITE, uid, 1)
+            log.raw(key, _photo(uid, 1).encode(), T0, schema="skynet.Photo")
+            ack = messages.PhotoAck(sender="rcu", seq=uid, t_ns=T0, photo_id=f"bridge-ch6/{uid}/1", stored=True)
+            log.raw(f"{key}/reply", ack.encode(), T0, schema="skynet.PhotoAck")
+    # ground truth: two spalls on pier 5's west face; one found (8 cm off) plus a false positive
+    truth = [{"id": 0, "kind": "spall", "pos_enu_m": [48.0, 69.5, 10.0], "size_m": 0.2},
+             {"id": 1, "kind": "spall", "pos_enu_m": [48.0, 70.5, 12.0], "size_m": 0.2}]
+    (rd / "world" / "ground_truth.json").write_text(json.dumps({"version": 1, "defects": truth}))
+    idx = DetectionIndex(rd / "rcu" / "detections.sqlite")
+    for pid, pos in (("bridge-ch6/1/1", (48.0, 69.58, 10.0)), ("bridge-ch6/2/1", (48.0, 69.6, 10.02)),
+                     ("bridge-ch6/2/1", (48.0, 70.0, 8.0))):
+        d = messages.Defect(kind="spall", bbox_px=(0.0, 0.0, 10.0, 10.0), pos_enu_m=pos, size_m=0.2, score=0.9)
+        idx.add(pid, int(pid.split("/")[1]), 1, [Found(pid, d, False)])
+    idx.close()
+    return rd
+
+
+def test_summarise_numbers_match_what_was_written(run_dir: pathlib.Path) -> None:
+    from rcu.report import summarise
+
+    s = summarise(run_dir)
+    assert s["formation_rms_m"] == pytest.approx(math.sqrt((0.01 + 0.04 + 0.09) / 3), abs=1e-4)
+    assert s["formation_max_m"] == pytest.approx(0.3)
+    assert s["min_separation_m"] == pytest.approx(1.4, abs=1e-3)
+    assert s["r_q_m"] == 0.5 and s["separation_ok"] is True
+    assert s["min_obstacle_clearance_m"] is not None and s["clearance_ok"] is not None
+    assert s["photos_captured"] == 3
+    assert s["photos_received"] == 2
+    assert s["defects_truth"] == 2
+    assert s["defects_found"] == 2          # the two views of truth 0 merge into one
+    assert s["recall"] == pytest.approx(0.5) and s["precision"] == pytest.approx(0.5)
+    assert s["mesh_latency_ms"] == {"p50": pytest.approx(5.0), "p99": pytest.approx(5.0)}
+    assert s["rcu_latency_ms"]["p50"] == pytest.approx(35.0)
+    assert "link monitor" in s["rcu_latency_source"]
+    assert sorted(s["mcap_files"]) == sorted(
+        ["logs/agent-uav1-20261212T000000.mcap", "logs/agent-uav2-20261212T000000.mcap",
+         "logs/gateway.mcap", "logs/rcu.mcap"])
+
+
+def test_obstacle_clearance_geometry() -> None:
+    from rcu.report import obstacle_clearance
+    from rcu.planning.mission import Obstacle
+
+    obs = [Obstacle("p", (0.0, 0.0), 2.0, 10.0)]
+    pts = np.array([[5.0, 0.0, 5.0], [0.0, 1.0, 5.0], [3.0, 0.0, 14.0], [0.0, 0.0, 13.0]])
+    c = obstacle_clearance(pts, obs, 0.5)
+    assert c == pytest.approx([2.5, -1.5, math.hypot(1.0, 4.0) - 0.5, 3.0 - 0.5])
+
+
+def test_skynet_report_writes_html_with_existing_pngs(run_dir: pathlib.Path) -> None:
+    r = subprocess.run([sys.executable, "-m", "skynet", "report", str(run_dir), "--json"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    index = run_dir / "report" / "index.html"
+    text = index.read_text()
+    pngs = re.findall(r'<img src="([^"]+)"', text)
+    assert {"paths_top.png", "paths_3d.png", "formation_error.png", "separation.png", "phases.png",
+            "links.png", "coverage.png"} <= set(pngs)
+    for p in pngs:
+        f = run_dir / "report" / p
+        assert f.stat().st_size > 5000 and f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "false positive" in text and "not found" in text
+    assert "plot failed" not in text
+    summary = json.loads(r.stdout[r.stdout.index("{"):])
+    assert summary["photos_captured"] == 3
+
+
+def test_report_of_an_empty_run_says_what_is_missing(tmp_path: pathlib.Path) -> None:
+    from rcu.report import summarise, write_report
+
+    (tmp_path / "logs").mkdir()
+    index = write_report(tmp_path)
+    text = index.read_text()
+    assert "no gateway log" in text and "no agent logs" in text and "no plan" in text
+    s = summarise(tmp_path)
+    assert s["photos_captured"] == 0 and s["formation_rms_m"] is None and s["recall"] is None
+
+
+def test_report_of_a_missing_dir_exits_2(tmp_path: pathlib.Path) -> None:
+    r = subprocess.run([sys.executable, "-m", "skynet", "report", str(tmp_path / "nope")],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "not a directory" in r.stderr
