@@ -222,3 +222,33 @@ async def test_liveliness_leave_within_2s_when_peer_dies(spawn, free_port, how) 
         assert dt < 2.0, f"leave seen after {dt:.2f} s"
     child.signal(signal.SIGCONT)
     child.kill()
+
+
+async def test_router_relays_between_peer_and_client(free_port: int) -> None:
+    """The site layout: a drone peer and the RCU client meet at the gateway router."""
+    router_cfg = MeshConfig(mode=Mode.ROUTER, listen=(ep(free_port),))
+    async with Mesh.open(router_cfg) as router, \
+            Mesh.open(MeshConfig(mode=Mode.PEER, listen=("tcp/127.0.0.1:0",),
+                                 connect=(ep(free_port),))) as drone, \
+            Mesh.open(MeshConfig(mode=Mode.CLIENT, connect=(ep(free_port),))) as rcu:
+        assert rcu.routers() == [router.zid]
+        async def ack(key: str, payload: bytes | None) -> bytes:
+            return b"stored " + str(len(payload or b"")).encode()
+        rcu.queryable("t/photo/*", ack)
+        rcu.token("t/alive/rcu/0")
+        sub = rcu.subscribe("t/status/*", QoS.CONTROL)
+        async with drone.liveliness("t/alive/**") as lv:  # the RCU is reachable
+            assert (await lv.recv(30)).key == "t/alive/rcu/0"
+        assert await drone.request("t/photo/1", b"j" * 100_000, timeout=30,
+                                   qos=QoS.BULK) == b"stored 100000"
+        # the client's subscription is declared to the router: publish until it arrives
+        for i in range(200):
+            drone.put("t/status/1", b"%d" % i, QoS.CONTROL)
+            try:
+                s = await sub.recv(0.1)
+                break
+            except TimeoutError:
+                continue
+        else:
+            raise AssertionError("status never reached the client through the router")
+        assert s.key == "t/status/1"
