@@ -229,10 +229,13 @@ def _surface_frame(s: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarr
     poly = np.asarray(s.polygon, float)
     n = np.asarray(s.normal, float)
     n = n / np.linalg.norm(n)
-    u = poly[1] - poly[0]
-    u = u / np.linalg.norm(u)
-    v = np.cross(n, u)
-    return poly[0], u, v, n
+    up = np.array([0.0, 0.0, 1.0]) - n[2] * n      # "up the face", unless the face is horizontal
+    if np.linalg.norm(up) < 1e-6:
+        u = poly[1] - poly[0]
+        u = u / np.linalg.norm(u)
+        return poly[0], u, np.cross(n, u), n
+    v = up / np.linalg.norm(up)
+    return poly[0], np.cross(v, n), v, n
 
 
 def _footprint(photo: Any, origin: np.ndarray, u: np.ndarray, v: np.ndarray, n: np.ndarray) -> np.ndarray | None:
