@@ -11,10 +11,11 @@ so L = (v + 1) * segments_per_leg, with midpoints M_l.
 Our reading of (5.8)-(5.12): the obstacle reference point C_k sits on the
 cylinder axis at the altitude min(z_l^M, z_k^max), so d_{l,k} (5.11) is the
 distance from M_l to the cylinder's axis segment and the safe distance
-d^S_{l,k} (5.8) is the radius r_k; r^S = r_Q + r_F + r_k (5.9). Inside a
-reconfiguration zone (within ``iwp_zone_m`` of an IWP, horizontally), r_F is
-the lateral half-width of that IWP's shape instead of the nominal radius
-(5.10), which is what lets a single file pass a gap the triangle cannot.
+d^S_{l,k} (5.8) is the radius r_k; r^S = r_Q + r_F + r_k (5.9). Inside an
+IWP's corridor (the passage: half the gap either side of the IWP along
+P_p P_q, ``iwp_zone_m`` either side across it), r_F is the lateral
+half-width of that IWP's shape instead of the nominal radius (5.10), which
+is what lets a single file pass a gap the triangle cannot.
 
 ``r_q`` here is r_Q plus the planner's safety margin (``[planner] margin_m``,
 0.5 m by default), which absorbs the corner rounding of the trajectory and
@@ -54,6 +55,8 @@ class CostModel:
     iwp_xy: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2)))   # (M, 2)
     iwp_zone_m: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))    # (M,)
     iwp_r_f: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))       # (M,)
+    iwp_axis: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2)))  # (M, 2) unit P_p -> P_q
+    iwp_half_gap: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))  # (M,)
 
     @property
     def dim(self) -> int:
@@ -143,8 +146,12 @@ class CostModel:
         d2 += dz * dz
         d = np.sqrt(d2, out=d2).reshape(n_p, n_l, k)                   # (5.11)
         if len(self.iwp_xy):
-            hd = np.linalg.norm(mid[:, :, None, :2] - self.iwp_xy[None, None], axis=-1)   # (P, L, M)
-            zone_rf = np.where(hd < self.iwp_zone_m, self.iwp_r_f, np.inf).min(axis=-1)
+            rel = mid[:, :, None, :2] - self.iwp_xy                    # (P, L, M, 2)
+            e = self.iwp_axis
+            a = rel[..., 0] * e[:, 0] + rel[..., 1] * e[:, 1]          # along P_p -> P_q
+            b = rel[..., 1] * e[:, 0] - rel[..., 0] * e[:, 1]          # across, along the passage
+            inside = (np.abs(a) <= self.iwp_half_gap) & (np.abs(b) <= self.iwp_zone_m)
+            zone_rf = np.where(inside, self.iwp_r_f, np.inf).min(axis=-1)
             r_f = np.minimum(self.r_f, zone_rf)[:, :, None]
             inv = 1.0 / (self.r_q + r_f + self.radii)                  # (5.8)-(5.10)
             v = 1.0 - d * inv

@@ -30,7 +30,12 @@ from .mission import Mission
 class Iwp:
     """One IWP: horizontal position (ENU m), the obstacle pair and gap (m), the shape
     name and its offsets (formation frame, m), the lateral half-width (m) and the
-    hold half-length (m of path either side of the IWP kept in the new shape)."""
+    hold half-length (m of path either side of the IWP kept in the new shape).
+
+    Its *corridor* is the rectangle centred on the IWP, ``gap_m`` wide along the
+    P_p -> P_q axis and 2 ``hold_m`` long across it: the passage itself. Only
+    there does the cost assume the new shape, and a path that enters it
+    reconfigures."""
 
     xy: tuple[float, float]
     obstacles: tuple[str, str]
@@ -40,6 +45,20 @@ class Iwp:
     half_width_m: float
     hold_m: float
     segment: tuple[tuple[float, float], tuple[float, float]]   # P_p, P_q
+
+    @property
+    def axis(self) -> np.ndarray:
+        """Unit vector P_p -> P_q (horizontal)."""
+        a, b = np.asarray(self.segment[0]), np.asarray(self.segment[1])
+        return (b - a) / max(float(np.linalg.norm(b - a)), 1e-12)
+
+    def in_corridor(self, xy) -> np.ndarray:
+        """Which horizontal points (..., 2) lie in the passage corridor."""
+        d = np.asarray(xy, float) - np.asarray(self.xy)
+        e = self.axis
+        a = d @ e
+        b = d @ np.array([-e[1], e[0]])
+        return (np.abs(a) <= self.gap_m / 2) & (np.abs(b) <= self.hold_m)
 
 
 def lateral_half_width(offsets) -> float:
@@ -122,11 +141,10 @@ def find_iwps(m: Mission) -> list[Iwp]:
 
 
 def passes(iwp: Iwp, path_xy) -> bool:
-    """Whether the horizontal polyline ``path_xy`` (N, 2) enters the IWP's zone (within
-    ``hold_m``): there the cost already assumed the new shape, so the formation must
-    reconfigure even if the path skirts the gap rather than crossing P_p P_q."""
-    p = np.asarray(path_xy, float)
-    return bool(np.min(np.linalg.norm(p - np.asarray(iwp.xy), axis=1)) <= iwp.hold_m)
+    """Whether the horizontal path ``path_xy`` (N, 2), densely sampled, enters the
+    IWP's corridor: there the cost assumed the new shape, so the formation must
+    reconfigure."""
+    return bool(np.any(iwp.in_corridor(path_xy)))
 
 
 def crossed(iwp: Iwp, path_xy) -> bool:

@@ -42,17 +42,37 @@ def build_cost(m: Mission, iwps: list[iwp_mod.Iwp]) -> CostModel:
         beta=tuple(p.beta), beta_r=p.beta_r, segments_per_leg=p.segments_per_leg,
         iwp_xy=np.array([i.xy for i in iwps], float).reshape(-1, 2),
         iwp_zone_m=np.array([i.hold_m for i in iwps], float),
-        iwp_r_f=np.array([i.half_width_m + m.reconfiguration.clearance_m for i in iwps], float))
+        iwp_r_f=np.array([i.half_width_m for i in iwps], float),
+        iwp_axis=np.array([i.axis for i in iwps], float).reshape(-1, 2),
+        iwp_half_gap=np.array([i.gap_m / 2 for i in iwps], float))
 
 
-def initial_population(m: Mission, cm: CostModel, n: int, rng: np.random.Generator) -> np.ndarray:
-    """(n, 3v) particles: waypoints evenly along the straight start-target line plus
-    Gaussian noise of ``init_spread`` times the site size per axis, clipped to the box."""
+def initial_population(m: Mission, cm: CostModel, n: int, rng: np.random.Generator,
+                       iwps: list[iwp_mod.Iwp] = ()) -> np.ndarray:
+    """(n, 3v) particles: waypoints spread evenly (by arc length) along a guide line
+    plus Gaussian noise of ``init_spread`` times the site size per axis, clipped to
+    the box. The guide is the straight start-target line; with candidate IWPs, half
+    of the particles follow start -> IWPs -> target instead (the IWPs are known
+    before the optimisation, section 6.2.4, and the path should include them)."""
     v = cm.waypoints
     frac = np.arange(1, v + 1) / (v + 1)
-    line = m.start + frac[:, None] * (m.target - m.start)                  # (v, 3)
+    guides = [np.array([m.start, m.target])]
+    if len(iwps):
+        d = m.target[:2] - m.start[:2]
+        order = sorted(iwps, key=lambda c: float((np.array(c.xy) - m.start[:2]) @ d))
+        mids = []
+        for c in order:
+            a = float(np.clip((np.array(c.xy) - m.start[:2]) @ d / max(d @ d, 1e-9), 0, 1))
+            mids.append([c.xy[0], c.xy[1], m.start[2] + a * (m.target[2] - m.start[2])])
+        guides.append(np.vstack([m.start, mids, m.target]))
     sigma = m.planner.init_spread * (cm.hi - cm.lo)
-    w = line[None] + rng.normal(0.0, 1.0, (n, v, 3)) * sigma
+    which = np.arange(n) % len(guides)
+    w = np.empty((n, v, 3))
+    for g, guide in enumerate(guides):
+        s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(guide, axis=0), axis=1))]
+        line = np.column_stack([np.interp(frac * s[-1], s, guide[:, k]) for k in range(3)])
+        sel = which == g
+        w[sel] = line[None] + rng.normal(0.0, 1.0, (int(sel.sum()), v, 3)) * sigma
     w = np.clip(w, cm.lo, cm.hi)
     return cm.encode(w)
 
@@ -76,7 +96,7 @@ def plan_mission(mission: Mission, *, algorithm: str | None = None, seed: int | 
         rng = np.random.default_rng(p.seed)
     candidates = iwp_mod.find_iwps(m)
     cm = build_cost(m, candidates)
-    x0 = initial_population(m, cm, p.particles, rng)
+    x0 = initial_population(m, cm, p.particles, rng, candidates)
     res = optimise(p.algorithm, cm, cm.lo_vec, cm.hi_vec, x0, p.iterations, rng, progress=progress,
                    inertia=p.inertia, c1=p.c1, c2=p.c2)
     terms = {k: float(v[0]) for k, v in cm.terms(res.x[None]).items()}
