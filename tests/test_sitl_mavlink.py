@@ -1,0 +1,284 @@
+"""`skynet sitl` over real TCP with a pymavlink client: flight, refusals, quirks, failsafe, garbage.
+
+Each test starts its own SITL process on a free port (``--port 0``; the ready line names the port)
+at a speedup, and synchronises on MAVLink messages with generous timeouts, never on sleeps.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import random
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+from pymavlink import mavutil
+
+M = mavutil.mavlink
+SPEEDUP = 10.0
+
+
+class Sitl:
+    def __init__(self, *extra: str, instance: int = 3):
+        cmd = [sys.executable, "-m", "skynet.cli", "sitl", "-I", str(instance), "--port", "0",
+               "--speedup", str(SPEEDUP), "--ekf-delay", "3", *extra]
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                     env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        line = self._readline(30.0)
+        assert line.startswith(f"sitl {instance} ready tcp:127.0.0.1:"), line
+        self.port = int(line.rsplit(":", 1)[1])
+        self.sysid = instance + 1
+
+    def _readline(self, timeout: float) -> str:
+        out: list[str] = []
+        th = threading.Thread(target=lambda: out.append(self.proc.stdout.readline()), daemon=True)
+        th.start()
+        th.join(timeout)
+        if not out:
+            self.proc.kill()
+            raise AssertionError(f"no ready line; stderr: {self.proc.stderr.read()}")
+        return out[0].strip()
+
+    def connect(self):
+        conn = mavutil.mavlink_connection(f"tcp:127.0.0.1:{self.port}", source_system=255, autoreconnect=False)
+        conn.texts = []
+        conn.message_hooks.append(lambda c, m: c.texts.append(m.text) if m.get_type() == "STATUSTEXT" else None)
+        hb = conn.wait_heartbeat(timeout=20)
+        assert hb is not None and conn.target_system == self.sysid
+        assert hb.type == M.MAV_TYPE_QUADROTOR and hb.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA
+        return conn
+
+    def close(self) -> int:
+        self.proc.terminate()
+        try:
+            return self.proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            raise
+
+
+@pytest.fixture
+def sitl_factory():
+    made: list[Sitl] = []
+
+    def make(*extra: str, instance: int = 3) -> Sitl:
+        s = Sitl(*extra, instance=instance)
+        made.append(s)
+        return s
+
+    yield make
+    for s in made:
+        assert s.close() == 0, s.proc.stderr.read()
+
+
+def wait_msg(conn, mtype, pred=lambda m: True, timeout=30.0):
+    """The first message of ``mtype`` satisfying ``pred`` within ``timeout`` wall seconds."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        m = conn.recv_match(type=mtype, blocking=True, timeout=0.5)
+        if m is not None and pred(m):
+            return m
+    raise AssertionError(f"no {mtype} matching within {timeout} s")
+
+
+def wait_text(conn, needle, timeout=30.0):
+    """Wait for a STATUSTEXT containing ``needle``, including ones already seen (``conn.texts`` is
+    filled by a message hook)."""
+    end = time.monotonic() + timeout
+    while not any(needle in t for t in conn.texts):
+        if time.monotonic() > end:
+            raise AssertionError(f"no STATUSTEXT with {needle!r} within {timeout} s; saw {conn.texts}")
+        conn.recv_match(blocking=True, timeout=0.5)
+
+
+def command(conn, cmd, *params, timeout=20.0):
+    p = list(params) + [0.0] * (7 - len(params))
+    conn.mav.command_long_send(conn.target_system, 1, cmd, 0, *p)
+    return wait_msg(conn, "COMMAND_ACK", lambda m: m.command == cmd, timeout).result
+
+
+def set_mode(conn, mode):
+    conn.mav.set_mode_send(conn.target_system, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode)
+    return wait_msg(conn, "COMMAND_ACK", lambda m: m.command == M.MAVLINK_MSG_ID_SET_MODE).result
+
+
+def wait_ekf(conn):
+    wait_text(conn, "using GPS", timeout=60)
+
+
+def request_streams(conn, hz=10):
+    conn.mav.request_data_stream_send(conn.target_system, 1, M.MAV_DATA_STREAM_ALL, hz, 1)
+
+
+def airborne(conn, alt_m=10.0):
+    """GUIDED, arm, take off to ``alt_m``; returns the simulated takeoff duration (s)."""
+    wait_ekf(conn)
+    assert set_mode(conn, 4) == M.MAV_RESULT_ACCEPTED
+    wait_msg(conn, "HEARTBEAT", lambda m: m.custom_mode == 4 and m.get_srcSystem() == conn.target_system)
+    assert command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+    assert command(conn, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt_m) == M.MAV_RESULT_ACCEPTED
+    t0 = wait_msg(conn, "GLOBAL_POSITION_INT").time_boot_ms
+    t1 = wait_msg(conn, "GLOBAL_POSITION_INT", lambda m: m.relative_alt > (alt_m - 0.3) * 1000, 60).time_boot_ms
+    return (t1 - t0) / 1000.0
+
+
+def test_refusals_and_default_streams(sitl_factory):
+    s = sitl_factory("--no-rc-mode-switch")
+    conn = s.connect()
+    # before the EKF: arming refused with FAILED and a PreArm text
+    assert command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_FAILED
+    wait_text(conn, "PreArm: ")
+    # takeoff while disarmed: FAILED (4)
+    assert command(conn, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 10) == M.MAV_RESULT_FAILED
+    # unknown command and camera without a camera: UNSUPPORTED
+    assert command(conn, 31010) == M.MAV_RESULT_UNSUPPORTED
+    assert command(conn, M.MAV_CMD_IMAGE_START_CAPTURE, 0, 0, 1) == M.MAV_RESULT_UNSUPPORTED
+    # only HEARTBEAT and SYS_STATUS until asked
+    seen = set()
+    end = time.monotonic() + 0.6  # 6 simulated seconds at 10x
+    while time.monotonic() < end:
+        m = conn.recv_match(blocking=True, timeout=0.2)
+        if m is not None:
+            seen.add(m.get_type())
+    assert "ATTITUDE" not in seen and "GLOBAL_POSITION_INT" not in seen and "HEARTBEAT" in seen
+    assert command(conn, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE, 100_000) == M.MAV_RESULT_ACCEPTED
+    wait_msg(conn, "ATTITUDE", timeout=10)
+    # GUIDED is accepted while disarmed; NAV_TAKEOFF outside GUIDED fails even armed
+    wait_ekf(conn)
+    assert set_mode(conn, 0) == M.MAV_RESULT_ACCEPTED
+    assert command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+    assert command(conn, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 10) == M.MAV_RESULT_FAILED
+    # DISARM_DELAY: armed on the ground without a takeoff disarms itself after 10 s
+    wait_msg(conn, "HEARTBEAT", lambda m: m.get_srcSystem() == s.sysid
+             and not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, timeout=30)
+    # parameters: read and set
+    conn.mav.param_request_read_send(conn.target_system, 1, b"WPNAV_SPEED", -1)
+    assert wait_msg(conn, "PARAM_VALUE", lambda m: m.param_id == "WPNAV_SPEED").param_value == 500.0
+    conn.mav.param_set_send(conn.target_system, 1, b"FS_GCS_TIMEOUT", 3.0, M.MAV_PARAM_TYPE_REAL32)
+    assert wait_msg(conn, "PARAM_VALUE", lambda m: m.param_id == "FS_GCS_TIMEOUT").param_value == 3.0
+
+
+def test_rc_mode_switch_undoes_an_early_guided(sitl_factory):
+    s = sitl_factory()
+    conn = s.connect()
+    assert set_mode(conn, 4) == M.MAV_RESULT_ACCEPTED  # accepted before the EKF is ready
+    wait_msg(conn, "HEARTBEAT", lambda m: m.custom_mode == 4)
+    # ~2 s (simulated) after boot the RC mode channel puts it back in STABILIZE, once
+    wait_msg(conn, "HEARTBEAT", lambda m: m.custom_mode == 0, timeout=30)
+    wait_ekf(conn)
+    assert set_mode(conn, 4) == M.MAV_RESULT_ACCEPTED
+    wait_msg(conn, "HEARTBEAT", lambda m: m.custom_mode == 4)
+
+
+def test_full_flight_takeoff_move_land(sitl_factory):
+    s = sitl_factory("--home", "51.5,-0.1,30,90")
+    conn = s.connect()
+    second = s.connect()  # several clients at once
+    request_streams(conn)
+    climb_s = airborne(conn, 10.0)
+    assert 5.0 < climb_s < 15.0  # ArduCopter measured 9.5 s
+    assert command(conn, M.MAV_CMD_GET_HOME_POSITION) == M.MAV_RESULT_ACCEPTED
+    home = wait_msg(conn, "HOME_POSITION")
+    assert home.latitude == 515000000 and home.altitude == 30000
+    # 20 m north-east-ish with SET_POSITION_TARGET_GLOBAL_INT in the relative-altitude frame
+    d_north, d_east = 12.0, 16.0
+    lat = 51.5 + d_north / 111_250.0
+    lon = -0.1 + d_east / (111_250.0 * math.cos(math.radians(51.5)))
+    conn.mav.set_position_target_global_int_send(0, conn.target_system, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                                                 0x0DF8, int(lat * 1e7), int(lon * 1e7), 10.0, 0, 0, 0, 0, 0, 0, 0, 0)
+    t0 = wait_msg(conn, "LOCAL_POSITION_NED").time_boot_ms
+    vmax = 0.0
+
+    def arrived(m):
+        nonlocal vmax
+        vmax = max(vmax, math.hypot(m.vx, m.vy))
+        return math.dist((m.x, m.y, m.z), (d_north, d_east, -10.0)) < 0.5 and math.hypot(m.vx, m.vy) < 0.3
+
+    t1 = wait_msg(conn, "LOCAL_POSITION_NED", arrived, timeout=60).time_boot_ms
+    assert 3.0 < (t1 - t0) / 1000 < 15.0 and vmax < 5.5  # WPNAV_SPEED 5 m/s; ArduCopter took 5.6 s
+    # the position target persists: still there 5 simulated seconds later
+    t_later = t1 + 5000
+    m = wait_msg(conn, "LOCAL_POSITION_NED", lambda m: m.time_boot_ms > t_later, timeout=30)
+    assert math.dist((m.x, m.y, m.z), (d_north, d_east, -10.0)) < 0.5
+    wait_msg(second, "HEARTBEAT", lambda m: m.custom_mode == 4)
+    assert command(conn, M.MAV_CMD_NAV_LAND) == M.MAV_RESULT_ACCEPTED
+    wait_msg(conn, "HEARTBEAT", lambda m: m.custom_mode == 9)
+    hb = wait_msg(conn, "HEARTBEAT", lambda m: not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, timeout=90)
+    assert hb.custom_mode == 9
+    g = wait_msg(conn, "GLOBAL_POSITION_INT")
+    assert abs(g.relative_alt) < 100 and abs(g.vz) < 20
+    loc = wait_msg(conn, "LOCAL_POSITION_NED")
+    assert math.hypot(loc.x - d_north, loc.y - d_east) < 1.0  # landed where it was
+
+
+def test_gcs_failsafe_lands_when_the_client_goes_silent(sitl_factory):
+    s = sitl_factory("--param", "FS_GCS_ENABLE=5", "--param", "FS_GCS_TIMEOUT=3")
+    conn = s.connect()
+    request_streams(conn)
+    stop = threading.Event()
+
+    def beat():
+        while not stop.is_set():
+            conn.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            stop.wait(0.05)  # 0.5 simulated s
+
+    th = threading.Thread(target=beat, daemon=True)
+    th.start()
+    try:
+        airborne(conn, 6.0)
+        # silent for a moment within the timeout: nothing happens
+        assert wait_msg(conn, "HEARTBEAT", lambda m: m.get_srcSystem() == s.sysid).custom_mode == 4
+    finally:
+        stop.set()
+        th.join()
+    wait_text(conn, "GCS Failsafe", timeout=30)
+    wait_msg(conn, "HEARTBEAT", lambda m: m.custom_mode == 9, timeout=10)
+    wait_msg(conn, "HEARTBEAT", lambda m: not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, timeout=60)
+
+
+def test_garbage_bytes_leave_the_vehicle_flying(sitl_factory):
+    s = sitl_factory("--seed", "7")
+    conn = s.connect()
+    request_streams(conn)
+    airborne(conn, 8.0)
+    rng = random.Random(1)
+    for _ in range(50):
+        blob = bytes(rng.randrange(256) for _ in range(rng.randrange(1, 300)))
+        if rng.random() < 0.3:
+            blob = b"\xfd" + blob  # fake MAVLink 2 start bytes
+        conn.write(blob)
+    # a valid command after the garbage still works (retried, as a real client does: a fake frame
+    # header can swallow the bytes that follow it until its CRC fails), and the vehicle holds its height
+    for _ in range(12):
+        try:
+            assert command(conn, M.MAV_CMD_CONDITION_YAW, 90, 30, 1, 0, timeout=1.0) == M.MAV_RESULT_ACCEPTED
+            break
+        except AssertionError as exc:
+            if "no COMMAND_ACK" not in str(exc):
+                raise
+    else:
+        raise AssertionError("no ACK after the garbage")
+    t_now = wait_msg(conn, "GLOBAL_POSITION_INT").time_boot_ms
+    g = wait_msg(conn, "GLOBAL_POSITION_INT", lambda m: m.time_boot_ms > t_now + 5000, timeout=30)
+    assert abs(g.relative_alt - 8000) < 300
+    hb = wait_msg(conn, "HEARTBEAT", lambda m: m.get_srcSystem() == s.sysid)
+    assert hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED and hb.custom_mode == 4
+    att = wait_msg(conn, "ATTITUDE", lambda m: m.time_boot_ms > t_now + 5000)
+    assert abs(math.degrees(att.yaw) - 90) < 3  # CONDITION_YAW to heading 90 (east)
+
+
+def test_velocity_target_times_out(sitl_factory):
+    s = sitl_factory()
+    conn = s.connect()
+    request_streams(conn)
+    airborne(conn, 5.0)
+    conn.mav.set_position_target_local_ned_send(0, conn.target_system, 1, M.MAV_FRAME_LOCAL_NED, 0x0DC7,
+                                                0, 0, 0, 2.0, 0, 0, 0, 0, 0, 0, 0)
+    wait_msg(conn, "LOCAL_POSITION_NED", lambda m: m.vx > 1.5, timeout=20)
+    # no update: after GUID_TIMEOUT (3 s) the copter stops by itself
+    t0 = wait_msg(conn, "LOCAL_POSITION_NED").time_boot_ms
+    m = wait_msg(conn, "LOCAL_POSITION_NED", lambda m: abs(m.vx) < 0.1 and m.time_boot_ms > t0 + 3000, timeout=30)
+    assert m.x < 20.0
