@@ -537,12 +537,14 @@ class MavlinkAutopilot:
         await self.set_target(st.lat_deg, st.lon_deg, st.rel_alt_m, (0.0, 0.0, 0.0))
 
     async def land(self) -> None:
+        self._commanded_mode = COPTER_MODES["LAND"]
         try:
             await self.command(mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, 0, 0, 0)
         except CommandRefused:
             await self.set_mode("LAND")
 
     async def rtl(self) -> None:
+        self._commanded_mode = COPTER_MODES["RTL"]
         try:
             await self.command(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)
         except CommandRefused:
