@@ -110,6 +110,11 @@ class LinkStats:
     ``expire(now_ns)`` counts probes without an echo after ``timeout_s`` as
     lost. Resolved probes older than ``window_s`` (by send time) leave the
     window. All times in ns on the caller's clock.
+
+    Loss is measured on an established link: until the first echo every
+    probe counts as lost (a peer that never answers shows 100 %); the first
+    echo forgets the probes sent before it, which met a responder or a
+    route not up yet (start-up, not loss).
     """
 
     def __init__(self, a: str, b: str, *, window_s: float = 10.0, timeout_s: float = 1.0,
@@ -128,6 +133,8 @@ class LinkStats:
         self.total_echoed = 0
         self.total_lost = 0
         self.late = 0  # echoes after the timeout, or of unknown probes
+        self.established = False  # an echo came back once
+        self.forgotten = 0  # probes before the first echo, not counted as lost
 
     def sent(self, probe_id: int, t_ns: int) -> None:
         if probe_id in self._pending:
@@ -150,8 +157,21 @@ class LinkStats:
             self._resolve(t0, None)
             return None
         delay_ms = max(rtt, 0) / 2e6  # RTT/2, ns -> ms
+        if not self.established:
+            self._establish(t0)
         self._resolve(t0, delay_ms)
         return delay_ms
+
+    def _establish(self, t0: int) -> None:
+        """First echo: forget the probes sent before it (the peer's responder
+        or the route to it was not up yet: that is start-up, not loss)."""
+        self.established = True
+        self._done = collections.deque((t, d) for t, d in self._done if d is not None)
+        for pid in [p for p, t in self._pending.items() if t < t0]:
+            del self._pending[pid]
+            self.forgotten += 1
+        self.forgotten += self.total_lost
+        self.total_lost = 0
 
     def expire(self, now_ns: int) -> int:
         """Count probes older than the timeout as lost; the number expired."""

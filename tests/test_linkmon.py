@@ -75,6 +75,20 @@ def test_window_slides_and_all_lost_reports_full_loss() -> None:
     assert rep is not None and rep.n == 0 and rep.loss_pct == 100.0 and rep.delay_ms == 0.0
 
 
+def test_probes_before_the_first_echo_are_start_up_not_loss() -> None:
+    st = LinkStats("uav1", "uav2", window_s=100.0, timeout_s=1.0)
+    for i in range(4):
+        st.sent(i, i * 400 * MS)  # 0, 0.4, 0.8, 1.2 s
+    s = st.summary(1500 * MS)  # probes 0 and 1 timed out: the link is down, 100 % loss
+    assert (s.n, s.lost, s.pending) == (0, 2, 2) and s.loss_pct == 100.0
+    assert st.echoed(3, 1510 * MS) == pytest.approx(155.0)  # first echo: 0, 1, 2 forgotten
+    st.sent(4, 1600 * MS)
+    assert st.summary(5000 * MS).lost == 1  # later silence is loss again
+    s = st.summary(5000 * MS)
+    assert (s.n, s.lost, s.pending, s.loss_pct) == (1, 1, 0, 50.0)
+    assert st.forgotten == 3 and st.echoed(1, 5100 * MS) is None
+
+
 def test_percentile_matches_numpy() -> None:
     rng = np.random.default_rng(7)
     v = sorted(rng.gamma(2.0, 3.0, size=57).tolist())
