@@ -15,10 +15,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--config", required=True, help="RCU TOML file (see deploy/etc/rcu.toml)")
     p.add_argument("--mission", metavar="MISSION.toml", help="plan this mission at start (mission_file)")
     p.add_argument("--plan", metavar="PLAN.json", help="serve this plan instead of planning (plan_file)")
-    p.add_argument("--store", metavar="DIR", help="state directory: photos, index, plan, log ([store] dir)")
+    p.add_argument("--store", metavar="DIR", help="state directory: photos, index, plan, log (store)")
     p.add_argument("--connect", metavar="ENDPOINT", action="append",
                    help="gateway endpoint, e.g. tcp/127.0.0.1:7447 (repeatable; replaces [mesh] connect)")
-    p.add_argument("--log-dir", metavar="DIR", help="where rcu.mcap goes ([log] dir; default: the store)")
+    p.add_argument("--log-dir", metavar="DIR", help="where rcu.mcap goes (log_dir; default: the store)")
     p.set_defaults(func=run_rcu)
 
     r = sub.add_parser("report", help="write the mission report (HTML + PNG) of a run directory",
@@ -47,11 +47,11 @@ def run_rcu(args: argparse.Namespace) -> int:
         if args.plan:
             cfg = dataclasses.replace(cfg, plan_file=pathlib.Path(args.plan))
         if args.store:
-            cfg = dataclasses.replace(cfg, store=dataclasses.replace(cfg.store, dir=pathlib.Path(args.store)))
+            cfg = dataclasses.replace(cfg, store=pathlib.Path(args.store))
         if args.connect:
             cfg = dataclasses.replace(cfg, mesh=dataclasses.replace(cfg.mesh, connect=tuple(args.connect)))
         if args.log_dir:
-            cfg = dataclasses.replace(cfg, log=dataclasses.replace(cfg.log, dir=pathlib.Path(args.log_dir)))
+            cfg = dataclasses.replace(cfg, log_dir=pathlib.Path(args.log_dir))
     except (ConfigError, ValueError) as exc:
         print(f"skynet rcu: {exc}", file=sys.stderr)
         return 2

@@ -7,8 +7,8 @@ Example (deploy/etc/rcu.toml)::
     mission_file = "/etc/skynet/missions/bridge-ch6.toml"   # plan it at start ...
     # plan_file = "/var/lib/skynet/rcu/plan.json"          # ... or serve this plan
 
-    [store]
-    dir = "/var/lib/skynet/rcu"      # photos, index, plan.json, rcu.mcap: survives restarts
+    store = "/var/lib/skynet/rcu"    # photos, index, plan.json: survives restarts
+    log_dir = "/var/log/skynet"      # rcu.mcap (default: the store)
 
     [mesh]
     mode = "client"                  # over 4G to the site gateway
@@ -29,13 +29,6 @@ from skynet.mesh import MeshConfig, Mode
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
-class StoreConfig:
-    """Where the RCU keeps its state (photos, SQLite index, plan, log)."""
-
-    dir: pathlib.Path = pathlib.Path("rcu-store")
-
-
-@dataclasses.dataclass(frozen=True, slots=True)
 class DetectConfig:
     """Defect detection after intake: ``queue_max`` photos wait in memory
     (beyond that they stay pending in the store and are picked up later);
@@ -51,12 +44,15 @@ class DetectConfig:
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
-class LogConfig:
-    """``dir``: where rcu.mcap goes (None: the store directory)."""
+class LinkmonConfig:
+    """The RCU's skynet.linkmon.LinkMonitor ("rcu"): it answers the gateway's
+    probes and probes every UAV that is alive (the UAV-RCU delays of Fig. 4.10)."""
 
-    level: str = "info"
-    mcap: bool = True
-    dir: pathlib.Path | None = None
+    enabled: bool = True
+    rate_hz: float = 2.0
+    timeout_s: float = 1.0
+    report_s: float = 2.0
+    window_s: float = 10.0
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -65,16 +61,21 @@ class RcuConfig:
     ``mission_file`` is planned at start (in a worker thread), unless
     ``plan_file`` gives a finished plan to serve. ``drain_timeout_s`` bounds
     the detection backlog's processing on SIGTERM (the rest stays pending in
-    the store and is detected at the next start)."""
+    the store and is detected at the next start). ``store`` is the state
+    directory (photos, SQLite indexes, plan.json, defects.json); ``log_dir``
+    where rcu.mcap goes (default: the store)."""
 
     site: str
     mission: str = ""
     mission_file: pathlib.Path | None = None
     plan_file: pathlib.Path | None = None
-    store: StoreConfig = StoreConfig()
+    store: pathlib.Path = pathlib.Path("rcu-store")
+    log_dir: pathlib.Path | None = None
+    log_level: str = "info"
+    mcap: bool = True
     mesh: MeshConfig = MeshConfig(mode=Mode.CLIENT, connect=("tcp/127.0.0.1:7447",))
     detect: DetectConfig = DetectConfig()
-    log: LogConfig = LogConfig()
+    linkmon: LinkmonConfig = LinkmonConfig()
     drain_timeout_s: float = 30.0
     plan_wait_s: float = 25.0   # a plan query waits this long for planning, then errors
     mesh_retry_s: float = 2.0   # retry opening the client session this often

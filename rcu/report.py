@@ -347,6 +347,20 @@ def obstacle_clearance(pos_enu_m: np.ndarray, obstacles: Any, r_q_m: float) -> n
     return best - r_q_m
 
 
+def _is_uav(name: str) -> bool:
+    return name.startswith("uav") and name[3:].isdigit()
+
+
+def uav_uav_links(run: Run) -> list[messages.LinkReport]:
+    """LinkReports between two UAVs (with at least one probe echoed)."""
+    return [r for r in run.links if _is_uav(r.a) and _is_uav(r.b) and r.n > 0]
+
+
+def uav_rcu_links(run: Run) -> list[messages.LinkReport]:
+    """LinkReports between a UAV and the RCU, either direction."""
+    return [r for r in run.links if r.n > 0 and {r.a, r.b} & {"rcu"} and (_is_uav(r.a) or _is_uav(r.b))]
+
+
 def score_defects(run: Run) -> Any:
     """rcu.detect.Score of the merged defects against the truth, or None."""
     if run.truth is None:
@@ -408,7 +422,7 @@ def summarise(run_dir: str | pathlib.Path, run: Run | None = None) -> dict[str, 
     out["recall"] = round(sc.recall, 4) if sc is not None else None
     out["precision"] = round(sc.precision, 4) if sc is not None else None
     out["mesh_latency_ms"] = _pct([x for a in run.agents.values() for x in a.mesh_latency_ms])
-    rcu_links = [r.delay_ms for r in run.links if "rcu" in (r.a, r.b) and r.n > 0]
+    rcu_links = [r.delay_ms for r in uav_rcu_links(run)]
     if rcu_links:
         out["rcu_latency_ms"], out["rcu_latency_source"] = _pct(rcu_links), "link monitor delay (RTT/2)"
     else:

@@ -21,7 +21,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.path import Path as MplPath  # noqa: E402
 
-from .report import THESIS_UAV_RCU_MS, THESIS_UAV_UAV_MS, Run, pair_distances  # noqa: E402
+from .report import (THESIS_UAV_RCU_MS, THESIS_UAV_UAV_MS, Run, pair_distances,  # noqa: E402
+                     uav_rcu_links, uav_uav_links)
 
 _COLORS = plt.rcParams["axes.prop_cycle"].by_key()["color"]
 _PHASE_COLORS = {"preflight": "#bbbbbb", "takeoff": "#8fbbd9", "initialise": "#f2c14e", "formation": "#5aa05a",
@@ -193,8 +194,7 @@ def plot_phases(run: Run, out: pathlib.Path) -> tuple[str | None, str | None]:
 
 def plot_links(run: Run, out: pathlib.Path) -> tuple[str | None, str | None]:
     """Delay and jitter histograms, UAV-UAV and UAV-RCU, like Fig. 4.10."""
-    groups = {"UAV⇄UAV": [r for r in run.links if "rcu" not in (r.a, r.b) and r.n > 0],
-              "UAV⇄RCU": [r for r in run.links if "rcu" in (r.a, r.b) and r.n > 0]}
+    groups = {"UAV⇄UAV": uav_uav_links(run), "UAV⇄RCU": uav_rcu_links(run)}
     if not any(groups.values()):
         return None, "no LinkReports in the gateway log"
     thesis = {"UAV⇄UAV": THESIS_UAV_UAV_MS, "UAV⇄RCU": THESIS_UAV_RCU_MS}

@@ -27,7 +27,7 @@ components (STYLE 6):
   ``skynet/{site}/rcu/detection/{uav}/{seq}``, and the merged defects
   (rcu.detect.merge across overlapping photos) are written to
   ``STORE/defects.json``.
-* **Log**: ``rcu.mcap`` (in ``[log] dir``, default the store): every request
+* **Log**: ``rcu.mcap`` (in ``log_dir``, default the store): every request
   received and every reply as raw channels on the request's key (replies on
   ``{key}/reply``), Detection messages, and foxglove.Log lines. A previous
   run's ``rcu.mcap`` is renamed ``rcu-{time}.mcap``, not overwritten.
@@ -225,7 +225,7 @@ class Rcu:
     def __init__(self, cfg: RcuConfig) -> None:
         self.cfg = cfg
         self.site = cfg.site
-        self.store_dir = pathlib.Path(cfg.store.dir)
+        self.store_dir = pathlib.Path(cfg.store)
         self.stop = asyncio.Event()
         self.n = Counters()
         self.notifier = Notifier()
@@ -275,7 +275,7 @@ class Rcu:
                 loop.add_signal_handler(sig, on_signal)
         cfg = self.cfg
         self.store_dir.mkdir(parents=True, exist_ok=True)
-        if cfg.log.mcap:
+        if cfg.mcap:
             self.mcap = McapLog(self._mcap_path())
         try:
             self._prepare_mission()
@@ -296,7 +296,7 @@ class Rcu:
         return 0
 
     def _mcap_path(self) -> pathlib.Path:
-        d = pathlib.Path(self.cfg.log.dir) if self.cfg.log.dir else self.store_dir
+        d = pathlib.Path(self.cfg.log_dir) if self.cfg.log_dir else self.store_dir
         d.mkdir(parents=True, exist_ok=True)
         p = d / "rcu.mcap"
         if p.exists():  # keep the previous run's log
@@ -368,19 +368,30 @@ class Rcu:
             token.close()
             planner.cancel()
             watchdog.cancel()
-            if linkmon is not None:
-                linkmon.cancel()
+            for t in linkmon:
+                t.cancel()
             await self._drain(detector, cfg.drain_timeout_s)
 
-    def _start_linkmon(self, tg: asyncio.TaskGroup, mesh: Mesh) -> asyncio.Task[Any] | None:
-        # INTEGRATION POINT (issue 6, gateway/link monitor): once skynet/linkmon.py
-        # lands, run LinkMonitor(mesh, site, "rcu", ...) here so the gateway can
-        # probe the UAV<->RCU links (Fig. 4.10). Until then the RCU answers no probes.
-        try:
-            from skynet import linkmon  # noqa: F401
-        except ImportError:
-            return None
-        return None
+    def _start_linkmon(self, tg: asyncio.TaskGroup, mesh: Mesh) -> list[asyncio.Task[Any]]:
+        """skynet.linkmon.LinkMonitor as node "rcu": answers the gateway's probes
+        and probes every UAV whose liveliness token is up (UAV-RCU links)."""
+        lm = self.cfg.linkmon
+        if not lm.enabled:
+            return []
+        from skynet.linkmon import LinkMonitor
+
+        uavs: dict[str, int] = {}
+
+        async def follow() -> None:
+            async with mesh.liveliness(keys.alive_all(self.site, "uav")) as sub:
+                async for ev in sub:
+                    name = f"uav{ev.key.rsplit('/', 1)[-1]}"
+                    uavs[name] = max(0, uavs.get(name, 0) + (1 if ev.alive else -1))
+
+        mon = LinkMonitor(mesh, self.site, "rcu", lambda: sorted(n for n, c in uavs.items() if c > 0),
+                          rate_hz=lm.rate_hz, timeout_s=lm.timeout_s, report_s=lm.report_s,
+                          window_s=lm.window_s, mcap=self.mcap)
+        return [tg.create_task(follow(), name="linkmon-alive"), tg.create_task(mon.run(), name="linkmon")]
 
     async def _watchdog_loop(self) -> None:
         interval = Notifier.watchdog_interval_s() or 5.0
@@ -633,6 +644,6 @@ class Rcu:
 
 
 def main(cfg: RcuConfig) -> int:
-    logging.basicConfig(level=getattr(logging, cfg.log.level.upper(), logging.INFO), stream=sys.stderr,
+    logging.basicConfig(level=getattr(logging, cfg.log_level.upper(), logging.INFO), stream=sys.stderr,
                         format="%(asctime)s rcu %(name)s %(levelname)s %(message)s")
     return asyncio.run(Rcu(cfg).run())

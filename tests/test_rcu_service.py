@@ -1,0 +1,208 @@
+"""The RCU daemon as a real ``skynet rcu`` subprocess, a client of a router
+that this test process opens on a free port (the gateway's role).
+
+Run 1 (detection off): the plan query is answered; the same photo twice is
+stored once (the second ack says duplicate); a malformed payload gets an
+error reply and the daemon keeps serving; SIGTERM exits 0 with a readable
+rcu.mcap. Run 2 on the same store (detection on): the photo is still there
+(a re-send is a duplicate), the photo stored in run 1 but never detected is
+detected now, and a new photo of a rendered defect is detected live; both
+Detections arrive on skynet/{site}/rcu/detection/{uav}/{seq} located near
+the true defect.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import pathlib
+import signal
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from skynet import keys, messages
+from skynet.mesh import Mesh, MeshConfig, Mode, Policy, QoS, RemoteError
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+MISSION = ROOT / "deploy" / "missions" / "bridge-ch6.toml"
+SITE = "bridge"
+
+pytestmark = pytest.mark.timeout(300)
+
+
+@pytest.fixture(scope="module")
+def rendered() -> tuple[messages.Photo, tuple[float, float, float]]:
+    """A 640x480 photo of one synthetic defect from 3 m, and the defect's ENU position."""
+    from PIL import Image
+
+    from rcu.planning.mission import load_mission
+    from sitl.camera import CameraModel, SiteCamera
+    from sitl.world import World
+    from skynet.site import camera_rotation_enu, matrix_to_quat_xyzw
+
+    m = load_mission(MISSION)
+    world = World.from_mission(m, seed=3)
+    d = next(d for d in world.defects if d.kind.value == "spall")
+    surf = world.site.surfaces[d.surface]
+    p = np.asarray(d.pos_enu_m, float)
+    normal = world.site.normal_at(d.surface, np.asarray(d.uv_m))
+    pos = p + 3.0 * normal
+    rot = camera_rotation_enu(math.atan2(-normal[1], -normal[0]), math.asin(np.clip(-normal[2], -1, 1)))
+    model = CameraModel()
+    img = SiteCamera(world, "/nonexistent", model).render(pos, rot, np.random.default_rng(0))
+    buf = io.BytesIO()
+    Image.fromarray(img, "RGB").save(buf, "JPEG", quality=90)
+    assert surf is not None
+    photo = messages.Photo(
+        sender="uav1", seq=1, t_ns=time.time_ns(), uav_id=1, photo_seq=1, photo_id="bridge-ch6/1/1",
+        mission_id="bridge-ch6", capture_t_ns=time.time_ns(), lat_deg=-33.87, lon_deg=151.19, alt_m=35.0,
+        pos_enu_m=tuple(map(float, pos)), att_rpy_rad=(0.0, 0.0, 0.0), cam_pos_enu_m=tuple(map(float, pos)),
+        cam_quat_xyzw=matrix_to_quat_xyzw(rot), intrinsics=model.intrinsics, width=model.width_px,
+        height=model.height_px, jpeg=buf.getvalue())
+    return photo, tuple(map(float, p))
+
+
+def _config(tmp: pathlib.Path, router_port: int, detect: bool) -> pathlib.Path:
+    cfg = tmp / f"rcu-{'det' if detect else 'nodet'}.toml"
+    cfg.write_text(f"""site = "{SITE}"
+store = "{tmp / 'store'}"
+drain_timeout_s = 60.0
+mesh_retry_s = 0.5
+[mesh]
+mode = "client"
+connect = ["tcp/127.0.0.1:{router_port}"]
+open_timeout_s = 20.0
+[detect]
+enabled = {'true' if detect else 'false'}
+[linkmon]
+enabled = true
+""")
+    return cfg
+
+
+async def _send(mesh: Mesh, photo: messages.Photo) -> messages.PhotoAck:
+    key = keys.uav_photo(SITE, photo.uav_id, photo.photo_seq)
+    return messages.PhotoAck.decode(await mesh.request(key, photo.encode(), timeout=60, qos=QoS.BULK))
+
+
+async def _stop(proc) -> int:
+    import asyncio
+
+    proc.popen.send_signal(signal.SIGTERM)
+    return await asyncio.to_thread(proc.popen.wait, 90)
+
+
+def _mcap_topics(path: pathlib.Path) -> dict[str, int]:
+    from mcap.reader import make_reader
+
+    counts: dict[str, int] = {}
+    with path.open("rb") as fh:
+        for _schema, channel, _msg in make_reader(fh).iter_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    return counts
+
+
+async def test_rcu_daemon_plan_intake_restart_detection(spawn, free_port, tmp_path, rendered) -> None:
+    from rcu.planning.plan import Plan
+
+    photo, truth_pos = rendered
+    router = MeshConfig(mode=Mode.ROUTER, listen=(f"tcp/127.0.0.1:{free_port}",))
+    argv = [sys.executable, "-m", "skynet", "rcu", "--mission", str(MISSION)]
+    store = tmp_path / "store"
+    async with Mesh.open(router) as mesh:
+        # ---- run 1: detection off
+        rcu = spawn(*argv, "--config", str(_config(tmp_path, free_port, detect=False)))
+        await rcu.await_line("rcu ready", 90)
+        members = await mesh.members(keys.alive(SITE, "rcu", 0), timeout=10)
+        assert members == [keys.alive(SITE, "rcu", 0)]
+
+        plan = Plan.from_json((await mesh.request(keys.plan(SITE, "bridge-ch6"), None, timeout=30)).decode())
+        assert plan.mission_id == "bridge-ch6" and plan.uav_ids == (1, 2, 3)
+        assert Plan.from_json((store / "plan.json").read_text()).to_json() == plan.to_json()
+
+        first = await _send(mesh, photo)
+        assert first.stored and not first.duplicate and first.photo_id == photo.photo_id
+        again = await _send(mesh, photo)
+        assert again.stored and again.duplicate and again.sha256 == first.sha256
+
+        with pytest.raises(RemoteError, match="bad photo"):
+            await mesh.request(keys.uav_photo(SITE, 2, 5), b"\x93not a photo", timeout=30, qos=QoS.BULK)
+        with pytest.raises(RemoteError, match="bad photo"):   # a valid Photo on another UAV's key
+            await mesh.request(keys.uav_photo(SITE, 2, 1), photo.encode(), timeout=30, qos=QoS.BULK)
+        # still serving
+        assert (await _send(mesh, photo)).duplicate
+        plan_again = await mesh.request(keys.plan(SITE, "bridge-ch6"), None, timeout=30)
+        assert Plan.from_json(plan_again.decode()).mission_id == "bridge-ch6"
+
+        assert await _stop(rcu) == 0
+        topics = _mcap_topics(store / "rcu.mcap")
+        assert topics[keys.uav_photo(SITE, 1, 1)] == 3
+        assert topics[keys.uav_photo(SITE, 1, 1) + "/reply"] == 3
+        assert topics[keys.uav_photo(SITE, 2, 5)] == 1
+        assert topics["/log"] >= 2
+        assert not any("/rcu/detection/" in t for t in topics)
+
+        # ---- run 2 on the same store: detection on
+        async with mesh.subscribe(keys.detection_all(SITE), Policy.QUEUE) as dets:
+            rcu = spawn(*argv, "--config", str(_config(tmp_path, free_port, detect=True)))
+            await rcu.await_line("rcu ready", 90)
+            again = await _send(mesh, photo)
+            assert again.stored and again.duplicate           # stored in run 1, survived the restart
+            second = messages.Photo.from_dict({**photo.to_dict(), "photo_seq": 2, "photo_id": "bridge-ch6/1/2"})
+            ack2 = await _send(mesh, second)
+            assert ack2.stored and not ack2.duplicate
+            got: dict[str, messages.Detection] = {}
+            while len(got) < 2:
+                s = await dets.recv(120)
+                d = messages.Detection.decode(s.payload)
+                assert s.key == keys.detection(SITE, d.uav_id, d.photo_seq)
+                got[d.photo_id] = d
+            assert set(got) == {"bridge-ch6/1/1", "bridge-ch6/1/2"}   # 1/1: the backlog of run 1
+            for d in got.values():
+                dist = min(math.dist(x.pos_enu_m, truth_pos) for x in d.defects)
+                assert dist < 0.3, d
+            assert await _stop(rcu) == 0
+    # the old log was kept, the new one has the detections; defects.json merged both views into one
+    assert len(list(store.glob("rcu-*.mcap"))) == 1
+    topics = _mcap_topics(store / "rcu.mcap")
+    assert topics[keys.detection(SITE, 1, 1)] == 1 and topics[keys.detection(SITE, 1, 2)] == 1
+    import json
+
+    doc = json.loads((store / "defects.json").read_text())
+    near = [x for x in doc["defects"] if math.dist(x["pos_enu_m"], truth_pos) < 0.3]
+    assert len(near) == 1 and sorted(near[0]["photo_ids"]) == ["bridge-ch6/1/1", "bridge-ch6/1/2"]
+
+
+async def test_rcu_without_mission_or_plan_exits_2(tmp_path, free_port) -> None:
+    import subprocess
+
+    cfg = tmp_path / "rcu.toml"
+    cfg.write_text(f'site = "{SITE}"\nstore = "{tmp_path / "s"}"\n[mesh]\nconnect = ["tcp/127.0.0.1:{free_port}"]\n')
+    r = subprocess.run([sys.executable, "-m", "skynet", "rcu", "--config", str(cfg)],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "neither a mission file nor a plan file" in r.stderr
+
+
+def test_config_example_loads_and_unit_verifies() -> None:
+    import shutil
+    import subprocess
+
+    from rcu import config
+
+    cfg = config.load(ROOT / "deploy" / "etc" / "rcu.toml")
+    assert cfg.mesh.mode is Mode.CLIENT and cfg.store == pathlib.Path("/var/lib/skynet/rcu")
+    assert cfg.drain_timeout_s < 90  # TimeoutStopSec of the unit
+    unit = (ROOT / "deploy" / "systemd" / "skynet-rcu.service").read_text()
+    for line in ("Type=notify", "Restart=on-failure", "TimeoutStopSec=90", "StateDirectory=skynet/rcu"):
+        assert line in unit
+    if shutil.which("systemd-analyze") is None:
+        return
+    r = subprocess.run(["systemd-analyze", "verify", str(ROOT / "deploy" / "systemd" / "skynet-rcu.service")],
+                       capture_output=True, text=True, timeout=60)
+    # the unit's ExecStart binary does not exist on a build machine: only that may be reported
+    problems = [ln for ln in (r.stdout + r.stderr).splitlines()
+                if ln.strip() and "/opt/skynet/.venv/bin/skynet" not in ln and "Failed to" not in ln]
+    assert not problems, problems
