@@ -27,9 +27,14 @@ components (STYLE 6):
   ``skynet/{site}/rcu/detection/{uav}/{seq}``, and the merged defects
   (rcu.detect.merge across overlapping photos) are written to
   ``STORE/defects.json``.
+* **Link monitor**: a skynet.linkmon.LinkMonitor named "rcu" answers the
+  gateway's probes and probes every UAV whose liveliness token is up, so
+  the gateway's log holds the UAV-RCU delays (Fig. 4.10).
 * **Log**: ``rcu.mcap`` (in ``log_dir``, default the store): every request
-  received and every reply as raw channels on the request's key (replies on
-  ``{key}/reply``), Detection messages, and foxglove.Log lines. A previous
+  received and every photo reply as raw channels on the request's key
+  (replies on ``{key}/reply``; a plan reply as a ``{key}/reply`` event with
+  its size, the plan itself is plan.json), Detection messages, the link
+  monitor's reports, and foxglove.Log lines. A previous
   run's ``rcu.mcap`` is renamed ``rcu-{time}.mcap``, not overwritten.
 
 Readiness: the liveliness token ``skynet/{site}/alive/rcu/0``, "rcu ready"
@@ -510,7 +515,8 @@ class Rcu:
                 self.n.stored += 1
             ack = messages.PhotoAck(**self._hdr(), photo_id=photo.photo_id, stored=True,
                                     duplicate=dup, sha256=sha)
-            self._enqueue(photo)
+            if not dup:  # a duplicate was queued when it first came (or is found pending at start)
+                self._enqueue(photo)
         data = ack.encode()
         if self.mcap is not None:
             self.mcap.raw(f"{key}/reply", data, time.time_ns(), schema="skynet.PhotoAck")
