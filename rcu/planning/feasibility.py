@@ -67,6 +67,10 @@ def _densify(t: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def check(m: Mission, t_s, positions: dict[int, np.ndarray], tol_m: float = 1e-6) -> Feasibility:
     """Check UAV ``positions`` {id: (T, 3) ENU m} sampled at common times ``t_s`` (T,)."""
     ids = list(positions)
+    n_t = len(np.asarray(t_s))
+    for i in ids:
+        if np.shape(positions[i]) != (n_t, 3):
+            raise ValueError(f"UAV {i}: positions {np.shape(positions[i])} do not match {n_t} times")
     t, p = _densify(np.asarray(t_s, float), np.stack([np.asarray(positions[i], float) for i in ids]))
     r_q = m.formation.uav_radius
     found: list[Violation] = []

@@ -54,6 +54,12 @@ def _safe(c: np.ndarray) -> np.ndarray:
     return np.where(np.isnan(c), np.inf, c)
 
 
+def theta_to_x(theta, lo, hi) -> np.ndarray:
+    """The mapping f of (5.1)/(5.4): x = ½[(x_max - x_min) sin θ + x_max + x_min]."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    return 0.5 * ((hi - lo) * np.sin(np.asarray(theta, float)) + hi + lo)
+
+
 def theta_pso(f: Cost, lo, hi, x0, iterations: int, rng: np.random.Generator, *,
               inertia=(0.9, 0.4), c1: float = 1.5, c2: float = 1.5, progress: Progress | None = None):
     """Angle-encoded PSO (5.1): particles move in phase angle θ ∈ [-π/2, π/2]^D;
@@ -65,7 +71,7 @@ def theta_pso(f: Cost, lo, hi, x0, iterations: int, rng: np.random.Generator, *,
     dtheta = np.zeros_like(theta)
 
     def pos(th):
-        return 0.5 * ((hi - lo) * np.sin(th) + hi + lo)              # (5.1), third line
+        return theta_to_x(th, lo, hi)                                # (5.1), third line
 
     cost = _safe(f(pos(theta)))
     pbest, pcost = theta.copy(), cost.copy()
@@ -198,11 +204,14 @@ def de(f: Cost, lo, hi, x0, iterations: int, rng: np.random.Generator, *,
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
     init = np.clip(np.asarray(x0, float), lo, hi)
     hist: list[float] = []
-    state = {"k": 0}
+    state = {"k": 0, "evals": 0}
 
     def fun(xt):  # (D, S) -> (S,)
-        c = _safe(f(np.asarray(xt).T))
-        return np.where(np.isfinite(c), c, 1e300)
+        xt = np.asarray(xt)
+        state["evals"] += xt.shape[1] if xt.ndim == 2 else 1
+        c = _safe(f(xt.T if xt.ndim == 2 else xt[None]))
+        c = np.where(np.isfinite(c), c, 1e300)
+        return c if xt.ndim == 2 else c[0]
 
     def cb(intermediate_result):
         state["k"] += 1
@@ -210,14 +219,14 @@ def de(f: Cost, lo, hi, x0, iterations: int, rng: np.random.Generator, *,
         if progress:
             progress(state["k"], iterations, hist[-1])
 
-    first = float(np.min(fun(init.T)))
+    first = float(np.min(_safe(f(init))))   # for the history only; not part of DE's budget
     res = differential_evolution(fun, list(zip(lo, hi)), maxiter=iterations, init=init, polish=False,
                                  tol=0.0, atol=0.0, vectorized=True, updating="deferred",
                                  rng=rng, callback=cb)
     hist = [first] + hist
     while len(hist) < iterations + 1:   # scipy may stop early (it should not with tol=0)
         hist.append(hist[-1])
-    return np.asarray(res.x, float), float(res.fun), hist, int(res.nfev) + len(init)
+    return np.asarray(res.x, float), float(res.fun), hist, state["evals"]
 
 
 ALGORITHMS: dict[str, Callable] = {"theta-pso": theta_pso, "pso": pso, "ga": ga, "tlbo": tlbo, "de": de}

@@ -48,8 +48,14 @@ def top_view(m: Mission, plan: Plan, path: pathlib.Path) -> None:
     ax.plot(*m.start[:2], "go", ms=8, label="start")
     ax.plot(*m.target[:2], "rs", ms=8, label="target")
     ax.set_aspect("equal")
-    ax.set_xlim(lo[0], hi[0])
-    ax.set_ylim(lo[1], hi[1])
+    # Zoom to the flown region (paths, take-off) plus a margin, within the site.
+    pts = np.vstack([c[:, 1:3]] + [u.samples[:, 1:3] for u in plan.uavs] +
+                    [u.transfer[:, 1:3] for u in plan.uavs if len(u.transfer)])
+    pad = 15.0
+    x0, y0 = np.maximum(pts.min(axis=0) - pad, lo[:2])
+    x1, y1 = np.minimum(pts.max(axis=0) + pad, hi[:2])
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
     ok = "feasible" if plan.feasible else "INFEASIBLE"
