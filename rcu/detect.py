@@ -1,0 +1,437 @@
+"""Crack and spall detection in inspection photos, located in 3D.
+
+Per photo (:func:`detect`):
+
+1. decode to grey (Pillow; large JPEGs are decoded at 1/2, 1/4... scale in
+   the DCT, so 12 MP costs little more than the demo resolution);
+2. cast rays on a coarse pixel grid through the camera pose onto the site
+   (skynet.site) to know which pixels see a structure, how far it is and
+   how many metres a pixel covers there; pixels near a structure's outline
+   are ignored (its edge against the sky is not a defect);
+3. background normalisation: contrast ``r = I / B - 1`` with B a
+   normalised-convolution blur of the structure pixels (dark outliers
+   replaced in a second pass, so a spall does not pull its own background
+   down);
+4. hysteresis threshold on r in units of the robust noise (MAD), closing,
+   hole filling, connected components;
+5. classification by moments: cracks are long and thin (fill = area /
+   length^2 small), spalls compact and at least a few centimetres across;
+   sizes in metres through the pixel footprint, so thresholds hold at any
+   resolution and standoff;
+6. each defect's representative pixel is cast onto the site: its ENU
+   position; a crack's length is the distance between its two extreme
+   points cast in 3D.
+
+Across photos, :func:`merge` joins detections of one defect seen in
+overlapping photos (3D distance), and :func:`score` matches defects against
+the ground truth (sitl/world.py writes it; :func:`load_truth` reads it):
+recall and precision. Pure numpy/scipy apart from the JPEG decode.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import math
+import pathlib
+from collections.abc import Sequence
+from typing import Any, Protocol
+
+import numpy as np
+from PIL import Image
+from scipy import ndimage
+
+from skynet.messages import Defect
+from skynet.site import Site, pixel_rays, project, quat_xyzw_to_matrix
+
+
+class DetectError(ValueError):
+    """A photo that cannot be analysed (undecodable JPEG, bad pose)."""
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class CameraPose:
+    """Where a photo was taken from: camera position in site ENU (m), the
+    camera -> ENU rotation as a quaternion (x, y, z, w; camera x right, y
+    down, z forward), intrinsics (fx, fy, cx, cy) px for width x height."""
+
+    cam_pos_enu_m: tuple[float, float, float]
+    cam_quat_xyzw: tuple[float, float, float, float]
+    intrinsics: tuple[float, float, float, float]
+    width: int
+    height: int
+
+    @classmethod
+    def of(cls, photo: Any) -> "CameraPose":
+        """From a skynet.messages.Photo (or anything with the same fields, or a dict)."""
+        g = (lambda k: photo[k]) if isinstance(photo, dict) else (lambda k: getattr(photo, k))
+        return cls(tuple(map(float, g("cam_pos_enu_m"))), tuple(map(float, g("cam_quat_xyzw"))),
+                   tuple(map(float, g("intrinsics"))), int(g("width")), int(g("height")))
+
+    @property
+    def rotation(self) -> np.ndarray:
+        return quat_xyzw_to_matrix(self.cam_quat_xyzw)
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class DetectParams:
+    """Detector settings. Sizes in metres on the surface, contrasts in units
+    of the image's robust noise."""
+
+    max_work_width_px: int = 2048     # decode larger images at a reduced scale
+    grid_px: int = 4                  # ray-cast every n-th work pixel for the structure mask
+    edge_margin_px: int = 3           # ignore this close to a structure's outline
+    bg_scale_m: float = 0.35          # background blur (Gaussian sigma) on the surface
+    k_high: float = 5.0               # a component needs a pixel this dark ...
+    k_low: float = 3.0                # ... and grows over pixels this dark
+    min_mean_k: float = 4.0           # ... and is this dark on average (texture blobs are not)
+    min_crack_length_m: float = 0.06
+    max_crack_fill: float = 0.22      # area / length^2 below this: a crack
+    min_spall_diameter_m: float = 0.05
+    min_spall_fill: float = 0.3
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class Found:
+    """One detection in one photo: the wire Defect, whether it touches the
+    image border (then only part of it was seen), and the cosine of the
+    angle between the line of sight and the surface normal (1 = head-on)."""
+
+    photo_id: str
+    defect: Defect
+    partial: bool
+    view_cos: float = 1.0
+
+    @property
+    def weight(self) -> float:
+        """How much this view counts when views disagree: head-on, complete
+        views see a defect's true shape; oblique ones foreshorten it."""
+        return (0.3 if self.partial else 1.0) * max(self.view_cos, 0.05) ** 2
+
+
+def decode_gray(jpeg: bytes, max_width_px: int = 2048) -> np.ndarray:
+    """JPEG bytes -> grey float32 image in [0, 1], decoded at 1/2^k scale
+    (JPEG DCT scaling) while wider than ``max_width_px``."""
+    try:
+        im = Image.open(io.BytesIO(jpeg))
+        if im.width > max_width_px:
+            scale = 1
+            while im.width / (scale * 2) >= max_width_px * 0.9 and scale < 8:
+                scale *= 2
+            if scale > 1:
+                im.draft("L", (im.width // scale, im.height // scale))
+        g = np.asarray(im.convert("L"), dtype=np.float32)
+    except (OSError, ValueError, Image.DecompressionBombError) as exc:
+        raise DetectError(f"cannot decode JPEG: {exc}") from exc
+    return g * (1.0 / 255.0)
+
+
+def _structure(site: Site, pose: CameraPose, shape: tuple[int, int], scale: float,
+               grid: int, edge_px: int) -> tuple[np.ndarray, np.ndarray]:
+    """Mask of work pixels that see a structure (away from outlines) and the
+    surface footprint of a work pixel there (m, nan elsewhere), from rays on
+    a coarse grid."""
+    h, w = shape
+    gh, gw = -(-h // grid), -(-w // grid)
+    rows, cols = np.mgrid[0:gh, 0:gw]
+    # centre of each grid cell, in full-resolution pixel units
+    cpx = ((cols.ravel() * grid + 0.5 * grid) * scale)
+    rpx = ((rows.ravel() * grid + 0.5 * grid) * scale)
+    dirs = pixel_rays(pose.rotation, pose.intrinsics, cpx, rpx)
+    hits = site.raycast(np.asarray(pose.cam_pos_enu_m), dirs)
+    surf = hits.surface.reshape(gh, gw)
+    nd = np.linalg.norm(dirs, axis=1)
+    cos_i = np.abs(np.sum(hits.normal * dirs, axis=1)) / nd
+    fp = np.where(hits.hit, hits.t * nd * scale / pose.intrinsics[0] / np.maximum(cos_i, 0.25), np.nan)
+    fp = fp.reshape(gh, gw)
+    e = max(1, int(math.ceil(edge_px / grid))) * 2 + 1
+    same = (ndimage.minimum_filter(surf, e, mode="nearest") == ndimage.maximum_filter(surf, e, mode="nearest"))
+    inner = same & (surf >= 0)
+    up = lambda a: np.repeat(np.repeat(a, grid, 0), grid, 1)[:h, :w]  # noqa: E731
+    return up(inner), up(fp)
+
+
+def _blur_masked(img: np.ndarray, mask: np.ndarray, sigma_px: float) -> np.ndarray:
+    """Normalised convolution G(img*m)/G(m) computed at 1/4 scale (the
+    background is smooth), back to full size by bilinear zoom."""
+    h, w = img.shape
+    f = 4 if min(h, w) >= 64 else 1
+    hh, ww = h // f * f, w // f * f
+    def down(a: np.ndarray) -> np.ndarray:
+        a = a[:hh, :ww]
+        return a.reshape(hh // f, f, ww // f, f).mean(axis=(1, 3))
+    m = mask.astype(np.float32)
+    num = ndimage.gaussian_filter(down(img * m), sigma_px / f, mode="nearest")
+    den = ndimage.gaussian_filter(down(m), sigma_px / f, mode="nearest")
+    b = num / np.maximum(den, 1e-3)
+    b = ndimage.zoom(b, (h / b.shape[0], w / b.shape[1]), order=1, mode="nearest", grid_mode=True)
+    return np.maximum(b[:h, :w], 1e-3)
+
+
+def detect(jpeg_or_gray: bytes | np.ndarray, pose: CameraPose, site: Site,
+           params: DetectParams = DetectParams(), photo_id: str = "") -> list[Found]:
+    """Cracks and spalls in one photo, located on the site's surfaces."""
+    if isinstance(jpeg_or_gray, (bytes, bytearray, memoryview)):
+        g = decode_gray(bytes(jpeg_or_gray), params.max_work_width_px)
+    else:
+        g = np.asarray(jpeg_or_gray, np.float32)
+        if g.ndim == 3:
+            g = g @ np.array([0.299, 0.587, 0.114], np.float32)
+        if g.max() > 1.5:
+            g = g / 255.0
+    h, w = g.shape
+    scale = pose.width / w                    # full-resolution pixels per work pixel
+    if not (0.99 * pose.height / h <= scale <= 1.01 * pose.height / h):
+        raise DetectError(f"image {w}x{h} does not match the pose's {pose.width}x{pose.height}")
+    mask, fp = _structure(site, pose, (h, w), scale, params.grid_px, params.edge_margin_px)
+    if mask.sum() < 100:
+        return []
+    fp_med = float(np.nanmedian(fp[mask]))
+    sigma_px = float(np.clip(params.bg_scale_m / fp_med, 4.0, 80.0))
+    b = _blur_masked(g, mask, sigma_px)
+    r = g / b - 1.0
+    noise = 1.4826 * float(np.median(np.abs(r[mask] - np.median(r[mask])))) + 1e-4
+    dark = mask & (r < -2.0 * noise)
+    if dark.any():                            # second pass: outliers do not darken the background
+        g2 = np.where(dark, b, g)
+        b = _blur_masked(g2, mask, sigma_px)
+        r = g / b - 1.0
+        noise = 1.4826 * float(np.median(np.abs(r[mask] - np.median(r[mask])))) + 1e-4
+    z = -r / noise                             # darkness in noise units
+    weak = mask & (z > params.k_low)
+    weak = ndimage.binary_closing(weak, structure=np.ones((3, 3), bool)) & mask
+    weak = ndimage.binary_fill_holes(weak)
+    lab, n = ndimage.label(weak, structure=np.ones((3, 3), bool))
+    if n == 0:
+        return []
+    idx = np.arange(1, n + 1)
+    peak = ndimage.maximum(z, lab, idx)
+    area = ndimage.sum(np.ones_like(g), lab, idx)
+    fp_obj = ndimage.mean(np.nan_to_num(fp, nan=fp_med), lab, idx)
+    min_px = min(params.min_crack_length_m, params.min_spall_diameter_m) / np.maximum(fp_obj, 1e-6)
+    keep = np.flatnonzero((peak > params.k_high) & (area >= np.maximum(4, 0.5 * min_px)))
+    if keep.size == 0:
+        return []
+    objs = ndimage.find_objects(lab)
+    out: list[Found] = []
+    reps: list[tuple[float, float]] = []
+    ends: list[tuple[tuple[float, float], tuple[float, float]]] = []
+    cands: list[dict[str, Any]] = []
+    for k in keep:
+        sl = objs[k]
+        ys, xs = np.nonzero(lab[sl] == k + 1)
+        ys = ys + sl[0].start + 0.5
+        xs = xs + sl[1].start + 0.5
+        fpk = float(fp_obj[k])
+        cx, cy = xs.mean(), ys.mean()
+        cov = np.cov(np.stack([xs, ys])) if len(xs) > 1 else np.eye(2) * 0.1
+        evals, evecs = np.linalg.eigh(cov)
+        major = evecs[:, 1]
+        proj = (xs - cx) * major[0] + (ys - cy) * major[1]
+        length_px = float(proj.max() - proj.min() + 1.0)
+        fill = float(area[k]) / length_px ** 2
+        length_m = length_px * fpk
+        diam_m = 2.0 * math.sqrt(area[k] / math.pi) * fpk
+        if fill <= params.max_crack_fill and length_m >= params.min_crack_length_m:
+            kind = "crack"
+        elif fill >= params.min_spall_fill and diam_m >= params.min_spall_diameter_m:
+            kind = "spall"
+        else:
+            continue
+        j = int(np.argmin((xs - cx) ** 2 + (ys - cy) ** 2))     # a pixel of the defect near its centre
+        contrast = float(np.mean(z[sl][lab[sl] == k + 1]))
+        if contrast < params.min_mean_k:
+            continue
+        reps.append((xs[j], ys[j]))
+        ends.append(((xs[np.argmin(proj)], ys[np.argmin(proj)]), (xs[np.argmax(proj)], ys[np.argmax(proj)])))
+        partial = bool(sl[0].start <= 1 or sl[1].start <= 1 or sl[0].stop >= h - 1 or sl[1].stop >= w - 1)
+        cands.append({"kind": kind, "bbox": (sl[1].start * scale, sl[0].start * scale,
+                                             sl[1].stop * scale, sl[0].stop * scale),
+                      "diam_m": diam_m, "score": float(1.0 - math.exp(-contrast / 6.0)), "partial": partial})
+    if not cands:
+        return []
+    pts = np.array(reps + [p for e in ends for p in e]) * scale
+    dirs = pixel_rays(pose.rotation, pose.intrinsics, pts[:, 0], pts[:, 1])
+    hits = site.raycast(np.asarray(pose.cam_pos_enu_m), dirs)
+    m = len(cands)
+    for i, c in enumerate(cands):
+        if not hits.hit[i]:
+            continue
+        pos = hits.point_enu_m[i]
+        if c["kind"] == "crack":
+            a, bb = m + 2 * i, m + 2 * i + 1
+            size = float(np.linalg.norm(hits.point_enu_m[a] - hits.point_enu_m[bb])) if (
+                hits.hit[a] and hits.hit[bb]) else c["diam_m"]
+        else:
+            size = c["diam_m"]
+        d = Defect(kind=c["kind"], bbox_px=tuple(float(v) for v in c["bbox"]),
+                   pos_enu_m=tuple(float(v) for v in pos), size_m=size, score=min(1.0, max(0.0, c["score"])))
+        view_cos = float(abs(hits.normal[i] @ dirs[i]) / np.linalg.norm(dirs[i]))
+        out.append(Found(photo_id, d, c["partial"], view_cos))
+    return out
+
+
+def detect_photo(photo: Any, site: Site, params: DetectParams = DetectParams()) -> list[Found]:
+    """:func:`detect` on a skynet.messages.Photo (its JPEG and camera pose)."""
+    return detect(photo.jpeg, CameraPose.of(photo), site, params, photo_id=photo.photo_id)
+
+
+# ---- across photos --------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class MergedDefect:
+    """One physical defect: kind (weighted vote of its views, see
+    :attr:`Found.weight`), weighted mean ENU position (m), largest size seen
+    (m), best score, the photos it is in."""
+
+    kind: str
+    pos_enu_m: tuple[float, float, float]
+    size_m: float
+    score: float
+    photo_ids: tuple[str, ...]
+
+
+def merge(found: Sequence[Found], link_m: float = 0.12, link_frac: float = 0.5) -> list[MergedDefect]:
+    """Join detections of the same defect from overlapping photos: two are
+    one when their 3D distance is at most ``link_m + link_frac * max size``
+    (single linkage, union-find)."""
+    n = len(found)
+    if n == 0:
+        return []
+    pos = np.array([f.defect.pos_enu_m for f in found])
+    size = np.array([f.defect.size_m for f in found])
+    parent = list(range(n))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    d = np.linalg.norm(pos[:, None] - pos[None], axis=2)
+    lim = link_m + link_frac * np.maximum(size[:, None], size[None])
+    for i, j in zip(*np.nonzero(np.triu(d <= lim, 1))):
+        ri, rj = root(int(i)), root(int(j))
+        if ri != rj:
+            parent[rj] = ri
+    groups: dict[int, list[int]] = {}
+    for i in range(n):
+        groups.setdefault(root(i), []).append(i)
+    out = []
+    for members in groups.values():
+        votes: dict[str, float] = {}
+        for i in members:
+            votes[found[i].defect.kind] = votes.get(found[i].defect.kind, 0.0) + found[i].weight
+        kind = max(sorted(votes), key=lambda k: votes[k])
+        w = np.array([found[i].weight for i in members])
+        p = (pos[members] * w[:, None]).sum(0) / w.sum()
+        out.append(MergedDefect(kind, tuple(float(v) for v in p), float(size[members].max()),
+                                float(max(found[i].defect.score for i in members)),
+                                tuple(sorted({found[i].photo_id for i in members}))))
+    return out
+
+
+# ---- ground truth and scoring ---------------------------------------------
+
+class DefectLike(Protocol):
+    @property
+    def kind(self) -> Any: ...
+    @property
+    def pos_enu_m(self) -> Sequence[float]: ...
+    @property
+    def size_m(self) -> float: ...
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class TruthDefect:
+    """A ground-truth defect as the RCU reads it: id, kind, ENU position (m), size (m)."""
+
+    id: int
+    kind: str
+    pos_enu_m: tuple[float, float, float]
+    size_m: float
+
+
+def load_truth(path: str | pathlib.Path) -> tuple[TruthDefect, ...]:
+    """Read the ground-truth JSON written by sitl.world.World.save_ground_truth
+    ({"version": 1, "defects": [{"id", "kind", "pos_enu_m", "size_m", ...}]})."""
+    doc = json.loads(pathlib.Path(path).read_text())
+    return tuple(TruthDefect(int(d["id"]), str(d["kind"]), tuple(float(x) for x in d["pos_enu_m"]),
+                             float(d["size_m"])) for d in doc["defects"])
+
+
+def _kind(x: Any) -> str:
+    k = x.kind
+    return str(getattr(k, "value", k))
+
+
+def visible(truth: Sequence[DefectLike], poses: Sequence[CameraPose], site: Site,
+            margin_px: float = 8.0, depth_tol_m: float = 0.05, min_cos: float = 0.5) -> list[DefectLike]:
+    """The ground-truth defects whose centre is inside at least one photo
+    (``margin_px`` from its border), not hidden behind another surface and
+    seen within acos(``min_cos``) of head-on (requirement (i) of section
+    4.3.1: inspection photos face the surface): the ones a detector should
+    find."""
+    if not truth:
+        return []
+    pts = np.array([t.pos_enu_m for t in truth], float)
+    seen = np.zeros(len(truth), bool)
+    for pose in poses:
+        rot = pose.rotation
+        px, depth = project(pts, pose.cam_pos_enu_m, rot, pose.intrinsics)
+        inside = ((depth > 0) & (px[:, 0] >= margin_px) & (px[:, 0] <= pose.width - margin_px)
+                  & (px[:, 1] >= margin_px) & (px[:, 1] <= pose.height - margin_px))
+        idx = np.flatnonzero(inside & ~seen)
+        if idx.size == 0:
+            continue
+        dirs = pts[idx] - np.asarray(pose.cam_pos_enu_m)
+        hits = site.raycast(np.asarray(pose.cam_pos_enu_m), dirs)
+        dist = np.linalg.norm(dirs, axis=1)
+        unoccluded = hits.t * dist >= dist - depth_tol_m
+        cos = np.abs(np.sum(hits.normal * dirs, axis=1)) / np.maximum(dist, 1e-9)
+        seen[idx[unoccluded & (cos >= min_cos)]] = True
+    return [t for t, s in zip(truth, seen) if s]
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class Score:
+    """Matching of found defects against the truth."""
+
+    n_truth: int
+    n_found: int
+    true_positives: int
+    recall: float
+    precision: float
+    matches: tuple[tuple[int, int, float], ...]   # (truth index, found index, distance m)
+
+
+def score(found: Sequence[DefectLike], truth: Sequence[DefectLike], tol_m: float = 0.15,
+          tol_frac: float = 0.5, match_kind: bool = True) -> Score:
+    """One-to-one greedy matching, nearest first: a found defect matches a
+    true one within ``tol_m + tol_frac * true size`` (and of the same kind
+    when ``match_kind``). Recall = matched truth / truth, precision =
+    matched found / found (1.0 for empty sets)."""
+    pairs = []
+    for i, t in enumerate(truth):
+        tp = np.asarray(t.pos_enu_m, float)
+        lim = tol_m + tol_frac * float(t.size_m)
+        for j, f in enumerate(found):
+            if match_kind and _kind(t) != _kind(f):
+                continue
+            d = float(np.linalg.norm(np.asarray(f.pos_enu_m, float) - tp))
+            if d <= lim:
+                pairs.append((d, i, j))
+    pairs.sort()
+    used_t: set[int] = set()
+    used_f: set[int] = set()
+    matches = []
+    for d, i, j in pairs:
+        if i in used_t or j in used_f:
+            continue
+        used_t.add(i)
+        used_f.add(j)
+        matches.append((i, j, d))
+    tp = len(matches)
+    return Score(len(truth), len(found), tp, tp / len(truth) if truth else 1.0,
+                 tp / len(found) if found else 1.0, tuple(matches))
