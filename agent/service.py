@@ -25,6 +25,7 @@ import numpy as np
 
 from skynet import frames, keys, messages
 from skynet.mcaplog import LogLevel, McapLog
+from skynet.linkmon import LinkMonitor
 from skynet.mesh import Mesh, MeshError, QoS
 from skynet.messages import Action, Phase
 from skynet.sdnotify import Notifier
@@ -124,6 +125,9 @@ class Agent:
         base = self.cfg.members or tuple(self.plan.uav_ids) if self.plan is not None else self.cfg.members
         return tuple(m for m in base if m not in self.dropped_members)
 
+    def _link_peers(self) -> list[str]:
+        return [f"uav{m}" for m in self.members if m != self.id] + ["rcu"]
+
     def fresh(self, now_s: float) -> dict[int, Neighbour]:
         return {m: n for m, n in self.neighbours.items()
                 if m in self.members and n.seen_s is not None and now_s - n.seen_s <= self.cfg.failsafe.stale_s}
@@ -184,6 +188,8 @@ class Agent:
                             tg.create_task(self._photo_loop(), name="photos"),
                             tg.create_task(self.forwarder.run(), name="forwarder"),
                             tg.create_task(self._watchdog_loop(), name="watchdog"),
+                            tg.create_task(LinkMonitor(mesh, self.site, f"uav{self.id}", self._link_peers,
+                                                       mcap=self.mcap).run(), name="linkmon"),
                         ]
                         mesh.queryable(keys.uav_cmd(self.site, self.id), self._on_command)
                         self.health = "ok"
@@ -207,6 +213,10 @@ class Agent:
         if self.plan is None:
             self.plan = await self._fetch_plan()
         self.origin = frames.Origin.from_seq(self.plan.origin)
+        inf = float("inf")
+        self.bounds = (getattr(self.plan, "bounds_min", None) or (-inf, -inf, -inf),
+                       getattr(self.plan, "bounds_max", None) or (inf, inf, inf))
+        self.uav_radius_m = float(getattr(self.plan, "uav_radius_m", 0.5))
         if self.id not in self.plan.uav_ids:
             raise RuntimeError(f"uav{self.id} has no trajectory in plan {self.plan.mission_id}")
         self.event("plan", mission=self.plan.mission_id, duration_s=self.plan.duration_s,
@@ -504,7 +514,7 @@ class Agent:
             last_seen_s={m: n.seen_s for m, n in ns.items() if n.seen_s is not None},
             alive={m: n.alive for m, n in ns.items()}, lost_since_s=self.lost_since,
             battery_pct=self.vstate.battery_pct, pos_enu_m=self.pos_enu,
-            bounds_min=self.plan.bounds_min, bounds_max=self.plan.bounds_max, cfg=self.cfg.failsafe)
+            bounds_min=self.bounds[0], bounds_max=self.bounds[1], cfg=self.cfg.failsafe)
         for m in v.dropped:
             if m not in self.dropped_members:
                 self.dropped_members.add(m)
@@ -557,9 +567,9 @@ class Agent:
         once from the plan (take-offs and slots), identically on every agent."""
         if self._routes is None:
             ids = list(self.plan.uav_ids)
-            takeoffs = np.array([self.plan.takeoff(m) for m in ids], float)
+            takeoffs = np.array([self.plan.uav(m).takeoff for m in ids], float)
             slots = np.array([self.plan.reference(m, 0.0)[0] for m in ids], float)
-            params = initcheck.InitParams(r_q_m=self.plan.uav_radius_m, margin_m=1.0,
+            params = initcheck.InitParams(r_q_m=self.uav_radius_m, margin_m=1.0,
                                           arrive_tol_m=self.cfg.flight.slot_tolerance_m)
             routes, _ = initcheck.layered_routes(takeoffs, slots, params)
             speeds = np.full(len(ids), self.cfg.flight.transfer_speed_mps)
@@ -628,7 +638,7 @@ class Agent:
                                            self.cfg.keeper)
         ref_pos, ref_vel = self.plan.reference(self.id, self.s)
         cmd = keeper.correct(ref_pos, ref_vel, self.pos_enu, self.rate, self.cfg.keeper)
-        yaw = self.plan.yaw(self.id, self.s) if hasattr(self.plan, "yaw") else None
+        yaw = self._yaw_at(self.s)
         await self.send_target(cmd.pos_enu_m, cmd.vel_enu_mps, yaw)
         self.event("keeper", s=self.s, rate=self.rate, err_m=self.err_m,
                    err_enu_m=[float(x) for x in cmd.err_enu_m], ref_enu_m=[float(x) for x in ref_pos],
@@ -637,9 +647,17 @@ class Agent:
         if self.s >= self.plan.duration_s and self.err_m < 1.0:
             self.set_phase(Phase.LAND, "end of the formation path")
 
+    def _yaw_at(self, s: float) -> float | None:
+        """Vehicle yaw (ENU) at progress s: the camera of the next trigger, so the
+        gimballed camera faces its surface when the photo is taken."""
+        for trig in self.plan.uav(self.id).triggers:
+            if trig.t_s >= s - 0.5:
+                return trig.yaw_rad
+        return None
+
     # ---------------------------------------------------------------- photos
     async def _camera_triggers(self) -> None:
-        triggers = self.plan.camera_triggers(self.id)
+        triggers = self.plan.uav(self.id).triggers
         while self.next_trigger < len(triggers) and triggers[self.next_trigger].t_s <= self.s:
             trig = triggers[self.next_trigger]
             self.next_trigger += 1
