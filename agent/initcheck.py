@@ -25,12 +25,14 @@ UAV k, from its current position to its slot):
 
 Decision rule (Fig. 4.3, made deterministic and non-preemptive):
 
-1. Priority. Once, at transfer start, :func:`priority_order` ranks the UAVs:
-   a topological order of the precedence relation "m before f" (m's start
-   lies in f's tube: m must leave first; or f's slot lies in m's tube: m must
-   pass first), ties broken by the initial remaining flight time ΔT_i
-   (shorter first, as in Fig. 4.3), then by id. The order is fixed for the
-   whole transfer, so it cannot flip-flop as the ΔT_i change.
+1. Priority. Once, at transfer start, :func:`priority_order` ranks the UAVs
+   by their initial remaining flight time ΔT_i (shorter first, Fig. 4.3),
+   ties broken by id. The order is fixed for the whole transfer, so it
+   cannot flip-flop as the ΔT_i change. It decides who goes when two waiting
+   UAVs' tubes meet; the deadlock and conflict checks override it where the
+   geometry demands another order (a quicker UAV whose slot lies on a slower
+   one's route waits for it; a UAV parked on a higher-ranked one's route
+   leaves first).
 2. Committed UAVs (c_j = 1 last round, not yet arrived) keep flying: their
    tubes were checked when they started and only shrink as they progress.
 3. Holding UAVs are considered in rank order; UAV k starts iff it passes the
@@ -49,18 +51,29 @@ arrived UAV is at the end of a route that was checked). Flyers stay on their
 routes and holders stay put, so every pair stays >= D > 2·r_Q apart during
 the step as well as at its ends.
 
-Liveness (precedence relation acyclic, which :func:`layered_routes`
-guarantees): suppose nobody is flying and f is the first unfinished UAV in
-rank order. Every earlier UAV has arrived; committed UAVs never stop, so
-every unfinished UAV, f included, is still at its start with its initial
-route. f's tube contains no holder's start (that UAV would precede f), no
-arrived UAV's slot (that UAV would precede f... and could not have arrived
-while f's unchanged route still ran through its slot, by the deadlock
-check), and f's slot lies on no unfinished route (that UAV would precede f).
-So f starts. Hence at every step at least one UAV flies at full speed, every
-flyer reaches its slot, and the whole transfer ends within
-sum_i L_i / v_i + N·dt. Two UAVs never both wait forever, and two UAVs whose
-tubes meet never both fly.
+Liveness. Let the precedence relation (:func:`precedence`) be "m before f"
+when m's start lies in f's initial tube (m must leave first) or f's slot lies
+in m's initial tube (m must pass first). If it is acyclic (which
+:func:`layered_routes` guarantees), then for any fixed rank: suppose nobody
+is flying. Committed UAVs never stop (the checks that could stop them only
+fire on an inconsistent picture), so every unfinished UAV is still at its
+start with its initial route. Let f be an unfinished UAV with no unfinished
+predecessor (it exists: the relation is acyclic). If no UAV ranked above f
+starts this round, f passes all checks: no flyer to cross; no holder's start
+in its tube (that holder would precede f); no arrived UAV's slot in its tube
+(that UAV could not have arrived while f's unchanged route still ran through
+its slot: deadlock check); its own slot on no unfinished route (that UAV
+would precede f). So some UAV starts. Hence at every step at least one UAV
+flies at full speed, every flyer reaches its slot, and the transfer ends
+within sum_i L_i / v_i + N·dt. Two UAVs never both wait forever, and two UAVs
+whose tubes meet never both fly.
+
+After an external hold mid-transfer (HOLD command, failsafe) the picture is
+arbitrary: safety still holds, liveness needs the precedence of the
+*remaining* routes (:func:`remaining_route`) to be acyclic; a UAV stopped on
+another's route with its own slot on that route too is a true deadlock of
+the fixed routes and needs new routes (e.g. :func:`layered_routes` from the
+current positions after a vertical separation).
 
 Straight routes can have a cyclic precedence (a head-on swap at one altitude:
 each start lies on the other's route). Then the rule still keeps everyone
@@ -79,7 +92,6 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-import heapq
 from collections.abc import Sequence
 
 import numpy as np
@@ -311,37 +323,17 @@ def remaining_times_s(routes: Sequence[np.ndarray], speed_mps: np.ndarray) -> np
     return np.array([route_length_m(r) for r in routes]) / np.asarray(speed_mps, dtype=float)
 
 
-def priority_order(routes: Sequence[np.ndarray], speed_mps: np.ndarray,
-                   params: InitParams = InitParams()) -> np.ndarray:
+def priority_order(routes: Sequence[np.ndarray], speed_mps: np.ndarray) -> np.ndarray:
     """Rank (N,) int, 0 = highest priority, computed once at transfer start.
 
-    Topological order of :func:`precedence`; among UAVs free to go, shorter
-    initial ΔT_i first (Fig. 4.3), then lower id. If the precedence has a
-    cycle it is broken at the UAV with the smallest (ΔT_i, id) among those
-    left; liveness is then not guaranteed (check :func:`precedence_is_acyclic`).
+    Shorter initial remaining flight time ΔT_i first (Fig. 4.3), ties by
+    lower id. Every agent computes it from the same plan, so from the same
+    floats. Liveness does not depend on it (see the module docstring).
     """
-    routes = _as_routes(routes)
-    prec = precedence(routes, params)
-    dt = remaining_times_s(routes, speed_mps)
-    n = len(routes)
-    indeg = prec.sum(axis=0).astype(int)
-    left = set(range(n))
-    heap = [(dt[i], i) for i in range(n) if indeg[i] == 0]
-    heapq.heapify(heap)
-    rank = np.empty(n, dtype=int)
-    for pos in range(n):
-        if not heap:  # cycle: break it deterministically
-            m = min(left, key=lambda i: (dt[i], i))
-            indeg[m] = 0
-            heap = [(dt[m], m)]
-        _, m = heapq.heappop(heap)
-        rank[m] = pos
-        left.discard(m)
-        for f in np.nonzero(prec[m])[0]:
-            if f in left and indeg[f] > 0:
-                indeg[f] -= 1
-                if indeg[f] == 0:
-                    heapq.heappush(heap, (dt[f], int(f)))
+    dt = remaining_times_s(_as_routes(routes), speed_mps)
+    order = sorted(range(len(dt)), key=lambda i: (dt[i], i))
+    rank = np.empty(len(dt), dtype=int)
+    rank[order] = np.arange(len(dt))
     return rank
 
 
@@ -515,7 +507,7 @@ def simulate(routes: Sequence[np.ndarray], speed_mps: np.ndarray, params: InitPa
         raise InitCheckError("speeds must be positive")
     lengths = np.array([route_length_m(r) for r in routes])
     if rank is None:
-        rank = priority_order(routes, speed, params)
+        rank = priority_order(routes, speed)
     if t_max_s is None:
         t_max_s = float((lengths / speed).sum() + (n + 2) * dt_s)
     s = np.zeros(n)

@@ -65,7 +65,7 @@ def test_polyline_distance_and_remaining_route():
 
 def test_crossing_one_waits_other_goes_then_first_goes():
     routes = straight(R([[0, 0, 10], [20, 0, 10.]]), R([[20, 20, 10], [0, 20, 10.]]))
-    rank = priority_order(routes, 4.0, P)
+    rank = priority_order(routes, 4.0)
     assert rank.tolist() == [0, 1]  # equal ΔT: id tie-break
     c, ds = decide_all(R([r[0] for r in routes]), routes, 4.0, [False, False], rank, P)
     assert c.tolist() == [1, 0]
@@ -81,7 +81,7 @@ def test_crossing_one_waits_other_goes_then_first_goes():
 def test_shorter_remaining_time_gets_priority():
     # UAV 1's crossing route is shorter, so it goes first (Fig. 4.3)
     routes = straight(R([[0, 0, 10], [16, 4, 10.]]), R([[20, 20, 10], [4, 16, 10.]]))
-    rank = priority_order(routes, 4.0, P)
+    rank = priority_order(routes, 4.0)
     assert rank.tolist() == [1, 0]
     d0 = decide(0, R([r[0] for r in routes]), routes, 4.0, [False, False], rank, P)
     d1 = decide(1, R([r[0] for r in routes]), routes, 4.0, [False, False], rank, P)
@@ -113,10 +113,11 @@ def test_route_through_another_slot_deadlock_check_orders_them():
     routes = straight(R([[0, 0, 10], [10, 5, 10.]]), R([[20, 0, 10], [10, 0, 10.]]))
     prec = precedence(routes, P)
     assert prec[0, 1] and not prec[1, 0]
-    assert priority_order(routes, 4.0, P).tolist() == [0, 1]
-    # even with the opposite rank, the deadlock check holds 1 and lets 0 go
+    rank = priority_order(routes, 4.0)
+    assert rank.tolist() == [1, 0]  # 1 ranks higher (shorter ΔT) ...
+    # ... but the deadlock check holds it and lets 0 go first
     pos = R([r[0] for r in routes])
-    c, ds = decide_all(pos, routes, 4.0, [False, False], R([1, 0]), P)
+    c, ds = decide_all(pos, routes, 4.0, [False, False], rank, P)
     assert c.tolist() == [1, 0]
     assert ds[1].reason is Reason.DEADLOCK and ds[1].blocking_uav == 0
     res = simulate(routes, 4.0, P, dt_s=0.1)
@@ -209,6 +210,17 @@ def transfers(draw):
     return takeoff, slots, speed
 
 
+def assert_flyers_never_stop(res):
+    """Once a UAV starts it flies on until it arrives (the rule is non-preemptive)."""
+    for i in range(res.c.shape[1]):
+        ci = res.c[:, i]
+        if ci.any():
+            first = int(np.argmax(ci))
+            last = len(ci) - 1 - int(np.argmax(ci[::-1]))
+            assert ci[first:last + 1].all(), f"UAV {i} stopped mid-route"
+            assert res.t_s[last + 1] == pytest.approx(res.arrived_t_s[i])
+
+
 def assert_pairwise_apart(x):
     d = np.linalg.norm(x[:, None] - x[None], axis=2) + np.eye(len(x)) * 1e9
     assert d.min() >= D
@@ -230,21 +242,25 @@ def test_random_layered_transfers_are_safe_and_live(case):
     unfinished = np.isinf(res.arrived_t_s[None, :]) | (res.t_s[:-1, None] < res.arrived_t_s[None, :])
     assert (res.c.sum(axis=1) >= 1).all()            # no step where everyone waits
     assert not (res.c.astype(bool) & ~unfinished).any()
+    assert_flyers_never_stop(res)
     np.testing.assert_allclose(res.pos_enu_m[-1], slots, atol=P.arrive_tol_m)
 
 
 @settings(max_examples=80, deadline=None)
 @given(transfers(), st.data())
 def test_random_straight_transfers_are_safe_and_live_when_acyclic(case, data):
-    # arbitrary starts in the air, straight routes: always safe; live whenever precedence is acyclic
+    # arbitrary starts in the air, straight routes, any fixed rank: always safe and
+    # non-preemptive; live whenever the precedence is acyclic
     _, slots, speed = case
     n = len(slots)
     starts = data.draw(lattice_points(n, (8, 8, 2), 2.0 * D, 0.49 * D)) + R([0, 0, 5.0])
+    rank = np.array(data.draw(st.permutations(range(n))))
     routes = straight(starts, slots)
     dt = 0.2
     acyclic = precedence_is_acyclic(precedence(routes, P))
-    res = simulate(routes, speed, P, dt_s=dt)
+    res = simulate(routes, speed, P, dt_s=dt, rank=rank)
     assert res.min_sep_m >= D - 1e-9
+    assert_flyers_never_stop(res)
     if acyclic:
         assert res.completed and res.makespan_s <= bound_s(routes, speed, dt)
 
@@ -260,11 +276,11 @@ def test_decision_is_deterministic_and_symmetric_under_relabelling(case, perm6, 
     res = simulate(routes, speed, P, dt_s=0.2, t_max_s=0.2 * steps)
     pos = res.pos_enu_m[-1]
     moving = res.c[-1].astype(bool) if len(res.c) else np.zeros(n, bool)
-    rank = priority_order(routes, speed, P)
+    rank = priority_order(routes, speed)
     c, ds = decide_all(pos, routes, speed, moving, rank, P)
     c2, ds2 = decide_all(pos, routes, speed, moving, rank, P)
     assert c.tolist() == c2.tolist() and ds == ds2
-    rank_p = priority_order([routes[i] for i in perm], speed[perm], P)
+    rank_p = priority_order([routes[i] for i in perm], speed[perm])
     tied = len(set(np.round(route_length_m(r) / v, 9) for r, v in zip(routes, speed))) < n
     if not tied:  # ids only matter through the documented tie-break
         assert rank_p.tolist() == rank[perm].tolist()
