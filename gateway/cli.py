@@ -55,6 +55,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--rate", type=float, default=2.0, metavar="HZ")
     q.add_argument("--report", type=float, default=2.0, metavar="S", help="report period")
     q.add_argument("--timeout", type=float, default=1.0, metavar="S", help="probe timeout")
+    q.add_argument("--window", type=float, default=10.0, metavar="S", help="statistics window")
     q.add_argument("--mcap", metavar="FILE")
     q.add_argument("--stdin", action="store_true", help="exit when stdin closes")
     q.set_defaults(func=run_linkmon)
@@ -116,6 +117,7 @@ def run_linkmon(args: argparse.Namespace) -> int:
     try:
         return asyncio.run(serve(mcfg, args.site, args.me, peers, token=args.token,
                                  rate_hz=args.rate, report_s=args.report, timeout_s=args.timeout,
+                                 window_s=args.window,
                                  mcap_path=pathlib.Path(args.mcap) if args.mcap else None,
                                  watch_stdin_eof=args.stdin))
     except Exception as exc:  # noqa: BLE001

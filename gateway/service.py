@@ -194,6 +194,7 @@ def main(cfg: GatewayConfig, out_dir: pathlib.Path) -> int:
 
 async def run_linkmon(mesh_cfg: MeshConfig, site: str, me: str, peers: list[str] | None, *,
                       token: str | None, rate_hz: float, report_s: float, timeout_s: float,
+                      window_s: float = 10.0,
                       mcap_path: pathlib.Path | None, watch_stdin_eof: bool = False) -> int:
     """A link-monitor node: prints ``linkmon ready`` then one ``report
     {json}`` line per LinkReport it publishes, until SIGTERM/SIGINT (or,
@@ -209,8 +210,11 @@ async def run_linkmon(mesh_cfg: MeshConfig, site: str, me: str, peers: list[str]
         return sorted(n for n, ks in alive.items() if ks)
 
     def on_report(r: LinkReport) -> None:
+        s = mon.summaries().get((r.a, r.b))
         print("report " + json.dumps({"a": r.a, "b": r.b, "n": r.n, "delay_ms": r.delay_ms,
-                                      "jitter_ms": r.jitter_ms, "loss_pct": r.loss_pct}),
+                                      "jitter_ms": r.jitter_ms, "loss_pct": r.loss_pct,
+                                      "p50_ms": s.to_dict()["p50_ms"] if s else None,
+                                      "p99_ms": s.to_dict()["p99_ms"] if s else None}),
               flush=True)
 
     async def track(mesh: Mesh) -> None:
@@ -239,7 +243,8 @@ async def run_linkmon(mesh_cfg: MeshConfig, site: str, me: str, peers: list[str]
             role, _, ident = token.partition("/")
             mesh.token(keys.alive(site, role, ident))
         mon = LinkMonitor(mesh, site, me, None if peers == [] else peers_fn, rate_hz=rate_hz,
-                          report_s=report_s, timeout_s=timeout_s, mcap=mcap, on_report=on_report)
+                          report_s=report_s, timeout_s=timeout_s, window_s=window_s, mcap=mcap,
+                          on_report=on_report)
         async with asyncio.TaskGroup() as tg:
             tasks = [tg.create_task(mon.run()), tg.create_task(track(mesh))]
             if watch_stdin_eof:

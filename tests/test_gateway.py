@@ -182,10 +182,11 @@ async def test_emulated_uplink_shows_its_delay_in_the_rcu_links(tmp_path, spawn,
                   "--token", "rcu/0", "--peers", "")
     await rcu.await_line("linkmon ready", 60)
     uav1 = linkmon(spawn, "uav1", "--connect", ep(port), "--token", "uav/1",
-                   "--peers", "rcu,gateway")
-    to_rcu = await _reports(uav1, "uav1", "rcu", 6)
+                   "--peers", "rcu,gateway", "--window", "2")
+    # 2 s windows, median of 8 reports: one stall of this busy machine does not decide
+    to_rcu = await _reports(uav1, "uav1", "rcu", 10)
     to_gw = await _reports(uav1, "uav1", "gateway", 1)
-    delay = statistics.median(r["delay_ms"] for r in to_rcu[-4:])
+    delay = statistics.median(r["delay_ms"] for r in to_rcu[-8:])
     assert delay == pytest.approx(30.0, abs=10.0), to_rcu
     assert to_gw[-1]["delay_ms"] < delay - 15  # the local link does not pass the relay
     assert all(r["loss_pct"] == 0.0 for r in to_rcu)
