@@ -106,10 +106,13 @@ class CostModel:
         x = np.atleast_2d(np.asarray(x, float))
         path = self.full_path(x)                                    # (P, v+2, 3)
         leg = np.diff(path, axis=1)
-        j1 = np.sqrt(np.sum(leg * leg, axis=-1)).sum(axis=1)        # (5.7): the sub-segments are collinear
+        j1 = np.sqrt(leg[..., 0] ** 2 + leg[..., 1] ** 2 + leg[..., 2] ** 2).sum(axis=1)   # (5.7), collinear sub-segments
         n = self.segments_per_leg
         frac = (np.arange(n) + 0.5) / n
-        mid = (path[:, :-1, None, :] + leg[:, :, None, :] * frac[:, None]).reshape(len(x), -1, 3)  # M_l
+        mid = np.empty((len(x), leg.shape[1], n, 3))                # M_l, built per axis (fast)
+        for ax in range(3):
+            mid[..., ax] = path[:, :-1, ax, None] + leg[..., ax, None] * frac
+        mid = mid.reshape(len(x), -1, 3)
         j2 = self._violation(mid)
         j3 = altitude_cost(mid[..., 2], *self.z_band)
         if len(self.iwp_xy):
@@ -128,39 +131,51 @@ class CostModel:
         return self.terms(x)["J"]
 
     def _violation(self, mid: np.ndarray) -> np.ndarray:
-        """J2 (5.11)-(5.14) for midpoints (P, L, 3) -> (P,)."""
+        """J2 (5.11)-(5.14) for midpoints (P, L, 3) -> (P,).
+
+        Speed matters (one call per optimiser iteration for the whole swarm):
+        float32, |M - C|² from one homogeneous matrix product, the height term
+        only for obstacles lower than the highest midpoint, and
+        mean(max(1 - d/r^S, 0)) computed as 1 - mean(min(d/r^S, 1)).
+        """
         k = len(self.radii)
         if k == 0:
             return np.zeros(mid.shape[0])
         n_p, n_l = mid.shape[:2]
-        xy = mid[..., :2].reshape(-1, 2).astype(np.float32)   # float32: half the memory traffic
-        # |M - C|² = |M|² + |C|² - 2 M·C (one matrix product instead of K broadcasts).
-        c = self.centers.astype(np.float32)
-        d2 = xy @ (-2.0 * c.T).astype(np.float32)
-        d2 += (xy * xy).sum(axis=1)[:, None]
-        d2 += (c * c).sum(axis=1)
+        x = mid[..., 0].reshape(-1)
+        y = mid[..., 1].reshape(-1)
+        z = mid[..., 2].reshape(-1)
+        f32 = np.float32
+        a = np.empty((len(x), 4), f32)
+        a[:, 0] = x
+        a[:, 1] = y
+        a[:, 2] = x * x + y * y       # (not .sum(axis=1): numpy reduces a short axis slowly)
+        a[:, 3] = 1.0
+        c = self.centers
+        b = np.empty((4, k), f32)
+        b[:2] = -2.0 * c.T
+        b[2] = 1.0
+        b[3] = (c * c).sum(axis=1)
+        d2 = a @ b                                                     # |M - C|², (P·L, K)
         np.maximum(d2, 0.0, out=d2)
-        dz = mid[..., 2].reshape(-1, 1).astype(np.float32) - self.heights.astype(np.float32)
-        # C_k sits at min(z, z_k^max): only the height above the top counts.
-        np.maximum(dz, 0.0, out=dz)
-        d2 += dz * dz
+        low = np.flatnonzero(self.heights < z.max())
+        if len(low):                                                   # C_k at min(z, z_k^max):
+            dz = np.maximum(z[:, None] - self.heights[low], 0.0).astype(f32)   # only above the top counts
+            d2[:, low] += dz * dz
         d = np.sqrt(d2, out=d2).reshape(n_p, n_l, k)                   # (5.11)
         if len(self.iwp_xy):
             rel = mid[:, :, None, :2] - self.iwp_xy                    # (P, L, M, 2)
             e = self.iwp_axis
-            a = rel[..., 0] * e[:, 0] + rel[..., 1] * e[:, 1]          # along P_p -> P_q
-            b = rel[..., 1] * e[:, 0] - rel[..., 0] * e[:, 1]          # across, along the passage
-            inside = (np.abs(a) <= self.iwp_half_gap) & (np.abs(b) <= self.iwp_zone_m)
+            ax = rel[..., 0] * e[:, 0] + rel[..., 1] * e[:, 1]         # along P_p -> P_q
+            ac = rel[..., 1] * e[:, 0] - rel[..., 0] * e[:, 1]         # across, along the passage
+            inside = (np.abs(ax) <= self.iwp_half_gap) & (np.abs(ac) <= self.iwp_zone_m)
             zone_rf = np.where(inside, self.iwp_r_f, np.inf).min(axis=-1)
             r_f = np.minimum(self.r_f, zone_rf)[:, :, None]
-            inv = 1.0 / (self.r_q + r_f + self.radii)                  # (5.8)-(5.10)
-            v = 1.0 - d * inv
+            d *= (1.0 / (self.r_q + r_f + self.radii)).astype(f32)     # (5.8)-(5.10)
         else:
-            v = d
-            v *= (-1.0 / (self.r_q + self.r_f + self.radii)).astype(np.float32)
-            v += np.float32(1.0)
-        np.maximum(v, 0.0, out=v)                                      # (5.12)
-        return v.mean(axis=(1, 2), dtype=np.float64)                   # (5.13), (5.14)
+            d *= (1.0 / (self.r_q + self.r_f + self.radii)).astype(f32)
+        np.minimum(d, 1.0, out=d)                                      # (5.12): max(1 - d/r^S, 0)
+        return 1.0 - d.mean(axis=(1, 2), dtype=np.float64)             # (5.13), (5.14)
 
 
 def altitude_cost(z, z_min: float, z_max: float) -> np.ndarray:
