@@ -84,6 +84,9 @@ class Sim:
         self._thrust = 0.0
         self._cmd = [0.0] * 4
         hs, vs = GPS_SIGMA_M[cfg.gps]
+        # height comes from the barometer unless the GNSS is better (RTK), as in ArduPilot's EKF3
+        if cfg.gps != GpsGrade.NONE:
+            vs = min(vs, cfg.baro_sigma_m)
         self._gps_sigma = (hs, hs, vs)
         self._gps_err = [0.0, 0.0, 0.0]
         self.torque_nm = (0.0, 0.0, 0.0)

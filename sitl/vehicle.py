@@ -11,9 +11,10 @@ drains :attr:`Vehicle.outbox`. Behaviour follows ArduCopter 4.x as measured on A
 * Takeoff (MAV_CMD_NAV_TAKEOFF, https://ardupilot.org/dev/docs/copter-commands-in-guided-mode.html):
   refused with MAV_RESULT_FAILED when disarmed or not in GUIDED; DISARM_DELAY (10 s) disarms an armed
   copter that has not taken off.
-* GCS failsafe (https://ardupilot.org/copter/docs/gcs-failsafe.html): FS_GCS_ENABLE 1 RTL, 3 SmartRTL
-  (here RTL), 4/5 LAND, 6 RTL, 7 BRAKE then LAND; triggered after FS_GCS_TIMEOUT seconds without a GCS
-  HEARTBEAT, only once a GCS has been seen and only when armed and flying.
+* GCS failsafe (https://ardupilot.org/copter/docs/gcs-failsafe.html; the action enum as in
+  ArduCopter/events.cpp): FS_GCS_ENABLE 1 RTL, 2 RTL (the old "continue mission"), 3 SmartRTL (here RTL),
+  4/5 LAND, 6 DO_LAND_START or RTL (here RTL), 7 BRAKE; triggered after FS_GCS_TIMEOUT seconds without a
+  GCS HEARTBEAT, only once a GCS has been seen and only when armed and flying.
 * LAND descends at WPNAV_SPEED_DN above 10 m and LAND_SPEED (0.5 m/s) below; disarms ~2 s after touchdown.
 
 Frames: the local frame is ENU about home (m); the MAVLink edge converts to NED and WGS84.
@@ -224,7 +225,7 @@ class Vehicle:
         if self._gcs_failsafe or not (self.armed and self.sim.flying and self._taken_off):
             return
         self._gcs_failsafe = True
-        target = {1: CopterMode.RTL, 3: CopterMode.RTL, 6: CopterMode.RTL, 4: CopterMode.LAND,
+        target = {1: CopterMode.RTL, 2: CopterMode.RTL, 3: CopterMode.RTL, 6: CopterMode.RTL, 4: CopterMode.LAND,
                   5: CopterMode.LAND, 7: CopterMode.BRAKE}.get(action, CopterMode.RTL)
         self._say(Severity.CRITICAL, "GCS Failsafe")
         if self.mode not in (target, CopterMode.LAND):
@@ -262,11 +263,12 @@ class Vehicle:
         pos = sim.pos_enu_m
         sp = sim.shaper
         self._apply_speeds()
-        if m in (CopterMode.GUIDED, CopterMode.LOITER):
+        if m in (CopterMode.GUIDED, CopterMode.LOITER, CopterMode.BRAKE):
+            # like ArduCopter's init of these modes: stop from the vehicle's actual position and velocity
+            sp.reset(sim.nav_pos_enu_m(), sim.vel_enu_mps)
+            if m == CopterMode.BRAKE:
+                sp.accel_xy = 0.9 * sim.nominal.g_mps2 * math.tan(sim.pos_ctrl.k.angle_max_rad)
             sp.set_position(self._stopping_point())
-        elif m == CopterMode.BRAKE:
-            sp.accel_xy = 8.0
-            sp.set_position(self._stopping_point(8.0))
         elif m == CopterMode.LAND:
             self._start_descent()
         elif m == CopterMode.RTL:
@@ -279,9 +281,9 @@ class Vehicle:
         x, y = (sp.goal_pos[0], sp.goal_pos[1]) if sp.goal_pos is not None else self.sim.pos_enu_m[:2]
         sp.set_position((x, y, -3.0))  # below ground: the descent ends on touchdown
 
-    def _stopping_point(self, accel: float | None = None) -> tuple:
+    def _stopping_point(self) -> tuple:
         sp = self.sim.shaper
-        a = accel or sp.accel_xy
+        a = sp.accel_xy
         v = sp.vel
         return tuple(sp.pos[i] + v[i] * abs(v[i]) / (2 * (a if i < 2 else sp.accel_z)) for i in range(3))
 

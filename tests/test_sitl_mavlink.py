@@ -282,3 +282,146 @@ def test_velocity_target_times_out(sitl_factory):
     t0 = wait_msg(conn, "LOCAL_POSITION_NED").time_boot_ms
     m = wait_msg(conn, "LOCAL_POSITION_NED", lambda m: abs(m.vx) < 0.1 and m.time_boot_ms > t0 + 3000, timeout=30)
     assert m.x < 20.0
+
+
+# -- in-process endpoint: camera hook, UDP output, vehicle logic -------------------------------------------
+
+import argparse  # noqa: E402
+import asyncio  # noqa: E402
+import socket  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from sitl.cli import build_vehicle, register  # noqa: E402
+from sitl.mavlink import CaptureResult, Camera, Endpoint  # noqa: E402
+from sitl.vehicle import CopterMode, MavResult  # noqa: E402
+
+
+def parse_sitl_args(*argv: str) -> argparse.Namespace:
+    parser = argparse.ArgumentParser()
+    register(parser.add_subparsers())
+    return parser.parse_args(["sitl", *argv])
+
+
+class DiskCamera:
+    """A stand-in renderer: writes a small file per capture and records what it was given."""
+
+    def __init__(self, root):
+        self.root = root
+        self.calls = []
+
+    def capture(self, index, t_ns, pos_enu_m, att_rpy_rad, lat_deg, lon_deg, alt_m):
+        self.calls.append((index, t_ns, np.array(pos_enu_m), np.array(att_rpy_rad), lat_deg, lon_deg, alt_m))
+        path = self.root / f"img_{index:04d}.jpg"
+        path.write_bytes(b"\xff\xd8fake\xff\xd9")
+        return CaptureResult(str(path), (0.0, 0.0, 0.0, 1.0))
+
+
+class InProcess:
+    """An Endpoint on its own event loop in a thread (the same code `skynet sitl` runs)."""
+
+    def __init__(self, vehicle, outs=()):
+        self.ready = threading.Event()
+        self.ep = Endpoint(vehicle, 0, speedup=SPEEDUP, outs=list(outs))
+        self.loop = asyncio.new_event_loop()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+        assert self.ready.wait(20)
+
+    def _run(self):
+        asyncio.set_event_loop(self.loop)
+        self.loop.run_until_complete(self.ep.run(lambda e: self.ready.set()))
+
+    def close(self):
+        self.loop.call_soon_threadsafe(self.ep.stop)
+        self.thread.join(10)
+
+
+def test_camera_hook_and_udp_output(tmp_path):
+    udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    udp.bind(("127.0.0.1", 0))
+    udp.settimeout(10)
+    cam = DiskCamera(tmp_path)
+    args = parse_sitl_args("-I", "5", "--ekf-delay", "1", "--home", "48.0,11.0,500,0")
+    vehicle = build_vehicle(args, camera_factory=lambda a, home, inst: cam)
+    assert isinstance(vehicle.camera, Camera)
+    srv = InProcess(vehicle, outs=[f"udp:127.0.0.1:{udp.getsockname()[1]}"])
+    try:
+        from pymavlink.dialects.v20 import ardupilotmega as mav2
+        parser = mav2.MAVLink(None)
+        data, _ = udp.recvfrom(4096)
+        assert any(m.get_type() == "HEARTBEAT" for m in parser.parse_buffer(data) or [])
+        conn = mavutil.mavlink_connection(f"tcp:127.0.0.1:{srv.ep.port}", source_system=255)
+        conn.wait_heartbeat(timeout=20)
+        assert conn.target_system == 6
+        assert command(conn, M.MAV_CMD_IMAGE_START_CAPTURE, 0, 0, 1) == M.MAV_RESULT_ACCEPTED
+        first = wait_msg(conn, "CAMERA_IMAGE_CAPTURED")
+        assert command(conn, M.MAV_CMD_DO_DIGICAM_CONTROL, 0, 0, 0, 0, 1) == M.MAV_RESULT_ACCEPTED
+        second = wait_msg(conn, "CAMERA_IMAGE_CAPTURED", lambda m: m.image_index == 1)
+        assert first.image_index == 0 and first.capture_result == 1
+        assert first.file_url == str(tmp_path / "img_0000.jpg")
+        assert abs(first.lat / 1e7 - 48.0) < 1e-5 and abs(first.alt - 500_000) < 500
+        assert list(second.q) == [1.0, 0.0, 0.0, 0.0]  # (x, y, z, w) = (0, 0, 0, 1) sent as w first
+        idx, t_ns, pos, att, lat, lon, alt = cam.calls[0]
+        assert abs(t_ns / 1e9 - time.time()) < 3600 and pos.shape == (3,) and att.shape == (3,)
+        assert abs(lat - 48.0) < 1e-5 and abs(alt - 500.0) < 0.5
+        conn.close()
+    finally:
+        srv.close()
+        udp.close()
+
+
+def run_for(vehicle, seconds):
+    vehicle.advance(seconds)
+    return vehicle.sim.pos_enu_m
+
+
+
+
+def test_rtl_brake_loiter_in_simulated_time():
+    v = build_vehicle(parse_sitl_args("--ekf-delay", "1", "--gps", "none", "--no-rc-mode-switch"))
+    v.advance(1.2)
+    assert v.set_mode(CopterMode.GUIDED) == MavResult.ACCEPTED
+    assert v.arm() == MavResult.ACCEPTED
+    assert v.takeoff(5.0) == MavResult.ACCEPTED
+    assert v.takeoff(5.0) == MavResult.FAILED or v.sim.on_ground  # already flying
+    run_for(v, 10)
+    assert v.set_target((30.0, 0.0, 5.0))
+    run_for(v, 3)
+    moving = v.sim.vel_enu_mps[0]
+    assert moving > 2.0
+    assert v.set_mode(CopterMode.BRAKE) == MavResult.ACCEPTED
+    run_for(v, 3)
+    assert abs(v.sim.vel_enu_mps[0]) < 0.2  # stopped well short of 30 m
+    x_stop = v.sim.pos_enu_m[0]
+    assert x_stop < 25.0
+    assert v.set_mode(CopterMode.LOITER) == MavResult.ACCEPTED
+    assert abs(run_for(v, 3)[0] - x_stop) < 0.3
+    assert v.set_mode(CopterMode.RTL) == MavResult.ACCEPTED
+    run_for(v, 8)
+    assert v.sim.pos_enu_m[2] > 10.0  # climbed to RTL_ALT 15 m first
+    for _ in range(120):
+        run_for(v, 1)
+        if not v.armed:
+            break
+    assert not v.armed and v.mode == CopterMode.RTL
+    assert np.hypot(*v.sim.pos_enu_m[:2]) < 1.0 and v.sim.pos_enu_m[2] == 0.0
+
+
+def test_land_timing_and_disarm_after_touchdown():
+    v = build_vehicle(parse_sitl_args("--ekf-delay", "1", "--gps", "none", "--no-rc-mode-switch"))
+    v.advance(1.2)
+    v.set_mode(CopterMode.GUIDED)
+    v.arm()
+    v.takeoff(10.0)
+    run_for(v, 15)
+    assert abs(v.sim.pos_enu_m[2] - 10.0) < 0.1
+    assert v.land() == MavResult.ACCEPTED
+    t0, touchdown = v.t_s, None
+    while v.armed and v.t_s - t0 < 60:
+        run_for(v, 0.1)
+        if touchdown is None and v.sim.on_ground:
+            touchdown = v.t_s
+    assert not v.armed and touchdown is not None
+    assert 18.0 < touchdown - t0 < 26.0      # LAND_SPEED 0.5 m/s below 10 m; ArduCopter took 21.5 + 2 s
+    assert 1.5 < v.t_s - touchdown < 3.0      # disarm ~2 s after touchdown
