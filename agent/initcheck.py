@@ -152,11 +152,11 @@ def seg_seg_dist(p1: np.ndarray, q1: np.ndarray, p2: np.ndarray, q2: np.ndarray)
     d1 = q1 - p1
     d2 = q2 - p2
     r = p1 - p2
-    a = np.einsum("...i,...i", d1, d1)
-    e = np.einsum("...i,...i", d2, d2)
-    f = np.einsum("...i,...i", d2, r)
-    c = np.einsum("...i,...i", d1, r)
-    b = np.einsum("...i,...i", d1, d2)
+    a = (d1 * d1).sum(-1)
+    e = (d2 * d2).sum(-1)
+    f = (d2 * r).sum(-1)
+    c = (d1 * r).sum(-1)
+    b = (d1 * d2).sum(-1)
     a_ok = a > _EPS
     e_ok = e > _EPS
     a_s = np.where(a_ok, a, 1.0)
@@ -175,7 +175,7 @@ def seg_seg_dist(p1: np.ndarray, q1: np.ndarray, p2: np.ndarray, q2: np.ndarray)
     t = np.where(e_ok, t, 0.0)
     s = np.where(e_ok, s, np.where(a_ok, np.clip(-c / a_s, 0.0, 1.0), 0.0))
     diff = (p1 + d1 * s[..., None]) - (p2 + d2 * t[..., None])
-    return np.sqrt(np.einsum("...i,...i", diff, diff))
+    return np.sqrt((diff * diff).sum(-1))
 
 
 def _segments(polys: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -371,9 +371,8 @@ def decide_all(pos_enu_m: np.ndarray, routes: Sequence[np.ndarray], speed_mps: n
     remaining_t = np.array([route_length_m(r) for r in rem]) / speed
 
     # dist[k, j] between remaining routes, route k to position j, route j to slot k
-    path_path = polyline_dist_matrix(rem, rem)
-    path_pos = polyline_dist_matrix(rem, [p[None, :] for p in pos])
-    path_slot = polyline_dist_matrix(rem, [s[None, :] for s in slots])
+    dist = polyline_dist_matrix(rem, rem + [p[None, :] for p in pos] + [s[None, :] for s in slots])
+    path_path, path_pos, path_slot = dist[:, :n], dist[:, n:2 * n], dist[:, 2 * n:]
 
     order = np.argsort(rank, kind="stable")
     go = np.zeros(n, bool)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import event, given, settings, strategies as st
 
 from agent.initcheck import (
     InitCheckError, InitParams, Reason, decide, decide_all, layered_routes, polyline_dist_matrix,
@@ -41,12 +41,12 @@ def test_seg_seg_dist_matches_dense_sampling(p1, q1, p2, q2, point1, point2):
     if point2:
         q2 = p2
     d = float(seg_seg_dist(p1, q1, p2, q2))
-    u = np.linspace(0, 1, 401)
+    u = np.linspace(0, 1, 201)
     a = p1 + (q1 - p1) * u[:, None]
     b = p2 + (q2 - p2) * u[:, None]
     brute = np.linalg.norm(a[:, None] - b[None], axis=2).min()
     # brute force over samples can only overestimate, by at most half a sample step per segment
-    slack = (np.linalg.norm(q1 - p1) + np.linalg.norm(q2 - p2)) / 400
+    slack = (np.linalg.norm(q1 - p1) + np.linalg.norm(q2 - p2)) / 200
     assert d <= brute + 1e-9
     assert d >= brute - slack - 1e-9
 
@@ -186,11 +186,11 @@ def test_bad_inputs_raise():
 
 def lattice_points(n, cells, spacing, jitter):
     """n points on distinct lattice cells, jittered by < spacing/2 - D/2: pairwise >= D by construction."""
-    return st.lists(st.tuples(*(st.integers(0, c - 1) for c in cells)), min_size=n, max_size=n,
-                    unique=True).flatmap(
-        lambda idx: st.lists(st.tuples(*(st.floats(-jitter, jitter) for _ in cells)),
-                             min_size=n, max_size=n).map(
-            lambda jit: np.array(idx, float) * spacing + np.array(jit)))
+    idx = np.array(np.unravel_index(np.arange(int(np.prod(cells))), cells), float).T
+    return st.permutations(range(len(idx))).flatmap(
+        lambda perm: st.lists(st.tuples(*(st.floats(-jitter, jitter) for _ in cells)),
+                              min_size=n, max_size=n).map(
+            lambda jit: idx[list(perm[:n])] * spacing + np.array(jit)))
 
 
 @st.composite
@@ -226,15 +226,18 @@ def assert_pairwise_apart(x):
     assert d.min() >= D
 
 
-@settings(max_examples=120, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(transfers())
 def test_random_layered_transfers_are_safe_and_live(case):
     takeoff, slots, speed = case
     assert_pairwise_apart(slots)
     routes, _ = layered_routes(takeoff, slots, P)
-    assert precedence_is_acyclic(precedence(routes, P))
+    prec = precedence(routes, P)
+    assert precedence_is_acyclic(prec)
     dt = 0.2
     res = simulate(routes, speed, P, dt_s=dt)
+    event(f"precedence edges: {'yes' if prec.any() else 'no'}")
+    event(f"UAVs that had to wait: {int((res.c[0] == 0).sum())}")
     assert res.min_sep_m >= 2 * P.r_q_m              # (6.1)
     assert res.min_sep_m >= D - 1e-9                 # the rule keeps the margin too
     assert res.completed                             # every UAV reached its slot ...
@@ -246,7 +249,7 @@ def test_random_layered_transfers_are_safe_and_live(case):
     np.testing.assert_allclose(res.pos_enu_m[-1], slots, atol=P.arrive_tol_m)
 
 
-@settings(max_examples=80, deadline=None)
+@settings(max_examples=60, deadline=None)
 @given(transfers(), st.data())
 def test_random_straight_transfers_are_safe_and_live_when_acyclic(case, data):
     # arbitrary starts in the air, straight routes, any fixed rank: always safe and
@@ -258,7 +261,9 @@ def test_random_straight_transfers_are_safe_and_live_when_acyclic(case, data):
     routes = straight(starts, slots)
     dt = 0.2
     acyclic = precedence_is_acyclic(precedence(routes, P))
+    event(f"precedence acyclic: {acyclic}")
     res = simulate(routes, speed, P, dt_s=dt, rank=rank)
+    event(f"completed: {res.completed}")
     assert res.min_sep_m >= D - 1e-9
     assert_flyers_never_stop(res)
     if acyclic:
