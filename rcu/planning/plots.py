@@ -102,12 +102,17 @@ def convergence(histories: Mapping[str, Sequence[float]], path: pathlib.Path, ti
     """Best cost vs iteration for one or more algorithms (Fig. 5.6)."""
     plt = _mpl()
     fig, ax = plt.subplots(figsize=(7, 4.5))
+    lo, hi = np.inf, 0.0
     for name, h in histories.items():
         h = np.asarray(h, float)
-        ax.plot(np.arange(len(h)), np.where(np.isfinite(h), h, np.nan), label=name)
+        h = np.where(np.isfinite(h), h, np.nan)
+        ax.plot(np.arange(len(h)), h, label=name)
+        if np.isfinite(h).any():
+            lo, hi = min(lo, np.nanmin(h)), max(hi, np.nanmax(h))
     ax.set_xlabel("iteration")
     ax.set_ylabel("best cost J")
-    ax.set_yscale("log")
+    if lo > 0 and hi / lo > 20:      # log only when the costs span decades
+        ax.set_yscale("log")
     ax.grid(True, which="both", alpha=0.3)
     ax.set_title(title or "convergence")
     ax.legend()
