@@ -82,6 +82,7 @@ class DetectParams:
     max_work_width_px: int = 2048     # decode larger images at a reduced scale
     grid_px: int = 4                  # ray-cast every n-th work pixel for the structure mask
     edge_margin_px: int = 3           # ignore this close to a structure's outline
+    min_view_cos: float = 0.4         # ignore surfaces seen more obliquely than ~66 deg
     bg_scale_m: float = 0.35          # background blur (Gaussian sigma) on the surface
     k_high: float = 5.0               # a component needs a pixel this dark ...
     k_low: float = 3.0                # ... and grows over pixels this dark
@@ -128,7 +129,7 @@ def decode_gray(jpeg: bytes, max_width_px: int = 2048) -> np.ndarray:
 
 
 def _structure(site: Site, pose: CameraPose, shape: tuple[int, int], scale: float,
-               grid: int, edge_px: int) -> tuple[np.ndarray, np.ndarray]:
+               grid: int, edge_px: int, min_cos: float) -> tuple[np.ndarray, np.ndarray]:
     """Mask of work pixels that see a structure (away from outlines) and the
     surface footprint of a work pixel there (m, nan elsewhere), from rays on
     a coarse grid."""
@@ -147,7 +148,7 @@ def _structure(site: Site, pose: CameraPose, shape: tuple[int, int], scale: floa
     fp = fp.reshape(gh, gw)
     e = max(1, int(math.ceil(edge_px / grid))) * 2 + 1
     same = (ndimage.minimum_filter(surf, e, mode="nearest") == ndimage.maximum_filter(surf, e, mode="nearest"))
-    inner = same & (surf >= 0)
+    inner = same & (surf >= 0) & (cos_i.reshape(gh, gw) >= min_cos)
     up = lambda a: np.repeat(np.repeat(a, grid, 0), grid, 1)[:h, :w]  # noqa: E731
     return up(inner), up(fp)
 
@@ -184,7 +185,8 @@ def detect(jpeg_or_gray: bytes | np.ndarray, pose: CameraPose, site: Site,
     scale = pose.width / w                    # full-resolution pixels per work pixel
     if not (0.99 * pose.height / h <= scale <= 1.01 * pose.height / h):
         raise DetectError(f"image {w}x{h} does not match the pose's {pose.width}x{pose.height}")
-    mask, fp = _structure(site, pose, (h, w), scale, params.grid_px, params.edge_margin_px)
+    mask, fp = _structure(site, pose, (h, w), scale, params.grid_px, params.edge_margin_px,
+                          params.min_view_cos)
     if mask.sum() < 100:
         return []
     fp_med = float(np.nanmedian(fp[mask]))

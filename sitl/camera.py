@@ -13,8 +13,8 @@ camera is placed explicitly: ``home_enu_m`` is the vehicle's home in site
 ENU (the SITL knows it: it spawns the vehicle there), or, with
 ``site_origin`` given, the WGS84 fix (lat, lon, alt above the ellipsoid) is
 converted by skynet.frames instead. Attitude: ``att_rpy_rad`` is roll, pitch,
-yaw with yaw in ``attitude_frame`` "ned" (compass heading, MAVLink ATTITUDE)
-or "enu" (0 = east, counter-clockwise, skynet.messages.UavState).
+yaw with yaw in ``attitude_frame`` "enu" (0 = east, counter-clockwise: what
+sitl.mavlink passes, and skynet.messages.UavState) or "ned" (compass heading).
 
 Each capture writes ``IMG_{index:04d}.jpg`` (EXIF GPS tags, make/model,
 focal length) and, first, the sidecar ``IMG_{index:04d}.json`` with the
@@ -33,19 +33,20 @@ import math
 import os
 import pathlib
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from PIL import Image
 
 from skynet import frames
 from skynet.site import camera_rotation_enu, matrix_to_quat_xyzw, pixel_rays
 
-from .world import World
+if TYPE_CHECKING:       # sitl.world pulls in scipy; `skynet --help` imports this module
+    import argparse
+
+    from .world import World
 
 META_VERSION = 1
 _ENU_TO_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
-_FRD_TO_CAM = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])  # (f, r, d) -> (x=r, y=d, z=f)
 _TINT_CONCRETE = np.array([1.0, 0.98, 0.94], np.float32)
 _TINT_GROUND = np.array([0.80, 0.88, 0.62], np.float32)
 _TINT_SKY = np.array([0.78, 0.86, 1.0], np.float32)
@@ -131,9 +132,10 @@ class Capture:
     """One photo: the file, when and where it was taken, and the camera pose.
 
     ``cam_quat_xyzw`` rotates camera-frame vectors (x right, y down, z
-    forward) into site ENU, as skynet.messages.Photo wants. ``q_ned_wxyz``
-    is the camera attitude for MAVLink CAMERA_IMAGE_CAPTURED (w, x, y, z;
-    camera body forward-right-down -> NED)."""
+    forward) into site ENU, as skynet.messages.Photo wants; ``quat_xyzw``
+    rotates the same camera frame into local NED (sitl.mavlink.CaptureResult,
+    sent in CAMERA_IMAGE_CAPTURED.q). ``file_path`` and ``quat_xyzw`` make
+    this a sitl.mavlink.CaptureResult by duck typing."""
 
     index: int
     t_ns: int
@@ -144,10 +146,14 @@ class Capture:
     alt_m: float
     cam_pos_enu_m: tuple[float, float, float]
     cam_quat_xyzw: tuple[float, float, float, float]
-    q_ned_wxyz: tuple[float, float, float, float]
+    quat_xyzw: tuple[float, float, float, float]
     intrinsics: tuple[float, float, float, float]
     width: int
     height: int
+
+    @property
+    def file_path(self) -> str:
+        return str(self.path)
 
     def photo_fields(self) -> dict[str, Any]:
         """The camera fields of skynet.messages.Photo for this capture."""
@@ -159,7 +165,7 @@ class Capture:
                 "lat_deg": self.lat_deg, "lon_deg": self.lon_deg, "alt_m": self.alt_m,
                 "frame": "site ENU m; camera x right, y down, z forward",
                 "cam_pos_enu_m": list(self.cam_pos_enu_m), "cam_quat_xyzw": list(self.cam_quat_xyzw),
-                "q_ned_wxyz": list(self.q_ned_wxyz), "intrinsics": list(self.intrinsics),
+                "quat_xyzw_ned": list(self.quat_xyzw), "intrinsics": list(self.intrinsics),
                 "width": self.width, "height": self.height}
 
 
@@ -167,6 +173,8 @@ def read_capture_meta(jpeg_path: str | pathlib.Path) -> dict[str, Any]:
     """The sidecar metadata of a capture (``IMG_0001.jpg`` -> ``IMG_0001.json``):
     cam_pos_enu_m, cam_quat_xyzw, intrinsics, width, height, lat/lon/alt, t_ns.
     Falls back to the JSON in the JPEG's EXIF ImageDescription."""
+    from PIL import Image
+
     p = pathlib.Path(jpeg_path)
     side = p.with_suffix(".json")
     try:
@@ -187,7 +195,9 @@ def _dms(value: float) -> tuple[float, float, float]:
     return float(d), float(m), round((v - d - m / 60) * 3600, 4)
 
 
-def _exif(cap: Capture, model: CameraModel, description: str) -> Image.Exif:
+def _exif(cap: Capture, model: CameraModel, description: str) -> Any:
+    from PIL import Image
+
     exif = Image.Exif()
     exif[0x010F] = "GoPro"
     exif[0x0110] = "HERO4 Black (SkyNet SITL)"
@@ -231,7 +241,7 @@ class SiteCamera:
 
     def __init__(self, world: World, out_dir: str | pathlib.Path, model: CameraModel = CameraModel(), *,
                  home_enu_m: Sequence[float] = (0.0, 0.0, 0.0), site_origin: frames.Origin | None = None,
-                 gimbal_pitch_rad: float = 0.0, attitude_frame: str = "ned",
+                 gimbal_pitch_rad: float = 0.0, attitude_frame: str = "enu",
                  mount_offset_m: Sequence[float] = (0.05, 0.0, -0.1), noise: float = 0.008,
                  jpeg_quality: int = 90, seed: int = 0) -> None:
         if attitude_frame not in ("ned", "enu"):
@@ -338,12 +348,12 @@ class SiteCamera:
         cam_pos, rot = self.pose(pos_enu_m, att_rpy_rad, lat, lon, alt)
         rng = np.random.default_rng([self.seed, int(index)])
         img = self.render(cam_pos, rot, rng)
-        r_ned = _ENU_TO_NED @ rot @ _FRD_TO_CAM
-        qx, qy, qz, qw = matrix_to_quat_xyzw(r_ned)
+        from PIL import Image
+
         self.out_dir.mkdir(parents=True, exist_ok=True)
         path = (self.out_dir / f"IMG_{int(index):04d}.jpg").resolve()
         cap = Capture(int(index), int(t_ns), path, path.as_uri(), float(lat), float(lon), float(alt),
-                      tuple(map(float, cam_pos)), matrix_to_quat_xyzw(rot), (qw, qx, qy, qz),
+                      tuple(map(float, cam_pos)), matrix_to_quat_xyzw(rot), matrix_to_quat_xyzw(_ENU_TO_NED @ rot),
                       tuple(map(float, self.model.intrinsics)), self.model.width_px, self.model.height_px)
         meta = json.dumps(cap.meta())
         buf = io.BytesIO()
@@ -355,3 +365,53 @@ class SiteCamera:
         except OSError as exc:
             raise CameraError(f"cannot write {path}: {exc}") from exc
         return cap
+
+
+# ---- `skynet sitl` hooks (sitl/cli.py calls these; keep them light) ----------
+
+DEMO_RESOLUTION = (640, 480)
+
+
+def add_arguments(parser: "argparse.ArgumentParser") -> None:
+    """The camera options of ``skynet sitl``."""
+    g = parser.add_argument_group("camera", "a GoPro on a pitch gimbal rendering the mission's synthetic site")
+    g.add_argument("--camera-mission", metavar="MISSION.toml", default=None,
+                   help="render this mission's structures and defects; without it the vehicle has no camera")
+    g.add_argument("--camera-dir", metavar="DIR", default="photos",
+                   help="where IMG_NNNN.jpg and IMG_NNNN.json go (default %(default)s)")
+    g.add_argument("--world-seed", type=int, default=1, metavar="N",
+                   help="seed of the synthetic defects; the same as the loopback's ground truth (default %(default)s)")
+    g.add_argument("--camera-resolution", default=f"{DEMO_RESOLUTION[0]}x{DEMO_RESOLUTION[1]}", metavar="WxH",
+                   help="image size; 'mission' for the [camera] section's (e.g. 4000x3000); the field of view "
+                        "stays the mission's (default %(default)s)")
+    g.add_argument("--gimbal-pitch-deg", type=float, default=0.0, metavar="DEG",
+                   help="gimbal pitch, 0 = horizontal, -90 = down (default %(default)s)")
+
+
+def camera_from_args(args: "argparse.Namespace", home: frames.Origin, instance: int) -> SiteCamera | None:
+    """The camera of SITL instance ``instance`` with home ``home`` (WGS84), or
+    None without ``--camera-mission``. Its home offset in site ENU is the home
+    fix converted about the mission's site origin."""
+    path = getattr(args, "camera_mission", None)
+    if not path:
+        return None
+    from rcu.planning.mission import load_mission   # the mission format lives with the planner
+
+    from .world import World
+
+    mission = load_mission(path)
+    origin = frames.Origin.from_seq(mission.site.origin)
+    home_enu = frames.geodetic_to_enu(home.lat_deg, home.lon_deg, home.alt_m, origin).reshape(3)
+    model = CameraModel.from_mission(mission)
+    res = str(getattr(args, "camera_resolution", "") or "").lower()
+    if res != "mission":
+        try:
+            w, h = (int(v) for v in (res or "x".join(map(str, DEMO_RESOLUTION))).split("x"))
+        except ValueError:
+            raise CameraError(f"--camera-resolution {res!r} is not WxH or 'mission'") from None
+        model = model.scaled(w, h)
+    world = World.from_mission(mission, seed=int(getattr(args, "world_seed", 1)))
+    cam = SiteCamera(world, pathlib.Path(getattr(args, "camera_dir", "photos")), model, home_enu_m=home_enu,
+                     attitude_frame="enu", seed=int(getattr(args, "world_seed", 1)) * 1000 + int(instance))
+    cam.set_gimbal_pitch(math.radians(float(getattr(args, "gimbal_pitch_deg", 0.0))))
+    return cam

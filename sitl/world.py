@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from scipy import ndimage
 
-from skynet.site import Cylinder, Polygon, Site
+from skynet.site import Cylinder, Polygon, Site, inspection_surfaces
 
 GROUND_TRUTH_VERSION = 1
 TEXEL_M = 0.002           # finest texture sample: 2 mm
@@ -206,12 +206,15 @@ class World:
         surfaces if the mission names them, else on every structure; crack
         widths no thinner than the mission's smallest feature s_f (eq. 4.1)."""
         site = Site.from_mission(mission)
-        spec = spec or DefectSpec()
         insp = getattr(mission, "inspection", None)
-        names = tuple(getattr(s, "name", "") for s in (getattr(insp, "surfaces", ()) or ()))
+        names = tuple(getattr(s, "name", "") for s in inspection_surfaces(insp))
         names = tuple(n for n in names if any(x.name == n for x in site.surfaces))
+        # The planner photographs the inspection surfaces: that is where defects
+        # must be, densely enough that recall/precision mean something.
+        spec = spec or (DefectSpec(cracks_per_m2=0.5, spalls_per_m2=0.3, min_per_surface=2) if names
+                        else DefectSpec())
         cam = getattr(mission, "camera", None)
-        s_f = getattr(cam, "s_f_m", None) or getattr(cam, "s_f", None) or getattr(insp, "s_f_m", None)
+        s_f = getattr(cam, "smallest_feature_m", None) or getattr(cam, "s_f_m", None)
         lo, hi = spec.crack_width_m
         if s_f:
             lo = max(lo, float(s_f))
@@ -339,34 +342,43 @@ def _spall_coverage(rel: np.ndarray, radii: np.ndarray, fp: np.ndarray) -> np.nd
 def _place(rng: np.random.Generator, site: Site, si: int, kind: DefectKind, spec: DefectSpec,
            placed: list[tuple[int, np.ndarray, float]], ident: int) -> TrueDefect | None:
     s = site.surfaces[si]
+    ext = min(s.extent_uv_m())
+    margin = min(spec.margin_m, 0.15 * ext)
+    fit = max(0.05, 0.8 * (ext - 2 * margin))          # narrow surfaces get smaller defects
     if kind is DefectKind.CRACK:
-        size = float(rng.uniform(*spec.crack_length_m))
+        size = float(min(rng.uniform(*spec.crack_length_m), fit))
         width = float(np.exp(rng.uniform(math.log(spec.crack_width_m[0]), math.log(spec.crack_width_m[1]))))
         shape_arr = _crack_polyline(rng, size)
         half = np.max(np.abs(shape_arr), axis=0)
         shape = tuple(tuple(map(float, p)) for p in shape_arr)
     else:
-        size = float(rng.uniform(*spec.spall_diameter_m))
+        size = float(min(rng.uniform(*spec.spall_diameter_m), fit))
         width = size
         radii = _spall_radii(rng, size)
         half = np.array([radii.max(), radii.max()])
         shape = (tuple(map(float, radii)),)
-    for _ in range(50):
+    for attempt in range(60):
+        if kind is DefectKind.CRACK and attempt:
+            a = rng.uniform(0, 2 * math.pi)              # another orientation of the same crack
+            rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+            shape_arr = shape_arr @ rot.T
+            half = np.max(np.abs(shape_arr), axis=0)
+            shape = tuple(tuple(map(float, p)) for p in shape_arr)
         if isinstance(s, Cylinder):
+            if s.height_m - 2 * (margin + half[1]) <= 0:
+                return None
             uv = np.array([rng.uniform(0, s.circumference_m),
-                           rng.uniform(spec.margin_m + half[1], s.height_m - spec.margin_m - half[1])])
+                           rng.uniform(margin + half[1], s.height_m - margin - half[1])])
         else:
             box = s.uv_polygon_m
-            lo, hi = box.min(0) + spec.margin_m + half, box.max(0) - spec.margin_m - half
+            lo, hi = box.min(0) + margin + half, box.max(0) - margin - half
             if np.any(hi <= lo):
-                return None
+                continue
             uv = rng.uniform(lo, hi)
             pts = uv + np.array([[0, 0], [half[0], half[1]], [-half[0], half[1]],
                                  [half[0], -half[1]], [-half[0], -half[1]]])
             if not np.all(s.contains_uv(pts)):
                 continue
-        if isinstance(s, Cylinder) and not (uv[1] > 0):
-            return None
         pos = s.point_at(uv)
         if all(np.linalg.norm(pos - p) > spec.separation_m + 0.5 * (size + sz) for _, p, sz in placed):
             return TrueDefect(ident, kind, si, s.name, (float(uv[0]), float(uv[1])),

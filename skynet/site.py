@@ -67,6 +67,13 @@ class Cylinder:
     def extent_uv_m(self) -> tuple[float, float]:
         return self.circumference_m, self.height_m
 
+    def _cull(self, o: np.ndarray, d: np.ndarray, dxy2: np.ndarray) -> np.ndarray:
+        """Rays from one origin ``o`` (3,) whose horizontal line passes within
+        the radius: a cheap superset of the hits (``dxy2`` = dx^2 + dy^2)."""
+        ox, oy = o[0] - self.center_xy_m[0], o[1] - self.center_xy_m[1]
+        cross = ox * d[:, 1] - oy * d[:, 0]
+        return cross * cross <= (self.radius_m ** 2) * dxy2
+
     def _hit(self, o: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Entry distance t (inf on a miss) and uv of each ray. Only the
         outward-facing (entry) intersection counts: a camera never sits
@@ -164,15 +171,27 @@ class Polygon:
             inside ^= crosses & (x < xint)
         return inside
 
+    def _cull(self, o: np.ndarray, d: np.ndarray, dxy2: np.ndarray) -> np.ndarray:
+        """Rays from one origin ``o`` (3,) that pass through the polygon's
+        bounding sphere: a cheap superset of the hits."""
+        p = np.asarray(self.vertices_enu_m)
+        c = 0.5 * (p.min(0) + p.max(0))
+        rho2 = float(np.max(np.sum((p - c) ** 2, axis=1)))
+        oc = c - o
+        dot = _dot3(d, oc)
+        dd = _dot3(d * d, np.ones(3))
+        return (dot > 0) & (dot * dot >= dd * (float(oc @ oc) - rho2)) | (float(oc @ oc) <= rho2)
+
     def _hit(self, o: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        n = np.asarray(self.normal)
-        denom = d @ n
+        n, au, av = np.asarray(self.normal), np.asarray(self.axis_u), np.asarray(self.axis_v)
+        denom = _dot3(d, n)
+        rel0 = o - self.origin_enu_m
         with np.errstate(divide="ignore", invalid="ignore"):
-            t = ((self.origin_enu_m - o) @ n) / denom
+            t = -_dot3(rel0, n) / denom
         ok = (np.abs(denom) > _EPS) & (t > _EPS)
         t = np.where(ok, t, np.inf)
-        rel = o + np.where(ok, t, 0.0)[:, None] * d - self.origin_enu_m
-        uv = np.stack([rel @ np.asarray(self.axis_u), rel @ np.asarray(self.axis_v)], axis=-1)
+        tt = np.where(ok, t, 0.0)
+        uv = np.stack([_dot3(rel0, au) + tt * _dot3(d, au), _dot3(rel0, av) + tt * _dot3(d, av)], axis=-1)
         idx = np.flatnonzero(ok)
         if idx.size:
             inside = self.contains_uv(uv[idx])
@@ -181,6 +200,12 @@ class Polygon:
 
 
 Surface = Cylinder | Polygon
+
+
+def _dot3(a: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rows of ``a`` (N, 3) dotted with ``v`` (3,), without BLAS threading
+    overhead (small matrices under a loaded machine)."""
+    return a[:, 0] * v[0] + a[:, 1] * v[1] + a[:, 2] * v[2]
 
 
 def rectangle(name: str, corner_enu_m: Sequence[float], edge_u_m: Sequence[float],
@@ -251,17 +276,30 @@ class Site:
         """Nearest hit of rays ``origins + t * dirs`` (both (N, 3) or
         broadcastable, ENU m), t > 0. Returns :class:`Hits`."""
         d = np.asarray(dirs, float).reshape(-1, 3)
-        o = np.broadcast_to(np.asarray(origins, float), d.shape)
+        o_in = np.asarray(origins, float)
+        o = np.broadcast_to(o_in, d.shape)
         n = d.shape[0]
         best_t = np.full(n, np.inf)
         best_s = np.full(n, -1, dtype=np.int32)
         best_uv = np.zeros((n, 2))
+        # One shared origin (a camera): cull each surface with a cheap test and
+        # intersect only the candidate rays; most surfaces are out of view.
+        shared = o_in.size == 3
+        dxy2 = d[:, 0] ** 2 + d[:, 1] ** 2 if shared else None
         for i, s in enumerate(self.surfaces):
-            t, uv = s._hit(o, d)
-            closer = t < best_t
-            best_t = np.where(closer, t, best_t)
-            best_s[closer] = i
-            best_uv[closer] = uv[closer]
+            if shared:
+                idx = np.flatnonzero(s._cull(o_in.reshape(3), d, dxy2))
+                if idx.size == 0:
+                    continue
+                t, uv = s._hit(o[: idx.size], d[idx])
+            else:
+                idx = None
+                t, uv = s._hit(o, d)
+            closer = t < (best_t if idx is None else best_t[idx])
+            sel = np.flatnonzero(closer) if idx is None else idx[closer]
+            best_t[sel] = t[closer]
+            best_s[sel] = i
+            best_uv[sel] = uv[closer]
         hit = best_s >= 0
         pts = o + np.where(hit, best_t, 0.0)[:, None] * d
         normals = np.zeros((n, 3))
@@ -285,8 +323,9 @@ class Site:
         """Build from a mission (duck-typed: rcu.planning.mission.Mission).
 
         Obstacles (``name``, ``center`` [x, y], ``radius``, ``height``)
-        become cylinders; inspection surfaces that carry explicit polygon
-        vertices become polygons. See :func:`site_from_parts`."""
+        become cylinders (ids 0..K-1, in file order); inspection surfaces
+        (``polygon``, ``normal``) become polygons after them. See
+        :func:`site_from_parts`."""
         return site_from_parts(getattr(mission, "obstacles", ()) or (),
                                getattr(mission, "inspection", None))
 
@@ -300,11 +339,20 @@ def _get(obj: Any, *names: str, default: Any = None) -> Any:
     return default
 
 
+def inspection_surfaces(inspection: Any) -> tuple[Any, ...]:
+    """The surface records of a mission's ``[inspection]`` (``surface`` or
+    ``surfaces``), () without one."""
+    if inspection is None:
+        return ()
+    return tuple(_get(inspection, "surface", "surfaces", default=()) or ())
+
+
 def site_from_parts(obstacles: Iterable[Any], inspection: Any = None) -> Site:
     """Cylinders from obstacle records (attribute or dict access:
     name, center/center_xy_m, radius/radius_m, height/height_m, base/base_z_m)
-    and polygons from ``inspection.surfaces`` records with ``vertices``
-    (K x 3 ENU m) or ``corner``/``edge_u``/``edge_v``."""
+    and polygons from ``inspection.surface`` records with ``polygon``
+    (K x 3 ENU m, outward ``normal``) or ``corner``/``edge_u``/``edge_v``.
+    Mission files write these as ``[[obstacle]]`` and ``[[inspection.surface]]``."""
     surfaces: list[Surface] = []
     for i, ob in enumerate(obstacles):
         name = str(_get(ob, "name", default=f"obstacle{i}"))
@@ -315,9 +363,9 @@ def site_from_parts(obstacles: Iterable[Any], inspection: Any = None) -> Site:
         if c is None or r is None or h is None:
             raise SiteError(f"obstacle {name!r}: needs center, radius and height")
         surfaces.append(Cylinder(name, (float(c[0]), float(c[1])), float(r), float(h), float(base)))
-    for j, sf in enumerate(_get(inspection, "surfaces", default=()) or ()):
+    for j, sf in enumerate(inspection_surfaces(inspection)):
         name = str(_get(sf, "name", default=f"surface{j}"))
-        verts = _get(sf, "vertices_enu_m", "vertices")
+        verts = _get(sf, "vertices_enu_m", "polygon", "vertices")
         if verts is not None:
             poly = Polygon(name, tuple(tuple(map(float, v)) for v in verts))
             want = _get(sf, "normal", "normal_enu")
@@ -395,9 +443,10 @@ def pixel_rays(rot_cam_to_enu: np.ndarray, intrinsics: Sequence[float],
     centre of pixel i at i + 0.5) for intrinsics (fx, fy, cx, cy). The
     directions have unit z in the camera frame, so a hit's ``t`` is its depth."""
     fx, fy, cx, cy = (float(v) for v in intrinsics)
-    c = np.stack([(np.asarray(cols, float) - cx) / fx, (np.asarray(rows, float) - cy) / fy,
-                  np.ones(np.shape(cols))], axis=-1)
-    return c @ np.asarray(rot_cam_to_enu, float).T
+    x = (np.asarray(cols, float) - cx) / fx
+    y = (np.asarray(rows, float) - cy) / fy
+    r = np.asarray(rot_cam_to_enu, float)
+    return x[..., None] * r[:, 0] + y[..., None] * r[:, 1] + r[:, 2]
 
 
 def project(points_enu_m: np.ndarray, cam_pos_enu_m: Sequence[float], rot_cam_to_enu: np.ndarray,
