@@ -3,7 +3,8 @@
 Layout read (written by ``skynet loopback``; every piece is optional)::
 
     RUN_DIR/plan/plan.json               the plan (rcu.planning.plan.Plan)
-    RUN_DIR/plan/mission.toml            the mission (else RUN_DIR/rcu/mission.toml, the RCU's copy)
+    RUN_DIR/plan/mission.toml            the mission (else RUN_DIR/rcu/mission.toml, the RCU's
+                                         copy, or RUN_DIR/config/rcu.toml's mission_file)
     RUN_DIR/logs/agent-uavN-*.mcap       per agent (a restarted agent writes another file)
     RUN_DIR/logs/gateway*.mcap           LinkReports on skynet/{site}/link/report/{a}/{b}
     RUN_DIR/logs/rcu*.mcap               photo requests (camera poses) and replies
@@ -196,6 +197,14 @@ def load_run(run_dir: str | pathlib.Path, mission_file: str | pathlib.Path | Non
         run.missing.append("plan/plan.json: no plan (planned paths, IWPs and trigger points not shown)")
     cands = [pathlib.Path(mission_file)] if mission_file else []
     cands += [rd / "plan" / "mission.toml", rd / "rcu" / "mission.toml"]
+    cfg = rd / "config" / "rcu.toml"   # the loopback's RCU config names the mission file
+    if cfg.exists():
+        import tomllib
+
+        with _suppress():
+            mf = tomllib.loads(cfg.read_text()).get("mission_file")
+            if mf:
+                cands.append(pathlib.Path(mf))
     for p in cands:
         if p.exists():
             try:
