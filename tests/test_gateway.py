@@ -168,6 +168,46 @@ def test_relay_delays_each_direction_in_order() -> None:
     assert sum(extra) / len(extra) == pytest.approx(0.10, abs=0.01)  # 20 % round trip / 2
 
 
+async def test_relay_forwards_bytes_in_order_after_the_delay() -> None:
+    import asyncio
+    import time
+
+    async def echo(r: asyncio.StreamReader, w: asyncio.StreamWriter) -> None:
+        while data := await r.read(65536):
+            w.write(data)
+            await w.drain()
+        w.close()
+
+    server = await asyncio.start_server(echo, "127.0.0.1", 0)
+    port = server.sockets[0].getsockname()[1]
+    fixed = netem.DelayRelay("127.0.0.1", 0, "127.0.0.1", port, delay_ms=40.0)
+    jittery = netem.DelayRelay("127.0.0.1", 0, "127.0.0.1", port, delay_ms=20.0, jitter_ms=30.0,
+                               rng=random.Random(5))
+    await fixed.start()
+    await jittery.start()
+    try:
+        r, w = await asyncio.open_connection("127.0.0.1", fixed.port)
+        t0 = time.monotonic()
+        w.write(b"ping")
+        await w.drain()
+        assert await asyncio.wait_for(r.readexactly(4), 30) == b"ping"
+        assert time.monotonic() - t0 >= 0.080  # 40 ms each way
+        w.close()
+        r, w = await asyncio.open_connection("127.0.0.1", jittery.port)
+        payload = b"".join(i.to_bytes(4, "big") for i in range(50_000))
+        for i in range(0, len(payload), 4096):  # many chunks, random delays: order kept
+            w.write(payload[i:i + 4096])
+            await w.drain()
+            await asyncio.sleep(0.001)
+        assert await asyncio.wait_for(r.readexactly(len(payload)), 60) == payload
+        assert jittery.connections == 1 and jittery.chunks >= 10
+        w.close()
+    finally:
+        await fixed.close()
+        await jittery.close()
+        server.close()
+
+
 @pytest.mark.slow
 async def test_emulated_uplink_shows_its_delay_in_the_rcu_links(tmp_path, spawn,
                                                                   free_ports) -> None:
