@@ -201,7 +201,7 @@ async def fly(args: argparse.Namespace, out: pathlib.Path) -> dict:
             if args.autopilot == "builtin":
                 lat, lon, alt = frames.enu_to_geodetic(takeoffs[k], origin)
                 argv = ["sitl", "-I", str(uid - 1), "--port", str(sitl_ports[k]), "--speedup", str(args.speedup),
-                        "--home", f"{lat:.9f},{lon:.9f},{alt:.3f},0", "--seed", str(args.seed + uid),
+                        f"--home={lat:.9f},{lon:.9f},{alt:.3f},0", "--seed", str(args.seed + uid),
                         "--camera-mission", str(pathlib.Path(args.mission).resolve()),
                         "--camera-dir", str(out / "photos" / f"uav{uid}"), "--world-seed", str(args.seed)]
                 await L.start(f"sitl-uav{uid}", argv, "sitl")

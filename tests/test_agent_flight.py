@@ -55,7 +55,7 @@ class Fleet:
             lat, lon, alt = frames.enu_to_geodetic(self.plan.uav(uid).takeoff, self.origin)
             p = self.spawn(sys.executable, "-m", "skynet", "sitl", "-I", str(50 + k), "--port",
                            str(self.sitl_ports[k]), "--speedup", str(SPEEDUP), "--ekf-delay", "2",
-                           "--home", f"{lat:.9f},{lon:.9f},{alt:.3f},0", "--seed", str(k))
+                           f"--home={lat:.9f},{lon:.9f},{alt:.3f},0", "--seed", str(k))
             p.wait_line("sitl", 60)
 
     def agent_config(self, k: int, uid: int) -> pathlib.Path:
