@@ -45,7 +45,7 @@ import subprocess
 import time
 from collections.abc import Iterator, Sequence
 
-__all__ = ["NetemError", "NetemCheck", "available", "NetemLink", "DelayRelay"]
+__all__ = ["NetemError", "NetemCheck", "available", "netns_available", "NetemLink", "DelayRelay"]
 
 #: Private /16 for our namespace pairs; a /30 per link.
 SUBNET = ipaddress.ip_network("10.200.0.0/16")
@@ -80,10 +80,7 @@ def _must(argv: Sequence[str]) -> None:
         raise NetemError(f"`{' '.join(argv)}` failed: {(r.stderr or r.stdout).strip()}")
 
 
-@functools.cache
-def available() -> NetemCheck:
-    """Root, ``ip`` and ``tc`` present, and a namespace with a netem veth can
-    really be created (tried once, then torn down; the result is cached)."""
+def _tools_check() -> NetemCheck | None:
     if os.name != "posix" or not hasattr(os, "geteuid"):
         return NetemCheck(False, "not a POSIX system")
     if os.geteuid() != 0:
@@ -91,6 +88,31 @@ def available() -> NetemCheck:
     missing = [t for t in ("ip", "tc") if shutil.which(t) is None]
     if missing:
         return NetemCheck(False, f"{' and '.join(missing)} not found: install iproute2")
+    return None
+
+
+@functools.cache
+def netns_available() -> NetemCheck:
+    """Root, iproute2, and a namespace with a veth pair can really be created
+    (tried once without shaping, then torn down; cached)."""
+    bad = _tools_check()
+    if bad is not None:
+        return bad
+    try:
+        link = NetemLink.create(f"sknns{os.getpid() % 100000}", 0.0, 0.0, 0.0)
+    except NetemError as exc:
+        return NetemCheck(False, str(exc))
+    link.destroy()
+    return NetemCheck(True, "ok")
+
+
+@functools.cache
+def available() -> NetemCheck:
+    """Root, ``ip`` and ``tc`` present, and a namespace with a netem veth can
+    really be created (tried once, then torn down; the result is cached)."""
+    bad = _tools_check()
+    if bad is not None:
+        return bad
     try:
         link = NetemLink.create(f"sknchk{os.getpid() % 100000}", 1.0, 0.0, 0.0)
     except NetemError as exc:
@@ -142,8 +164,9 @@ class NetemLink:
     @classmethod
     def create(cls, name: str, delay_ms: float, jitter_ms: float = 0.0,
                loss_pct: float = 0.0) -> NetemLink:
-        """Create namespace ``name`` and its netem veth pair; raise NetemError
-        (after undoing what was done) when a step fails."""
+        """Create namespace ``name`` and its netem veth pair (no qdisc when
+        every figure is zero); raise NetemError (after undoing what was done)
+        when a step fails."""
         if not name or len(name) > 12 or not name.replace("-", "").isalnum():
             raise NetemError(f"netem link name {name!r}: 1-12 letters, digits or '-'")
         if delay_ms < 0 or jitter_ms < 0 or not 0 <= loss_pct <= 100:
@@ -167,9 +190,12 @@ class NetemLink:
             ["ip", "-n", name, "addr", "add", f"{ns_ip}/30", "dev", link.ns_if],
             ["ip", "-n", name, "link", "set", link.ns_if, "up"],
             ["ip", "-n", name, "link", "set", "lo", "up"],
-            ["tc", "qdisc", "add", "dev", link.host_if, "root", *qd],
-            ["ip", "netns", "exec", name, "tc", "qdisc", "add", "dev", link.ns_if, "root", *qd],
         ]
+        if delay_ms > 0 or jitter_ms > 0 or loss_pct > 0:  # all zero: a plain namespace pair
+            steps += [
+                ["tc", "qdisc", "add", "dev", link.host_if, "root", *qd],
+                ["ip", "netns", "exec", name, "tc", "qdisc", "add", "dev", link.ns_if, "root", *qd],
+            ]
         try:
             for argv in steps:
                 _must(argv)

@@ -6,6 +6,7 @@ kernel has it); config and the systemd unit."""
 
 from __future__ import annotations
 
+import ipaddress
 import json
 import pathlib
 import random
@@ -24,6 +25,7 @@ from skynet.mesh import Mesh, MeshConfig, Mode, Policy
 from skynet.messages import LinkReport
 
 from gateway import netem, router
+from gateway.netem import netns_available
 from gateway.service import node_name
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
@@ -243,34 +245,56 @@ async def _reports(proc, a: str, b: str, count: int) -> list[dict]:
     return await asyncio.to_thread(reports_of, proc, a, b, count)
 
 
+def _rcu_in_namespace_and_uav1(tmp_path, spawn, port: int, link) -> list[dict]:
+    """Gateway on loopback and the namespace's host end, an RCU link monitor
+    inside the namespace, uav1 on loopback probing it: uav1's reports."""
+    ns, host_ip, ns_ip = link
+    assert link.argv_in_ns(["true"])[:4] == ["ip", "netns", "exec", ns]
+    site = write_site(tmp_path, port)
+    gw = spawn(*SKYNET, "gateway", "--config", site, "--out", tmp_path,
+               "--listen", ep(port), "--listen", f"tcp/{host_ip}:{port}")
+    gw.wait_line("gateway ready", 60)
+    rcu = spawn(*link.argv_in_ns([*SKYNET, "linkmon", "--site", SITE, "--me", "rcu",
+                                  "--mode", "client", "--connect", f"tcp/{host_ip}:{port}",
+                                  "--token", "rcu/0", "--peers", "", "--stdin"]))
+    rcu.wait_line("linkmon ready", 60)
+    uav1 = linkmon(spawn, "uav1", "--connect", ep(port), "--token", "uav/1", "--peers", "rcu",
+                   "--window", "2")
+    got = reports_of(uav1, "uav1", "rcu", 10)
+    for p in (uav1, rcu):
+        p.close_stdin()
+        p.popen.wait(30)
+    gw.signal(signal.SIGTERM)
+    assert gw.popen.wait(30) == 0, gw.stderr
+    return got
+
+
+def test_rcu_in_its_own_namespace_reaches_the_gateway(tmp_path, spawn, free_port) -> None:
+    check = netns_available()
+    if not check:
+        pytest.skip(f"network namespaces unavailable: {check.reason}")
+    with netem.NetemLink.create(f"skt{free_port}", 0.0) as link:
+        assert ipaddress.ip_address(link.host_ip) in netem.SUBNET
+        got = _rcu_in_namespace_and_uav1(tmp_path, spawn, free_port, link)
+    assert all(r["loss_pct"] == 0.0 and r["delay_ms"] > 0 for r in got[-4:]), got
+    assert f"skt{free_port}" not in _netns_list()
+
+
 def test_netem_link_in_a_namespace_shows_30ms(tmp_path, spawn, free_port) -> None:
     check = netem.available()
     if not check:
         pytest.skip(f"tc netem unavailable: {check.reason}")
-    link = netem.NetemLink.create("sktest", 30.0, 0.0, 0.0)
-    try:
-        ns, host_ip, ns_ip = link
-        assert link.argv_in_ns(["true"])[:4] == ["ip", "netns", "exec", ns]
-        site = write_site(tmp_path, free_port)
-        gw = spawn(*SKYNET, "gateway", "--config", site, "--out", tmp_path,
-                   "--listen", ep(free_port), "--listen", f"tcp/{host_ip}:{free_port}")
-        gw.wait_line("gateway ready", 60)
-        rcu = spawn(*link.argv_in_ns([*SKYNET, "linkmon", "--site", SITE, "--me", "rcu",
-                                      "--mode", "client", "--connect",
-                                      f"tcp/{host_ip}:{free_port}", "--token", "rcu/0",
-                                      "--peers", "", "--stdin"]))
-        rcu.wait_line("linkmon ready", 60)
-        uav1 = linkmon(spawn, "uav1", "--connect", ep(free_port), "--token", "uav/1",
-                       "--peers", "rcu")
-        got = reports_of(uav1, "uav1", "rcu", 6)
-        assert statistics.median(r["delay_ms"] for r in got[-4:]) == pytest.approx(30.0, abs=10.0)
-        for p in (uav1, rcu):
-            p.close_stdin()
-            p.popen.wait(30)
-        gw.signal(signal.SIGTERM)
-        assert gw.popen.wait(30) == 0
-    finally:
-        link.destroy()
+    with netem.NetemLink.create(f"skt{free_port}", 30.0) as link:
+        got = _rcu_in_namespace_and_uav1(tmp_path, spawn, free_port, link)
+    delay = statistics.median(r["delay_ms"] for r in got[-8:])
+    assert delay == pytest.approx(30.0, abs=10.0), got
+
+
+def _netns_list() -> str:
+    if shutil.which("ip") is None:
+        return ""
+    return subprocess.run(["ip", "netns", "list"], capture_output=True, text=True,
+                          timeout=30).stdout
 
 
 def test_netem_check_gives_a_reason() -> None:
@@ -280,6 +304,7 @@ def test_netem_check_gives_a_reason() -> None:
         netem.NetemLink.create("bad/name", 1.0)
     with pytest.raises(netem.NetemError, match="loss"):
         netem.NetemLink.create("ok", 1.0, 0.0, 101.0)
+    assert "sknchk" not in _netns_list()  # the probe link is gone, whatever the outcome
 
 
 # --------------------------------------------------------------------------- deploy
