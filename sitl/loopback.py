@@ -53,6 +53,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--timeout", type=float, default=900.0, help="give up after this many seconds")
     p.add_argument("--seed", type=int, default=1, help="seed of the synthetic world's defects")
     p.add_argument("--no-report", action="store_true", help="skip the HTML report")
+    p.add_argument("--emulate-4g", action="store_true",
+                   help="put the RCU behind an emulated 4G link (tc netem where permitted, else a delaying relay)")
     p.set_defaults(func=run)
 
 
@@ -186,12 +188,18 @@ async def fly(args: argparse.Namespace, out: pathlib.Path) -> dict:
 
     summary: dict = {"completed": False, "uavs": len(ids)}
     try:
-        (out / "config" / "site.toml").write_text(toml_text({
-            "site": site, "listen": [gw_ep], "log_dir": str(out / "logs")}))
+        site_cfg = {"site": site, "mesh": {"listen": [gw_ep]}, "log": {"dir": str(out / "logs")}}
+        rcu_ep = gw_ep
+        if args.emulate_4g:
+            uplink = free_ports(1)[0]
+            site_cfg["netem"] = {"mode": "auto", "uplink": f"127.0.0.1:{uplink}"}
+            rcu_ep = f"tcp/127.0.0.1:{uplink}"
+        (out / "config" / "site.toml").write_text(toml_text(site_cfg))
         await L.start("gateway", ["gateway", "--config", str(out / "config" / "site.toml")], "gateway ready")
         (out / "config" / "rcu.toml").write_text(toml_text({
-            "site": site, "mission_file": str(pathlib.Path(args.mission).resolve()), "store": str(out / "rcu"),
-            "log_dir": str(out / "logs"), "mesh": {"mode": "client", "connect": [gw_ep]}}))
+            "site": site, "mission": mission.id, "mission_file": str(pathlib.Path(args.mission).resolve()),
+            "store": str(out / "rcu"), "log_dir": str(out / "logs"),
+            "mesh": {"mode": "client", "connect": [rcu_ep]}}))
         await L.start("rcu", ["rcu", "--config", str(out / "config" / "rcu.toml")], "rcu ready", timeout=120)
         L.say(f"gateway on {gw_ep}; rcu up; starting {len(ids)} vehicles")
 
