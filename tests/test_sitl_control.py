@@ -40,15 +40,17 @@ def test_sqrt_controller_is_linear_then_sqrt():
 
 
 def test_reference_shaper_respects_speed_and_accel_limits():
-    sh = ReferenceShaper((0, 0, 0), speed_xy=5.0, accel_xy=2.5)
+    sh = ReferenceShaper((0, 0, 0), speed_xy=5.0, accel_xy=2.5, jerk_xy=5.0)
     sh.set_position((20.0, 0.0, 0.0))
-    vmax, prev = 0.0, 0.0
+    vmax, prev, prev_acc, xmax = 0.0, 0.0, 0.0, 0.0
     for _ in range(50 * 12):
-        _, vel, _ = sh.update(0.02)
-        vmax = max(vmax, vel[0])
+        pos, vel, acc = sh.update(0.02)
+        vmax, xmax = max(vmax, vel[0]), max(xmax, pos[0])
         assert abs(vel[0] - prev) <= 2.5 * 0.02 + 1e-9
-        prev = vel[0]
-    assert vmax == pytest.approx(5.0, abs=0.01)
+        assert abs(acc[0] - prev_acc) <= 5.0 * 0.02 + 1e-9
+        prev, prev_acc = vel[0], acc[0]
+    assert 4.8 < vmax <= 5.0 + 1e-9
+    assert xmax < 20.1  # at most a few cm past the goal
     assert sh.pos[0] == pytest.approx(20.0, abs=0.01)
 
 

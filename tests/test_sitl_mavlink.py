@@ -425,3 +425,54 @@ def test_land_timing_and_disarm_after_touchdown():
     assert not v.armed and touchdown is not None
     assert 18.0 < touchdown - t0 < 26.0      # LAND_SPEED 0.5 m/s below 10 m; ArduCopter took 21.5 + 2 s
     assert 1.5 < v.t_s - touchdown < 3.0      # disarm ~2 s after touchdown
+
+
+def guided_hover(*argv, alt=5.0):
+    v = build_vehicle(parse_sitl_args("--ekf-delay", "1", "--gps", "none", "--no-rc-mode-switch", *argv))
+    v.advance(1.2)
+    v.set_mode(CopterMode.GUIDED)
+    v.arm()
+    v.takeoff(alt)
+    run_for(v, 10)
+    return v
+
+
+def test_do_change_speed_limits_the_move():
+    v = guided_hover()
+    assert v.change_speed(1, 2.0) == MavResult.ACCEPTED
+    assert v.params["WPNAV_SPEED"] == 200.0
+    v.set_target((20.0, 0.0, 5.0))
+    vmax = 0.0
+    for _ in range(15 * 50):
+        run_for(v, 0.02)
+        vmax = max(vmax, float(np.hypot(*v.sim.vel_enu_mps[:2])))
+    assert 1.8 < vmax < 2.3
+    assert abs(v.sim.pos_enu_m[0] - 20.0) < 0.3
+
+
+def test_global_int_amsl_and_body_frames_through_the_endpoint():
+    from pymavlink.dialects.v20 import ardupilotmega as mav2
+    v = guided_hover("--home", "10.0,20.0,100,0")
+    ep = Endpoint(v, 0)
+    sent = []
+    link = __import__("sitl.mavlink", fromlist=["Link"]).Link("test", sent.append, v.cfg.sysid, v.t_s)
+    enc = mav2.MAVLink(None, srcSystem=255, srcComponent=190)
+    lat, lon = 10.0 + 10.0 / 110_600, 20.0  # ~10 m north
+    msg = enc.set_position_target_global_int_encode(0, v.cfg.sysid, 1, M.MAV_FRAME_GLOBAL_INT, 0x0DF8,
+                                                    int(lat * 1e7), int(lon * 1e7), 107.0, 0, 0, 0, 0, 0, 0, 0, 0)
+    ep.handle(link, mav2.MAVLink(None).parse_buffer(msg.pack(enc))[0])
+    run_for(v, 12)
+    x, y, z = v.sim.pos_enu_m
+    assert abs(y - 10.0) < 0.3 and abs(x) < 0.3 and abs(z - 7.0) < 0.2  # AMSL 107 m = 7 m above home
+    # BODY_OFFSET_NED: 5 m forward of the current heading (the vehicle now faces north after the move)
+    msg = enc.set_position_target_local_ned_encode(0, v.cfg.sysid, 1, M.MAV_FRAME_BODY_OFFSET_NED, 0x0DF8,
+                                                   5.0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+    heading = math.degrees(math.pi / 2 - v.sim.att_rpy_rad[2]) % 360
+    ep.handle(link, mav2.MAVLink(None).parse_buffer(msg.pack(enc))[0])
+    run_for(v, 10)
+    h = math.radians(heading)
+    assert math.dist(v.sim.pos_enu_m[:2], (x + 5 * math.sin(h), y + 5 * math.cos(h))) < 0.4
+    # an unsupported frame is ignored, not fatal
+    msg = enc.set_position_target_global_int_encode(0, v.cfg.sysid, 1, M.MAV_FRAME_BODY_FRD, 0x0DF8, 0, 0, 0,
+                                                    0, 0, 0, 0, 0, 0, 0, 0)
+    ep.handle(link, mav2.MAVLink(None).parse_buffer(msg.pack(enc))[0])
