@@ -573,7 +573,7 @@ class Agent:
                                           arrive_tol_m=self.cfg.flight.slot_tolerance_m)
             routes, _ = initcheck.layered_routes(takeoffs, slots, params)
             speeds = np.full(len(ids), self.cfg.flight.transfer_speed_mps)
-            rank = initcheck.priority_order(routes, speeds, params)
+            rank = initcheck.priority_order(routes, speeds)
             self._routes = (ids, routes, speeds, rank, params)
         return self._routes
 
