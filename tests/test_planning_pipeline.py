@@ -72,6 +72,7 @@ def test_ch6_initialisation_untangles_crossing_transfers(ch6):
     m, plan = ch6
     init = plan.initialisation
     assert init["naive_crossings"] > 0 and init["crossings"] == 0
+    assert init["transfer_obstacle_margin_m"] > 0
     slots = sorted(u.slot for u in plan.uavs)
     assert slots == [0, 1, 2]
     for u in plan.uavs:

@@ -64,6 +64,20 @@ def _densify(t: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return tm, pm
 
 
+def obstacle_margin(m: Mission, points) -> float:
+    """Smallest (distance to any solid cylinder - r_Q) over ``points`` (N, 3), m;
+    inf without obstacles. Used for the initialisation transfers."""
+    if not m.obstacles or len(points) == 0:
+        return float("inf")
+    p = np.asarray(points, float)
+    c, rad, h = m.obstacle_arrays()
+    dxy = np.hypot(p[:, None, 0] - c[:, 0], p[:, None, 1] - c[:, 1])
+    inside = (dxy < rad) & (p[:, None, 2] < h)
+    dist = np.where(inside, -np.minimum(rad - dxy, h - p[:, None, 2]),
+                    np.hypot(np.maximum(dxy - rad, 0.0), np.maximum(p[:, None, 2] - h, 0.0)))
+    return float(dist.min() - m.formation.uav_radius)
+
+
 def check(m: Mission, t_s, positions: dict[int, np.ndarray], tol_m: float = 1e-6) -> Feasibility:
     """Check UAV ``positions`` {id: (T, 3) ENU m} sampled at common times ``t_s`` (T,)."""
     ids = list(positions)

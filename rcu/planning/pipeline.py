@@ -157,6 +157,9 @@ def plan_mission(mission: Mission, *, algorithm: str | None = None, seed: int | 
         uavs.append(UavPlan(uid, slot, tuple(float(x) for x in offsets[slot]), samples[uid], tk, tr,
                             tuple(triggers[uid])))
     init_summary["assignment"] = {str(uid): int(perm[i]) for i, uid in enumerate(ids)}
+    if takeoff is not None:   # reported, not part of the feasibility verdict (the agents check transfers)
+        init_summary["transfer_obstacle_margin_m"] = min(
+            feasibility.obstacle_margin(m, u.transfer[:, 1:4]) for u in uavs)
     costs = {"J": terms["J"], "J1": terms["J1"], "J2": terms["J2"], "J3": terms["J3"], "JR": terms["JR"],
              "initial": res.initial_cost, "beta": list(p.beta), "beta_r": p.beta_r,
              "optimiser_s": res.elapsed_s, "candidate_iwps": len(candidates)}
