@@ -38,7 +38,8 @@ def register(subparsers) -> None:
                     "(EKF delay, failsafe timeouts, DISARM_DELAY, time_boot_ms) runs in simulated time.")
     p.add_argument("-I", "--instance", type=int, default=0, help="instance N: TCP port 5760+10*N, sysid N+1")
     p.add_argument("--home", default=DEFAULT_HOME, metavar="LAT,LON,ALT,HEADING",
-                   help="home: WGS84 deg, deg, ellipsoid height m, heading deg from north (default %(default)s)")
+                   help="home: latitude, longitude (WGS84 deg), altitude m (reported as AMSL; also the height of the "
+                        "skynet.frames.Origin, there is no geoid model), heading deg from north (default %(default)s)")
     p.add_argument("--speedup", type=float, default=1.0, metavar="K", help="simulate K times faster than real time")
     p.add_argument("--controller", default="adtsm", choices=["adtsm", "aqcsm", "smc", "atsm", "pid"],
                    help="attitude controller (default %(default)s)")
@@ -78,9 +79,9 @@ def _floats(text: str, n: tuple[int, ...], what: str) -> list[float]:
     try:
         vals = [float(v) for v in text.split(",")]
     except ValueError:
-        raise SystemExit(f"skynet sitl: {what} {text!r} is not a list of numbers") from None
+        raise ValueError(f"{what} {text!r} is not a list of numbers") from None
     if len(vals) not in n:
-        raise SystemExit(f"skynet sitl: {what} {text!r} needs {' or '.join(map(str, n))} numbers")
+        raise ValueError(f"{what} {text!r} needs {' or '.join(map(str, n))} numbers")
     return vals
 
 
@@ -106,11 +107,16 @@ def build_vehicle(args: argparse.Namespace, camera_factory: Callable | None = No
     wind_enu = (speed * math.sin(to), speed * math.cos(to), 0.0)
     tdist = tuple(_floats(args.torque_dist, (3,), "--torque-dist"))
     params = {}
+    from sitl.vehicle import DEFAULT_PARAMS
+
     for item in args.param:
         name, sep, value = item.partition("=")
+        name = name.strip().upper()
         if not sep:
-            raise SystemExit(f"skynet sitl: --param {item!r} is not NAME=VALUE")
-        params[name.strip().upper()] = float(value)
+            raise ValueError(f"--param {item!r} is not NAME=VALUE")
+        if name not in DEFAULT_PARAMS:
+            raise ValueError(f"--param {name!r} is not one of {', '.join(sorted(DEFAULT_PARAMS))}")
+        params[name] = float(value)
     home = Origin(lat, lon, alt)
     sim_cfg = SimConfig(controller=args.controller, wind_enu_mps=wind_enu, gust_sigma_mps=gust,
                         gps=GpsGrade(args.gps), payload_kg=args.payload, torque_dist_nm=tdist)

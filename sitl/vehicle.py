@@ -267,7 +267,9 @@ class Vehicle:
             # like ArduCopter's init of these modes: stop from the vehicle's actual position and velocity
             sp.reset(sim.nav_pos_enu_m(), sim.vel_enu_mps)
             if m == CopterMode.BRAKE:
+                # BRAKE stops as hard as the tilt limit allows
                 sp.accel_xy = 0.9 * sim.nominal.g_mps2 * math.tan(sim.pos_ctrl.k.angle_max_rad)
+                sp.jerk_xy = 4.0 * sp.accel_xy
             sp.set_position(self._stopping_point())
         elif m == CopterMode.LAND:
             self._start_descent()
@@ -282,10 +284,14 @@ class Vehicle:
         sp.set_position((x, y, -3.0))  # below ground: the descent ends on touchdown
 
     def _stopping_point(self) -> tuple:
+        """Where the shaper can stop from its current velocity: v^2 / 2a plus the jerk ramp v a / 2j."""
         sp = self.sim.shaper
-        a = sp.accel_xy
         v = sp.vel
-        return tuple(sp.pos[i] + v[i] * abs(v[i]) / (2 * (a if i < 2 else sp.accel_z)) for i in range(3))
+        out = []
+        for i in range(3):
+            a, j = (sp.accel_xy, sp.jerk_xy) if i < 2 else (sp.accel_z, sp.jerk_z)
+            out.append(sp.pos[i] + v[i] * abs(v[i]) / (2 * a) + v[i] * a / (2 * j))
+        return tuple(out)
 
     def arm(self, force: bool = False) -> MavResult:
         if self.armed:
@@ -426,6 +432,7 @@ class Vehicle:
         sp.speed_up = self._wpnav("WPNAV_SPEED_UP")
         sp.speed_dn = self._wpnav("WPNAV_SPEED_DN")
         sp.accel_xy = self._wpnav("WPNAV_ACCEL")
+        sp.jerk_xy = 5.0   # PSC_JERK_XY
         self.sim.pos_ctrl.k = dataclasses.replace(self.sim.pos_ctrl.k,
                                                   angle_max_rad=math.radians(self.params["ANGLE_MAX"] / 100.0))
 

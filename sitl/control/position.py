@@ -18,7 +18,7 @@ class PositionGains:
     acceleration per velocity error), ANGLE_MAX 30 deg."""
 
     pos_p_xy: float = 1.0
-    vel_p_xy: float = 2.0
+    vel_p_xy: float = 3.0
     vel_i_xy: float = 0.5
     pos_p_z: float = 1.0
     vel_p_z: float = 4.0
@@ -46,11 +46,16 @@ class ReferenceShaper:
     within horizontal speed ``speed_xy``, climb ``speed_up``, descent ``speed_dn`` (m/s) and accelerations
     ``accel_xy`` / ``accel_z`` (m/s^2)."""
 
-    __slots__ = ("pos", "vel", "goal_pos", "goal_vel", "speed_xy", "speed_up", "speed_dn", "accel_xy", "accel_z")
+    __slots__ = ("pos", "vel", "acc", "goal_pos", "goal_vel", "speed_xy", "speed_up", "speed_dn", "accel_xy",
+                 "accel_z", "jerk_xy", "jerk_z")
 
-    def __init__(self, pos_enu_m, speed_xy=5.0, speed_up=2.5, speed_dn=1.5, accel_xy=2.5, accel_z=1.0):
+    def __init__(self, pos_enu_m, speed_xy=5.0, speed_up=2.5, speed_dn=1.5, accel_xy=2.5, accel_z=1.0,
+                 jerk_xy=5.0, jerk_z=5.0):
         self.pos = [float(v) for v in pos_enu_m]
         self.vel = [0.0, 0.0, 0.0]
+        self.acc = [0.0, 0.0, 0.0]
+        # jerk limits (PSC_JERK_XY / PSC_JERK_Z, 5 m/s^3 by default): the attitude loop needs time to tilt
+        self.jerk_xy, self.jerk_z = jerk_xy, jerk_z
         self.goal_pos: list | None = list(self.pos)
         self.goal_vel: list | None = None
         self.speed_xy, self.speed_up, self.speed_dn = speed_xy, speed_up, speed_dn
@@ -59,6 +64,7 @@ class ReferenceShaper:
     def reset(self, pos_enu_m, vel_enu_mps=(0.0, 0.0, 0.0)) -> None:
         self.pos = [float(v) for v in pos_enu_m]
         self.vel = [float(v) for v in vel_enu_mps]
+        self.acc = [0.0, 0.0, 0.0]
         self.goal_pos, self.goal_vel = list(self.pos), None
 
     def set_position(self, pos_enu_m) -> None:
@@ -72,31 +78,40 @@ class ReferenceShaper:
         if self.goal_pos is not None:
             dx, dy = self.goal_pos[0] - self.pos[0], self.goal_pos[1] - self.pos[1]
             d = math.hypot(dx, dy)
-            v = min(self.speed_xy, abs(sqrt_controller(d, 1.0, 0.8 * self.accel_xy)))
+            v = min(self.speed_xy, abs(sqrt_controller(d, 0.7, 0.6 * self.accel_xy)))
             want = [v * dx / d, v * dy / d] if d > 1e-9 else [0.0, 0.0]
             dz = self.goal_pos[2] - self.pos[2]
-            vz = sqrt_controller(dz, 1.0, 0.8 * self.accel_z)
+            vz = sqrt_controller(dz, 0.7, 0.6 * self.accel_z)
             want.append(min(self.speed_up, max(-self.speed_dn, vz)))
         else:
             gv = self.goal_vel
             h = math.hypot(gv[0], gv[1])
             k = min(1.0, self.speed_xy / h) if h > 0 else 1.0
             want = [gv[0] * k, gv[1] * k, min(self.speed_up, max(-self.speed_dn, gv[2]))]
-        # acceleration-limited approach to the wanted velocity (horizontal as a vector)
-        ax, ay = want[0] - self.vel[0], want[1] - self.vel[1]
+        # acceleration- and jerk-limited approach to the wanted velocity (horizontal as a vector):
+        # the wanted acceleration is K (want - vel), K chosen so that the jerk limit is just reachable
+        kx = self.jerk_xy / max(self.accel_xy, 1e-6)
+        ax, ay = kx * (want[0] - self.vel[0]), kx * (want[1] - self.vel[1])
         na = math.hypot(ax, ay)
-        lim = self.accel_xy * dt
-        if na > lim:
-            ax, ay = ax * lim / na, ay * lim / na
-        az = max(-self.accel_z * dt, min(self.accel_z * dt, want[2] - self.vel[2]))
-        acc = (ax / dt, ay / dt, az / dt)
-        self.vel = [self.vel[0] + ax, self.vel[1] + ay, self.vel[2] + az]
+        if na > self.accel_xy:
+            ax, ay = ax * self.accel_xy / na, ay * self.accel_xy / na
+        kz = self.jerk_z / max(self.accel_z, 1e-6)
+        az = max(-self.accel_z, min(self.accel_z, kz * (want[2] - self.vel[2])))
+        jx, jy = ax - self.acc[0], ay - self.acc[1]
+        nj = math.hypot(jx, jy)
+        lim = self.jerk_xy * dt
+        if nj > lim:
+            jx, jy = jx * lim / nj, jy * lim / nj
+        jz = max(-self.jerk_z * dt, min(self.jerk_z * dt, az - self.acc[2]))
+        self.acc = [self.acc[0] + jx, self.acc[1] + jy, self.acc[2] + jz]
+        acc = tuple(self.acc)
+        self.vel = [self.vel[i] + acc[i] * dt for i in range(3)]
         self.pos = [self.pos[i] + self.vel[i] * dt for i in range(3)]
         if self.goal_pos is not None:
             # land exactly on the goal once the sqrt profile has brought us within a step
             for i in range(3):
                 if abs(self.goal_pos[i] - self.pos[i]) < 1e-4 and abs(self.vel[i]) < 1e-3:
-                    self.pos[i], self.vel[i] = self.goal_pos[i], 0.0
+                    self.pos[i], self.vel[i], self.acc[i] = self.goal_pos[i], 0.0, 0.0
         return tuple(self.pos), tuple(self.vel), acc
 
 
