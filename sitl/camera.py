@@ -317,7 +317,7 @@ class SiteCamera:
             # pixel footprint on the surface: range x angular pixel size / obliquity
             fp = rng_m * fpix / norm_d[idx] / np.maximum(np.abs(cos_i), 0.25)
             alb = self.world.albedo(hits.surface[idx], hits.uv_m[idx], fp)
-            light = 0.6 + 0.4 * np.maximum(0.0, nrm @ self.world.sun_dir_enu)
+            light = 1.25 * (0.7 + 0.3 * np.maximum(0.0, nrm @ self.world.sun_dir_enu))  # exposure x (ambient + sun)
             rgb[idx] = (alb * light)[:, None] * _TINT_CONCRETE
         miss = np.flatnonzero(~hit)
         if miss.size:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
 import json
 import math
 import pathlib
@@ -120,6 +121,18 @@ def mipmaps(tile: np.ndarray, levels: int = 7) -> list[np.ndarray]:
     return out
 
 
+@functools.lru_cache(maxsize=4)
+def _texture(seed: int) -> tuple[list[np.ndarray], np.ndarray]:
+    """The concrete mipmaps and the large-scale staining of a seed (cached:
+    building them takes most of a world's construction time; read-only)."""
+    rng = np.random.default_rng([seed, 1])
+    mip = mipmaps(concrete_tile(rng))
+    lowfreq = (0.06 * _tileable_noise(rng, 256, 10.0)).astype(np.float32)
+    for a in (*mip, lowfreq):
+        a.setflags(write=False)
+    return mip, lowfreq
+
+
 def _surface_area(s: Cylinder | Polygon) -> float:
     if isinstance(s, Cylinder):
         return s.circumference_m * s.height_m
@@ -157,10 +170,9 @@ class World:
         self.site = site
         self.defects = tuple(defects)
         self.seed = int(seed)
-        rng = np.random.default_rng([self.seed, 1])
-        self.mip = mipmaps(concrete_tile(rng))
-        self.lowfreq = (0.06 * _tileable_noise(rng, 256, 10.0)).astype(np.float32)
+        self.mip, self.lowfreq = _texture(self.seed)
         # Each surface samples the tile at its own offset so piers differ.
+        rng = np.random.default_rng([self.seed, 3])
         self.tile_offset_m = rng.uniform(0, TILE_PX * TEXEL_M, (max(1, len(site.surfaces)), 2))
         sun = np.asarray(sun_dir_enu, float)
         self.sun_dir_enu = sun / np.linalg.norm(sun)
