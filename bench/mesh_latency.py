@@ -4,7 +4,9 @@
 
 1. Floor: a raw UDP ping-pong between two processes on 127.0.0.1 at the same
    rate and payload size; one-way latency measured on the shared clock
-   (``time.time_ns`` at send, embedded, and at receive) and RTT/2.
+   (``time.time_ns`` at send, embedded, and at receive) and RTT/2. Measured
+   alone first, then again alongside each mesh run, so that the ratios
+   compare Zenoh and UDP under the same (shared, noisy) machine load.
 2. For each process count N: N peer processes (explicit tcp endpoints on
    loopback, full mesh, multicast scouting off) each publish UavState at
    ``--hz`` with the STATE class and subscribe to all the others'. One-way
@@ -27,8 +29,10 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import timeit
+from collections.abc import Callable
 from pathlib import Path
 
 HERE = Path(__file__).resolve()
@@ -170,8 +174,9 @@ async def mesh_worker(a: argparse.Namespace) -> None:
         await asyncio.to_thread(sys.stdin.read)
 
 
-def mesh_run(n: int, seconds: float, hz: float, switch_ms: float,
-             warmup: float) -> dict[str, object]:
+def mesh_run(n: int, seconds: float, hz: float, switch_ms: float, warmup: float,
+             on_go: Callable[[], None] = lambda: None) -> dict[str, object]:
+    """N workers; ``on_go`` is called when they start publishing."""
     ports = free_ports(n)
     tmp = Path(tempfile.mkdtemp(prefix="meshbench"))
     procs = []
@@ -192,6 +197,7 @@ def mesh_run(n: int, seconds: float, hz: float, switch_ms: float,
         for p in procs:
             p.stdin.write("GO\n")  # type: ignore[union-attr]
             p.stdin.flush()  # type: ignore[union-attr]
+        on_go()
         for p in procs:
             p.stdout.readline()  # type: ignore[union-attr]  # DONE
     finally:
@@ -267,42 +273,50 @@ def main() -> int:
     print(f"load average before the run: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     t0 = time.monotonic()
     floor = udp_floor(a.seconds, a.hz, size)
-    base = {k: (pct(v, 50), pct(v, 99), max(v)) for k, v in floor.items()}
-    rows = [("UDP ping-pong, 2 procs", "one-way", floor["one_way"], "", base["one_way"]),
-            ("UDP ping-pong, 2 procs", "RTT/2", floor["rtt_half"], "", base["one_way"])]
-    runs = {}
+    alone = stats3(floor["one_way"])
+    rows = [("UDP ping-pong, alone", "one-way", floor["one_way"], "", alone),
+            ("UDP ping-pong, alone", "RTT/2", floor["rtt_half"], "", alone)]
+    targets = []
     for n in [int(x) for x in a.procs.split(",") if x]:
-        r = mesh_run(n, a.seconds, a.hz, a.switch_interval_ms, a.warmup)
-        runs[n] = r
+        # the floor again, concurrently: both see the same (shared) machine load
+        box: dict[str, dict[str, list[float]]] = {}
+        th = threading.Thread(target=lambda: box.update(f=udp_floor(a.seconds, a.hz, size)))
+        r = mesh_run(n, a.seconds, a.hz, a.switch_interval_ms, a.warmup, on_go=th.start)
+        th.join()
+        conc = stats3(box["f"]["one_way"])
         delivered = f"{r['received']}/{r['expected']} ({r['dropped']} replaced)"
-        rows.append((f"Zenoh STATE, {n} procs", "zenoh cb", r["zenoh"], delivered,
-                     base["one_way"]))
-        rows.append((f"Zenoh STATE, {n} procs", "app (asyncio)", r["app"], delivered,
-                     base["one_way"]))
+        rows.append((f"UDP ping-pong, with {n}", "one-way", box["f"]["one_way"], "", conc))
+        rows.append((f"Zenoh STATE, {n} procs", "zenoh cb", r["zenoh"], delivered, conc))
+        rows.append((f"Zenoh STATE, {n} procs", "app (asyncio)", r["app"], delivered, conc))
+        if n == 3:
+            targets = [(where, stats3(xs), conc) for where, xs in
+                       (("zenoh cb", r["zenoh"]), ("app (asyncio)", r["app"]))]
     print(f"{a.seconds:g} s at {a.hz:g} Hz per process (first {a.warmup:g} s of each sender "
           f"left out of the latency stats); wall time {time.monotonic() - t0:.0f} s; "
           f"load average after: {os.getloadavg()[0]:.2f}")
+    print("ratios: against the UDP one-way floor measured alongside (same load)")
     print()
     hdr = (f"{'setup':<24} {'measured at':<14} {'n':>6} {'p50 ms':>8} {'p99 ms':>8} "
            f"{'max ms':>8} {'p50/UDP':>8} {'p99/UDP':>8}  delivered (newest-only drops)")
     print(hdr)
     print("-" * len(hdr))
     for name, where, xs, delivered, (b50, b99, _) in rows:
-        p50, p99, mx = pct(xs, 50), pct(xs, 99), max(xs) if xs else float("nan")
+        p50, p99, mx = stats3(xs)
         print(f"{name:<24} {where:<14} {len(xs):>6} {p50:>8.3f} {p99:>8.3f} {mx:>8.3f} "
               f"{p50 / b50:>8.1f} {p99 / b99:>8.1f}  {delivered}")
     print()
-    if 3 in runs:
-        p99 = pct(runs[3]["zenoh"], 99)
-        ok = p99 < 2.0
-        ratio = p99 / base["one_way"][1]
-        print(f"target p99 < 2 ms with 3 processes (zenoh cb): {p99:.3f} ms -> "
-              f"{'met' if ok else 'NOT met'}; within 5x of the UDP floor p99: {ratio:.1f}x -> "
+    for where, (_, p99, _), (_, b99, _) in targets:
+        ratio = p99 / b99
+        print(f"target, 3 processes, {where}: p99 {p99:.3f} ms < 2 ms -> "
+              f"{'met' if p99 < 2.0 else 'NOT met'}; {ratio:.1f}x the UDP floor p99 (<= 5x) -> "
               f"{'met' if ratio <= 5 else 'NOT met'}")
-        p99a = pct(runs[3]["app"], 99)
-        print(f"  at the asyncio consumer: p99 {p99a:.3f} ms ({p99a / base['one_way'][1]:.1f}x)")
     print("note: shared 2-core machine; numbers are noisy, the 10-process run is CPU-bound.")
     return 0
+
+
+def stats3(xs: list[float]) -> tuple[float, float, float]:
+    """p50, p99, max (nan when empty)."""
+    return pct(xs, 50), pct(xs, 99), (max(xs) if xs else float("nan"))
 
 
 if __name__ == "__main__":
