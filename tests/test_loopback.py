@@ -1,0 +1,53 @@
+"""The user's first run: `skynet loopback` flies the bridge mission end to end.
+
+3 `skynet sitl` + 3 agents + gateway + RCU as separate processes; the
+contract of its --json summary is asserted, and its MCAP files are read back.
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import subprocess
+import sys
+
+import pytest
+from mcap.reader import make_reader
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
+
+FIELDS = {"completed", "uavs", "duration_s", "formation_rms_m", "formation_max_m", "min_separation_m",
+          "min_obstacle_clearance_m", "photos_captured", "photos_received", "defects_truth", "defects_found",
+          "recall", "precision", "mesh_latency_ms", "rcu_latency_ms", "mcap_files", "report"}
+
+
+def test_loopback_mission(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "skynet", "loopback", str(ROOT / "deploy/missions/bridge-ch6.toml"),
+                           "--speedup", "2", "--out", str(out), "--json"],
+                          capture_output=True, text=True, timeout=840)
+    assert proc.stdout.strip(), proc.stderr[-3000:]
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert FIELDS <= set(summary), FIELDS - set(summary)
+    assert summary["completed"], proc.stderr[-3000:]
+    assert summary["uavs"] == 3
+    assert summary["min_separation_m"] >= 2 * 0.5
+    assert summary["min_obstacle_clearance_m"] >= 0.0
+    assert summary["formation_rms_m"] < 0.5
+    assert summary["photos_captured"] > 0
+    assert summary["photos_received"] == summary["photos_captured"]
+    assert summary["recall"] >= 0.8 and summary["precision"] >= 0.8
+    assert set(summary["mesh_latency_ms"]) >= {"p50", "p99"}
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    # every process exited, and cleanly
+    assert all(code == 0 for code in summary["exit_codes"].values()), summary["exit_codes"]
+    # the MCAP files read back, with state and photo channels
+    topics = set()
+    for rel in summary["mcap_files"]:
+        with open(out / rel, "rb") as fh:
+            for _schema, channel, _msg in make_reader(fh).iter_messages():
+                topics.add(channel.topic)
+    assert any(t.endswith("/state") for t in topics)
+    assert any(t.endswith("/camera") for t in topics)
+    assert (out / "report" / "index.html").is_file()
