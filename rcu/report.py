@@ -8,7 +8,7 @@ Layout read (written by ``skynet loopback``; every piece is optional)::
     RUN_DIR/logs/agent-uavN-*.mcap       per agent (a restarted agent writes another file)
     RUN_DIR/logs/gateway*.mcap           LinkReports on skynet/{site}/link/report/{a}/{b}
     RUN_DIR/logs/rcu*.mcap               photo requests (camera poses) and replies
-    RUN_DIR/rcu/                         the RCU store: photo index, detections.sqlite
+    RUN_DIR/rcu/                         the RCU store: index.sqlite (photos), detections.sqlite
     RUN_DIR/world/ground_truth.json      the synthetic defects (sitl/world.py)
 
 :func:`load_run` reads it all into a :class:`Run`; :func:`summarise` turns
@@ -104,7 +104,9 @@ class Run:
     mission: Any = None
     agents: dict[int, AgentLog] = dataclasses.field(default_factory=dict)
     links: list[messages.LinkReport] = dataclasses.field(default_factory=list)
-    photo_poses: dict[str, messages.Photo] = dataclasses.field(default_factory=dict)  # JPEG dropped
+    # camera poses by photo id: rcu.intake.PhotoRecord from the store, else the Photo
+    # requests in the RCU log (JPEG dropped)
+    photo_poses: dict[str, Any] = dataclasses.field(default_factory=dict)
     photos_received: int | None = None
     found: list[Any] = dataclasses.field(default_factory=list)       # rcu.detect.Found
     merged: list[Any] = dataclasses.field(default_factory=list)      # rcu.detect.MergedDefect
@@ -255,7 +257,7 @@ def load_run(run_dir: str | pathlib.Path, mission_file: str | pathlib.Path | Non
     run.mcap_files = [str(f.relative_to(rd)) for f in [*agent_files, *gw, *rcu_logs]]
     # the store
     store = rd / "rcu"
-    run.photos_received = _store_count(store)
+    run.photos_received = _store_count(store, run)
     if run.photos_received is None and rcu_logs:
         run.photos_received = len(acked)
     if run.photos_received is None:
@@ -281,21 +283,20 @@ def load_run(run_dir: str | pathlib.Path, mission_file: str | pathlib.Path | Non
     return run
 
 
-def _store_count(store: pathlib.Path) -> int | None:
-    """Photos in the RCU store, from rcu.intake's index; None without a store."""
-    if not store.is_dir():
+def _store_count(store: pathlib.Path, run: Run) -> int | None:
+    """Photos in the RCU store (rcu.intake's index.sqlite), None without
+    one; the store's camera poses replace those read from the RCU log."""
+    if not (store / "index.sqlite").exists():
         return None
     try:
         from rcu.intake import PhotoStore
 
-        ps = PhotoStore(store)
-        try:
+        with PhotoStore(store) as ps:
+            for rec in ps.records():
+                run.photo_poses[rec.photo_id] = rec
             return int(ps.count())
-        finally:
-            close = getattr(ps, "close", None)
-            if close is not None:
-                close()
-    except Exception:  # noqa: BLE001 - no index (yet): the caller falls back to the RCU log
+    except Exception as exc:  # noqa: BLE001 - a damaged index: fall back to the RCU log
+        run.missing.append(f"rcu/index.sqlite unreadable: {exc}")
         return None
 
 

@@ -179,19 +179,18 @@ def read_detections(store_dir: pathlib.Path) -> list[Any]:
 
 
 class Intake:
-    """The RCU's view of rcu.intake.PhotoStore: store a Photo durably, list
-    stored ids in arrival order, read one back. Blocking; called from the
-    intake thread only."""
+    """The RCU's use of rcu.intake.PhotoStore (blocking; called from the
+    intake thread, and from the detection thread for ``record_detections``,
+    which the store allows)."""
 
     def __init__(self, store_dir: pathlib.Path) -> None:
         from rcu.intake import PhotoStore
 
         self.store = PhotoStore(store_dir)
 
-    def put(self, photo: messages.Photo, raw: bytes) -> tuple[bool, str]:
-        """(duplicate, sha256 of the JPEG) once the photo is on disk (fsync)."""
-        r = self.store.put(photo)
-        return bool(r.duplicate), str(r.sha256)
+    def put(self, photo: messages.Photo) -> Any:
+        """rcu.intake.StoreResult once the photo is durable (fsync, index committed)."""
+        return self.store.put(photo)
 
     def ids(self) -> list[str]:
         return list(self.store.photo_ids())
@@ -199,12 +198,14 @@ class Intake:
     def load(self, photo_id: str) -> messages.Photo:
         return self.store.get(photo_id)
 
+    def record_detections(self, photo_id: str, defects: list[messages.Defect]) -> None:
+        self.store.record_detections(photo_id, defects)
+
     def count(self) -> int:
         return int(self.store.count())
 
     def close(self) -> None:
-        with contextlib.suppress(Exception):
-            self.store.close()
+        self.store.close()
 
 
 # --------------------------------------------------------------------------- the daemon
@@ -216,6 +217,7 @@ class Counters:
     photo_queries: int = 0
     stored: int = 0
     duplicates: int = 0
+    conflicts: int = 0
     bad_photos: int = 0
     store_errors: int = 0
     detected: int = 0
@@ -502,20 +504,23 @@ class Rcu:
             self._log(LogLevel.WARNING, f"{key}: {exc}")
             raise
         try:
-            dup, sha = await self._io_call(self.intake.put, photo, payload)
+            res = await self._io_call(self.intake.put, photo)
         except Exception as exc:
             self.n.store_errors += 1
             self._log(LogLevel.ERROR, f"{photo.photo_id}: not stored: {type(exc).__name__}: {exc}")
             ack = messages.PhotoAck(**self._hdr(), photo_id=photo.photo_id, stored=False,
                                     message=f"not stored: {type(exc).__name__}: {exc}"[:512])
         else:
-            if dup:
+            if res.conflict:
+                self.n.conflicts += 1
+                self._log(LogLevel.WARNING, f"{photo.photo_id}: {res.message}")
+            if res.duplicate:
                 self.n.duplicates += 1
             else:
                 self.n.stored += 1
-            ack = messages.PhotoAck(**self._hdr(), photo_id=photo.photo_id, stored=True,
-                                    duplicate=dup, sha256=sha)
-            if not dup:  # a duplicate was queued when it first came (or is found pending at start)
+            ack = messages.PhotoAck(**self._hdr(), photo_id=photo.photo_id, stored=res.stored,
+                                    duplicate=res.duplicate, sha256=res.sha256, message=res.message[:512])
+            if not res.duplicate:  # a duplicate was queued when it first came (or is found pending at start)
                 self._enqueue(photo)
         data = ack.encode()
         if self.mcap is not None:
@@ -615,7 +620,8 @@ class Rcu:
         from rcu.detect import detect_photo
 
         found = detect_photo(photo, self.site_geom)
-        self.index.add(photo.photo_id, photo.uav_id, photo.photo_seq, found)
+        self.intake.record_detections(photo.photo_id, [f.defect for f in found])  # the store's index
+        self.index.add(photo.photo_id, photo.uav_id, photo.photo_seq, found)     # ours: done, partial
         return found
 
     async def _write_defects(self) -> None:

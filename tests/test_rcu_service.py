@@ -116,8 +116,9 @@ async def test_rcu_daemon_plan_intake_restart_detection(spawn, free_port, tmp_pa
         # ---- run 1: detection off
         rcu = spawn(*argv, "--config", str(_config(tmp_path, free_port, detect=False)))
         await rcu.await_line("rcu ready", 90)
-        members = await mesh.members(keys.alive(SITE, "rcu", 0), timeout=10)
-        assert members == [keys.alive(SITE, "rcu", 0)]
+        async with mesh.liveliness(keys.alive_all(SITE, "rcu")) as lv:   # the token reaches the router
+            ev = await lv.recv(30)
+            assert ev.alive and ev.key == keys.alive(SITE, "rcu", 0)
 
         plan = Plan.from_json((await mesh.request(keys.plan(SITE, "bridge-ch6"), None, timeout=30)).decode())
         assert plan.mission_id == "bridge-ch6" and plan.uav_ids == (1, 2, 3)

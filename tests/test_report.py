@@ -4,7 +4,7 @@ The run is built so every summarise() number is known in advance: two UAVs
 flying the planner's trajectories 3 m apart except one moment at 1.4 m,
 keeper errors 0.1/0.2/0.3 m, UavStates received 5 ms after they were sent,
 LinkReports of 5 ms (UAV-UAV) and 30/40 ms (UAV-RCU), three photos captured
-and two acknowledged by the RCU, two true defects of which one is found,
+and two in the RCU store (its log saw one ack), two true defects of which one is found,
 plus one false positive.
 """
 
@@ -93,13 +93,19 @@ def run_dir(tmp_path_factory) -> pathlib.Path:
             rep = messages.LinkReport(sender="gateway", seq=i, t_ns=T0, a=a, b=b, n=10, delay_ms=d,
                                       jitter_ms=1.0, loss_pct=0.0)
             log.raw(keys.link(SITE, "report", a, b), rep.encode(), T0 + i)
-    # the RCU's log: two photos received and acknowledged (uav1/1, uav2/1)
+    # the RCU's store holds two photos (uav1/1, uav2/1); its log has both requests but only
+    # one reply (it was killed): the count must come from the store
+    from rcu.intake import PhotoStore
+
+    with PhotoStore(rd / "rcu") as store:
+        for uid in (1, 2):
+            assert not store.put(_photo(uid, 1)).duplicate
     with McapLog(rd / "logs" / "rcu.mcap") as log:
         for uid in (1, 2):
             key = keys.uav_photo(SITE, uid, 1)
             log.raw(key, _photo(uid, 1).encode(), T0, schema="skynet.Photo")
-            ack = messages.PhotoAck(sender="rcu", seq=uid, t_ns=T0, photo_id=f"bridge-ch6/{uid}/1", stored=True)
-            log.raw(f"{key}/reply", ack.encode(), T0, schema="skynet.PhotoAck")
+        ack = messages.PhotoAck(sender="rcu", seq=1, t_ns=T0, photo_id="bridge-ch6/1/1", stored=True)
+        log.raw(f"{keys.uav_photo(SITE, 1, 1)}/reply", ack.encode(), T0, schema="skynet.PhotoAck")
     # ground truth: two spalls on pier 5's west face; one found (8 cm off) plus a false positive
     truth = [{"id": 0, "kind": "spall", "pos_enu_m": [48.0, 69.5, 10.0], "size_m": 0.2},
              {"id": 1, "kind": "spall", "pos_enu_m": [48.0, 70.5, 12.0], "size_m": 0.2}]
