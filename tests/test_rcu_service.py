@@ -6,8 +6,8 @@ stored once (the second ack says duplicate); a malformed payload gets an
 error reply and the daemon keeps serving; SIGTERM exits 0 with a readable
 rcu.mcap. Run 2 on the same store (detection on): the photo is still there
 (a re-send is a duplicate), the photo stored in run 1 but never detected is
-detected now, and a new photo of a rendered defect is detected live; both
-Detections arrive on skynet/{site}/rcu/detection/{uav}/{seq} located near
+detected now, and three new photos of the rendered defect sent faster than
+detection (queue of 1: overflow) are all detected; the Detections arrive on skynet/{site}/rcu/detection/{uav}/{seq} located near
 the true defect.
 """
 
@@ -77,6 +77,7 @@ connect = ["tcp/127.0.0.1:{router_port}"]
 open_timeout_s = 20.0
 [detect]
 enabled = {'true' if detect else 'false'}
+queue_max = 1
 [linkmon]
 enabled = true
 """)
@@ -152,16 +153,20 @@ async def test_rcu_daemon_plan_intake_restart_detection(spawn, free_port, tmp_pa
             await rcu.await_line("rcu ready", 90)
             again = await _send(mesh, photo)
             assert again.stored and again.duplicate           # stored in run 1, survived the restart
-            second = messages.Photo.from_dict({**photo.to_dict(), "photo_seq": 2, "photo_id": "bridge-ch6/1/2"})
-            ack2 = await _send(mesh, second)
-            assert ack2.stored and not ack2.duplicate
+            # three more photos of the same defect, faster than detection: the queue (1 deep)
+            # overflows and the rest are picked up from the store
+            for seq in (2, 3, 4):
+                more = messages.Photo.from_dict({**photo.to_dict(), "photo_seq": seq,
+                                                 "photo_id": f"bridge-ch6/1/{seq}"})
+                ack2 = await _send(mesh, more)
+                assert ack2.stored and not ack2.duplicate
             got: dict[str, messages.Detection] = {}
-            while len(got) < 2:
+            while len(got) < 4:
                 s = await dets.recv(120)
                 d = messages.Detection.decode(s.payload)
                 assert s.key == keys.detection(SITE, d.uav_id, d.photo_seq)
                 got[d.photo_id] = d
-            assert set(got) == {"bridge-ch6/1/1", "bridge-ch6/1/2"}   # 1/1: the backlog of run 1
+            assert set(got) == {f"bridge-ch6/1/{k}" for k in (1, 2, 3, 4)}   # 1/1: the backlog of run 1
             for d in got.values():
                 dist = min(math.dist(x.pos_enu_m, truth_pos) for x in d.defects)
                 assert dist < 0.3, d
@@ -169,12 +174,17 @@ async def test_rcu_daemon_plan_intake_restart_detection(spawn, free_port, tmp_pa
     # the old log was kept, the new one has the detections; defects.json merged both views into one
     assert len(list(store.glob("rcu-*.mcap"))) == 1
     topics = _mcap_topics(store / "rcu.mcap")
-    assert topics[keys.detection(SITE, 1, 1)] == 1 and topics[keys.detection(SITE, 1, 2)] == 1
+    assert all(topics[keys.detection(SITE, 1, k)] == 1 for k in (1, 2, 3, 4))
     import json
 
     doc = json.loads((store / "defects.json").read_text())
     near = [x for x in doc["defects"] if math.dist(x["pos_enu_m"], truth_pos) < 0.3]
-    assert len(near) == 1 and sorted(near[0]["photo_ids"]) == ["bridge-ch6/1/1", "bridge-ch6/1/2"]
+    assert len(near) == 1 and sorted(near[0]["photo_ids"]) == [f"bridge-ch6/1/{k}" for k in (1, 2, 3, 4)]
+    from rcu.intake import PhotoStore
+
+    with PhotoStore(store) as ps:                       # indexed in the store too
+        assert ps.count() == 4
+        assert {pid for pid, _ in ps.detections()} == {f"bridge-ch6/1/{k}" for k in (1, 2, 3, 4)}
 
 
 async def test_rcu_without_mission_or_plan_exits_2(tmp_path, free_port) -> None:
