@@ -22,6 +22,7 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import math
+import os
 import signal
 import sys
 import time
@@ -603,8 +604,13 @@ def serve(vehicle: Vehicle, port: int, instance: int = 0, speedup: float = 1.0, 
     async def main() -> None:
         ep = Endpoint(vehicle, port, instance, speedup, outs)
         loop = asyncio.get_running_loop()
+        def on_signal() -> None:
+            if ep.stop_event.is_set():
+                os._exit(130)  # a second signal forces the exit
+            ep.stop()
+
         for sig in (signal.SIGTERM, signal.SIGINT):
-            loop.add_signal_handler(sig, ep.stop)
+            loop.add_signal_handler(sig, on_signal)
 
         def ready(e: Endpoint) -> None:
             print(f"sitl {instance} ready tcp:{e.host}:{e.port}", flush=True)

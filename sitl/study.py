@@ -9,6 +9,19 @@ the rotational dynamics alone, with the control torques applied directly (no mot
 rotational model of :mod:`sitl.dynamics` (gyroscopic, propeller and friction torques); controllers see
 the nominal parameters.
 
+What we find against the thesis's claims (numbers: ``skynet attitude-study``):
+
+* AdTSM settles roll and pitch in ~0.85 s, yaw in ~1.09 s: once on the manifold (3.18) the error decays as
+  exp(-lambda t), so the 2 % band takes ln(50)/lambda = 0.84 s at lambda = 4.68 and 1.02 s at
+  lambda_3 = 3.84 whatever the switching law; "within one second" holds for roll and pitch only.
+* The AdTSM gain stays in [2.001, 2.12] as reported, but only yaw (|sigma|^3 > eps early on) adapts; roll
+  and pitch sit at alpha_m. alpha_m = 2.001 > Xi_M / mu = 2 is what makes (3.49) hold for 0.5 N m.
+* AQCSM settles roll/pitch within 2 s, yaw not (~2.8 s, ~20 % overshoot). Under the 0.5 N m disturbance the
+  law (3.30) with eps = 0.7 lowers alpha whenever |sigma| < eps, so the loop rests near |sigma| = eps, an
+  equilibrium that cannot hold the disturbance: AQCSM with Table 3.3 values diverges there.
+* Sign-based laws are run with a boundary layer of alpha dt / I (0.05 rad/s at 5 kHz): a pure sign sampled
+  at dt leaves a biased limit cycle (~1 deg at 1 kHz) on this relative-degree-one manifold.
+
 Pure: :func:`simulate` and :func:`run_study` return arrays and dicts; :func:`plot_study` writes PNGs.
 """
 
@@ -188,14 +201,17 @@ def plot_study(traces: dict, out_dir) -> list:
         fig.savefig(p, dpi=90)
         plt.close(fig)
         paths.append(p)
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+    fig, axes = plt.subplots(2, 3, figsize=(13, 6), sharex=True)
     for j, kind in enumerate(("adtsm", "aqcsm")):
-        for sc in scenarios:
-            if (sc, kind) in traces:
-                axes[j].plot(traces[(sc, kind)].t_s, traces[(sc, kind)].gains[:, 0], label=sc)
-        axes[j].set_title(f"{kind} adaptive gain alpha_1 (cf. Fig. 3.7)")
-        axes[j].set_xlabel("t (s)")
-        axes[j].legend(fontsize=8)
+        for i, axis in enumerate(AXES):
+            for sc in scenarios:
+                if (sc, kind) in traces:
+                    axes[j, i].plot(traces[(sc, kind)].t_s, traces[(sc, kind)].gains[:, i], label=sc, lw=0.8)
+            axes[j, i].set_title(f"{kind} alpha_{i + 1} ({axis})")
+        axes[j, 0].legend(fontsize=8)
+    for i in range(3):
+        axes[1, i].set_xlabel("t (s)")
+    fig.suptitle("Adaptive gains (cf. Fig. 3.7; AdTSM band 2.001-2.12 of Table 3.4)")
     fig.tight_layout()
     p = out / "adaptive_gains.png"
     fig.savefig(p, dpi=90)
