@@ -1,6 +1,7 @@
 """The attitude study (thesis 3.6): the claims, asserted as numbers, and the CLI contract."""
 
 import json
+import math
 import subprocess
 import sys
 
@@ -10,8 +11,22 @@ from sitl.study import SCENARIOS, run_study
 
 
 @pytest.fixture(scope="module")
-def study():
-    return run_study()[0]
+def cli_run(tmp_path_factory):
+    """One run of `skynet attitude-study --json` (the contract), shared by every test here."""
+    out_dir = tmp_path_factory.mktemp("study")
+    out = subprocess.run([sys.executable, "-m", "skynet.cli", "attitude-study", "--json", "--out", str(out_dir)],
+                         capture_output=True, text=True, timeout=300, check=True)
+    return json.loads(out.stdout), out_dir
+
+
+@pytest.fixture(scope="module")
+def study(cli_run):
+    """The JSON result with never-settled (null) settling times read as infinity."""
+    obj = json.loads(json.dumps(cli_run[0]))
+    for ctrls in obj["scenarios"].values():
+        for m in ctrls.values():
+            m["settling_s"] = {k: (math.inf if v is None else v) for k, v in m["settling_s"].items()}
+    return obj
 
 
 def test_adtsm_roll_pitch_settle_within_1s_yaw_close(study):
@@ -48,14 +63,19 @@ def test_adtsm_rejects_the_disturbance_better_than_pid_and_smc(study):
     assert worst["adtsm"] < worst["smc"]
 
 
-def test_cli_json_contract(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "skynet.cli", "attitude-study", "--json", "--out", str(tmp_path)],
-                         capture_output=True, text=True, timeout=120, check=True)
-    obj = json.loads(out.stdout)
+def test_cli_json_contract(cli_run):
+    obj, out_dir = cli_run
     assert set(obj) == {"scenarios"} and set(obj["scenarios"]) == set(SCENARIOS)
     for ctrls in obj["scenarios"].values():
         assert set(ctrls) == {"adtsm", "aqcsm", "smc", "atsm", "pid"}
         for m in ctrls.values():
             assert set(m) == {"settling_s", "overshoot_pct", "sse_deg", "chatter", "gain_range"}
             assert set(m["settling_s"]) == {"roll", "pitch", "yaw"}
-    assert (tmp_path / "attitude_nominal.png").stat().st_size > 10_000
+    for name in ("attitude_nominal", "attitude_disturbance", "attitude_parametric", "torque_nominal",
+                 "adaptive_gains"):
+        assert (out_dir / f"{name}.png").stat().st_size > 10_000
+
+
+def test_in_process_study_matches_the_cli_for_one_case(study):
+    ours = run_study(controllers=("adtsm",), scenarios=("nominal",))[0]["scenarios"]["nominal"]["adtsm"]
+    assert ours["settling_s"] == pytest.approx(study["scenarios"]["nominal"]["adtsm"]["settling_s"])
