@@ -137,13 +137,16 @@ def test_refusals_and_default_streams(sitl_factory):
     assert command(conn, 31010) == M.MAV_RESULT_UNSUPPORTED
     assert command(conn, M.MAV_CMD_IMAGE_START_CAPTURE, 0, 0, 1) == M.MAV_RESULT_UNSUPPORTED
     # only HEARTBEAT and SYS_STATUS until asked
-    seen = set()
-    end = time.monotonic() + 0.6  # 6 simulated seconds at 10x
-    while time.monotonic() < end:
-        m = conn.recv_match(blocking=True, timeout=0.2)
+    seen, beats = set(), 0
+    end = time.monotonic() + 30
+    while beats < 4 and time.monotonic() < end:  # 4 heartbeats: 3-4 simulated seconds, whatever the load
+        m = conn.recv_match(blocking=True, timeout=0.5)
         if m is not None:
             seen.add(m.get_type())
-    assert "ATTITUDE" not in seen and "GLOBAL_POSITION_INT" not in seen and "HEARTBEAT" in seen
+            beats += m.get_type() == "HEARTBEAT"
+    assert beats == 4 and "SYS_STATUS" in seen
+    # events, not streams: STATUSTEXT, acks, and HOME_POSITION / GPS_GLOBAL_ORIGIN when the EKF origin is set
+    assert seen <= {"HEARTBEAT", "SYS_STATUS", "STATUSTEXT", "COMMAND_ACK", "HOME_POSITION", "GPS_GLOBAL_ORIGIN"}, seen
     assert command(conn, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE, 100_000) == M.MAV_RESULT_ACCEPTED
     wait_msg(conn, "ATTITUDE", timeout=10)
     # GUIDED is accepted while disarmed; NAV_TAKEOFF outside GUIDED fails even armed
