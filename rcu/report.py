@@ -380,6 +380,19 @@ def score_defects(run: Run) -> Any:
     return score(run.merged, run.truth)
 
 
+def visible_truth(run: Run) -> list[Any] | None:
+    """The true defects inside at least one received photo and not hidden
+    (rcu.detect.visible): the ones the detector could have found. None
+    without truth, mission or photo poses."""
+    if run.truth is None or run.mission is None or not run.photo_poses:
+        return None
+    from rcu.detect import CameraPose, visible
+    from skynet.site import Site
+
+    poses = [CameraPose.of(p) for p in run.photo_poses.values()]
+    return visible(run.truth, poses, Site.from_mission(run.mission))
+
+
 def summarise(run_dir: str | pathlib.Path, run: Run | None = None) -> dict[str, Any]:
     """The numbers of a run (None where the run directory cannot tell):
 
@@ -394,7 +407,10 @@ def summarise(run_dir: str | pathlib.Path, run: Run | None = None) -> dict[str, 
       ``photos_received`` (photos in the RCU store; the RCU log's stored
       acks if the store has no index);
     * ``defects_truth``, ``defects_found`` (merged across photos),
-      ``recall``, ``precision`` (rcu.detect.score);
+      ``recall``, ``precision`` (rcu.detect.score against every true
+      defect); ``defects_visible`` (true defects inside a received photo
+      and not occluded, rcu.detect.visible) and ``recall_visible``
+      against those;
     * ``mesh_latency_ms`` {p50, p99}: a UavState's sender time t_ns against
       the receiving agent's log time (same host clock in the loopback);
     * ``rcu_latency_ms`` {p50, p99} and ``rcu_latency_source``: the link
@@ -431,6 +447,14 @@ def summarise(run_dir: str | pathlib.Path, run: Run | None = None) -> dict[str, 
     out["defects_found"] = len(run.merged)
     out["recall"] = round(sc.recall, 4) if sc is not None else None
     out["precision"] = round(sc.precision, 4) if sc is not None else None
+    vis = visible_truth(run)
+    out["defects_visible"] = len(vis) if vis is not None else None
+    if vis is not None:
+        from rcu.detect import score
+
+        out["recall_visible"] = round(score(run.merged, vis).recall, 4)
+    else:
+        out["recall_visible"] = None
     out["mesh_latency_ms"] = _pct([x for a in run.agents.values() for x in a.mesh_latency_ms])
     rcu_links = [r.delay_ms for r in uav_rcu_links(run)]
     if rcu_links:

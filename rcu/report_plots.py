@@ -209,10 +209,12 @@ def plot_links(run: Run, out: pathlib.Path) -> tuple[str | None, str | None]:
                 continue
             ax.hist(v, bins=min(40, max(5, v.size // 3)), color="#4c72b0", alpha=0.8,
                     label=f"ours: {v.mean():.1f} ± {v.std():.1f} ms (n={v.size})")
+            m, s = thesis[name]
             if field == "delay_ms":
-                m, s = thesis[name]
                 ax.axvline(m, color="r", ls="--", label=f"thesis: {m} ± {s} ms")
                 ax.axvspan(max(0.0, m - s), m + s, color="r", alpha=0.08)
+            else:  # the thesis's ± is the delay's standard deviation: our jitter
+                ax.axvline(s, color="r", ls="--", label=f"thesis delay std: {s} ms")
             ax.set_title(f"{name} {field.split('_')[0]}", fontsize=10)
             ax.set_xlabel(label)
             ax.set_ylabel("reports")

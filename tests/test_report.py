@@ -133,6 +133,8 @@ def test_summarise_numbers_match_what_was_written(run_dir: pathlib.Path) -> None
     assert s["defects_truth"] == 2
     assert s["defects_found"] == 2          # the two views of truth 0 merge into one
     assert s["recall"] == pytest.approx(0.5) and s["precision"] == pytest.approx(0.5)
+    # truth 1 is 2 m above the photos' view (outside the frame): only truth 0 was visible
+    assert s["defects_visible"] == 1 and s["recall_visible"] == pytest.approx(1.0)
     assert s["mesh_latency_ms"] == {"p50": pytest.approx(5.0), "p99": pytest.approx(5.0)}
     assert s["rcu_latency_ms"]["p50"] == pytest.approx(35.0)
     assert "link monitor" in s["rcu_latency_source"]
