@@ -58,6 +58,10 @@ def register(subparsers) -> None:
                    help="position noise: rtk ~2 cm (default, the thesis's M8P), gps ~1.5 m, none")
     p.add_argument("--payload", type=float, default=0.0, metavar="KG", help="extra payload mass (Solo max 0.8)")
     p.add_argument("--torque-dist", default="0,0,0", metavar="X,Y,Z", help="constant body torque N m in flight")
+    p.add_argument("--inertia-uncertainty", action="store_true",
+                   help="add the inertia uncertainty of thesis Table 3.2 (as fractions of the nominal inertia)")
+    p.add_argument("--no-imu-noise", dest="imu_noise", action="store_false",
+                   help="perfect attitude and gyro measurements (default: 0.05 deg / 0.2 deg/s white noise)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="set an ArduCopter parameter at boot, e.g. FS_GCS_ENABLE=1 (repeatable)")
     cam = _camera_module()
@@ -119,7 +123,8 @@ def build_vehicle(args: argparse.Namespace, camera_factory: Callable | None = No
         params[name] = float(value)
     home = Origin(lat, lon, alt)
     sim_cfg = SimConfig(controller=args.controller, wind_enu_mps=wind_enu, gust_sigma_mps=gust,
-                        gps=GpsGrade(args.gps), payload_kg=args.payload, torque_dist_nm=tdist)
+                        gps=GpsGrade(args.gps), payload_kg=args.payload, torque_dist_nm=tdist,
+                        delta_inertia=args.inertia_uncertainty, imu_noise=args.imu_noise)
     sysid = args.sysid if args.sysid is not None else args.instance + 1
     cfg = VehicleConfig(sysid=sysid, home=home, heading_deg=heading, ekf_delay_s=args.ekf_delay,
                         rc_mode_switch=args.rc_mode_switch, params=tuple(params.items()))

@@ -297,7 +297,8 @@ class Vehicle:
         if self.armed:
             return MavResult.ACCEPTED
         if not self.ekf_ready and not force:
-            frac = self.t_s / max(self.cfg.ekf_delay_s, 1e-9)
+            # ARMING_CHECK 0 skips the sensor checks, but a position estimate stays mandatory (notes)
+            frac = self.t_s / max(self.cfg.ekf_delay_s, 1e-9) if self.params["ARMING_CHECK"] else 1.0
             why = ("Accels inconsistent" if frac < 0.2 else "AHRS: waiting for home" if frac < 0.4
                    else "Need Position Estimate")
             self._say(Severity.CRITICAL, f"PreArm: {why}")

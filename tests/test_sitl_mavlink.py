@@ -479,3 +479,16 @@ def test_global_int_amsl_and_body_frames_through_the_endpoint():
     msg = enc.set_position_target_global_int_encode(0, v.cfg.sysid, 1, M.MAV_FRAME_BODY_FRD, 0x0DF8, 0, 0, 0,
                                                     0, 0, 0, 0, 0, 0, 0, 0)
     ep.handle(link, mav2.MAVLink(None).parse_buffer(msg.pack(enc))[0])
+
+
+def test_arming_check_0_still_needs_a_position_and_parametric_vehicle_flies():
+    v = build_vehicle(parse_sitl_args("--ekf-delay", "3", "--param", "ARMING_CHECK=0", "--payload", "0.8",
+                                      "--inertia-uncertainty", "--no-rc-mode-switch"))
+    v.advance(0.1)
+    assert v.arm() == MavResult.FAILED
+    assert v.outbox[-1].text == "PreArm: Need Position Estimate"
+    v.advance(3.0)
+    assert v.set_mode(CopterMode.GUIDED) == MavResult.ACCEPTED and v.arm() == MavResult.ACCEPTED
+    assert v.takeoff(5.0) == MavResult.ACCEPTED
+    run_for(v, 12)
+    assert abs(v.sim.pos_enu_m[2] - 5.0) < 0.2  # 2.3 kg with Table 3.2's inertia still holds height
