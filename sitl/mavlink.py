@@ -396,6 +396,8 @@ class Endpoint:
             return v.land()
         if c == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             return v.rtl()
+        if c == M.MAV_CMD_DO_REPOSITION:
+            return self._reposition(msg, p)
         if c == M.MAV_CMD_CONDITION_YAW:
             return v.condition_yaw(p[0], p[1], int(p[2]), p[3] >= 0.5)
         if c == M.MAV_CMD_DO_CHANGE_SPEED:
@@ -438,6 +440,32 @@ class Endpoint:
                 self._pending_captures.append(v.t_s)
             return MavResult.ACCEPTED
         return MavResult.UNSUPPORTED
+
+    def _reposition(self, msg, p: list) -> MavResult:
+        """MAV_CMD_DO_REPOSITION (what MAVSDK's goto_location sends): a GUIDED position target; with
+        MAV_DO_REPOSITION_FLAGS_CHANGE_MODE it switches to GUIDED first, as ArduCopter does."""
+        v = self.v
+        if not (v.armed and v.sim.flying):
+            return MavResult.FAILED
+        if v.mode != CopterMode.GUIDED:
+            if not int(p[1]) & M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE:
+                return MavResult.FAILED
+            v.set_mode(CopterMode.GUIDED)
+        if msg.get_type() == "COMMAND_INT":
+            lat, lon, alt = msg.x / 1e7, msg.y / 1e7, float(msg.z)
+            relative = msg.frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT)
+        else:
+            lat, lon, alt = float(p[4]), float(p[5]), float(p[6])
+            relative = True
+        if not (math.isfinite(lat) and math.isfinite(lon) and math.isfinite(alt)):
+            return MavResult.FAILED
+        height = alt if relative else alt - v.home.alt_m
+        enu = geodetic_to_enu(lat, lon, v.home.alt_m + height, v.home)
+        yaw = None if not math.isfinite(p[3]) else math.pi / 2 - math.radians(p[3])
+        if p[0] > 0:
+            v.change_speed(1, float(p[0]))
+        v.set_target((float(enu[0]), float(enu[1]), height), None, yaw, None)
+        return MavResult.ACCEPTED
 
     def _ack_then(self, link: Link, cmd, out) -> None:
         link.send(link.enc.command_ack_encode(cmd.command, int(MavResult.ACCEPTED), 0, 0, cmd.get_srcSystem(),

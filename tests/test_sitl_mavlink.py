@@ -492,3 +492,28 @@ def test_arming_check_0_still_needs_a_position_and_parametric_vehicle_flies():
     assert v.takeoff(5.0) == MavResult.ACCEPTED
     run_for(v, 12)
     assert abs(v.sim.pos_enu_m[2] - 5.0) < 0.2  # 2.3 kg with Table 3.2's inertia still holds height
+
+
+def test_do_reposition_command_int_moves_in_guided():
+    from pymavlink.dialects.v20 import ardupilotmega as mav2
+    v = guided_hover("--home", "10.0,20.0,100,0")
+    ep = Endpoint(v, 0)
+    sent = []
+    link = __import__("sitl.mavlink", fromlist=["Link"]).Link("test", sent.append, v.cfg.sysid, v.t_s)
+    enc = mav2.MAVLink(None, srcSystem=255, srcComponent=190)
+    v.set_mode(CopterMode.LOITER)
+    lat = 10.0 - 8.0 / 110_600  # ~8 m south
+    cmd = enc.command_int_encode(v.cfg.sysid, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_DO_REPOSITION, 0, 0,
+                                 -1, 0, 0, float("nan"), int(lat * 1e7), int(20.0 * 1e7), 6.0)
+    ep.handle(link, mav2.MAVLink(None).parse_buffer(cmd.pack(enc))[0])
+    ack = mav2.MAVLink(None).parse_buffer(sent[-1])[0]
+    assert ack.get_type() == "COMMAND_ACK" and ack.result == M.MAV_RESULT_FAILED  # not GUIDED, no mode flag
+    cmd = enc.command_int_encode(v.cfg.sysid, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_DO_REPOSITION, 0, 0,
+                                 -1, M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, float("nan"), int(lat * 1e7),
+                                 int(20.0 * 1e7), 6.0)
+    ep.handle(link, mav2.MAVLink(None).parse_buffer(cmd.pack(enc))[0])
+    assert mav2.MAVLink(None).parse_buffer(sent[-1])[0].result == M.MAV_RESULT_ACCEPTED
+    assert v.mode == CopterMode.GUIDED
+    run_for(v, 12)
+    x, y, z = v.sim.pos_enu_m
+    assert abs(y + 8.0) < 0.3 and abs(x) < 0.3 and abs(z - 6.0) < 0.2
