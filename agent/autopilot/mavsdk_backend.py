@@ -287,11 +287,14 @@ class MavsdkAutopilot:
                 await agen.aclose()
 
     async def _rates_loop(self) -> None:
-        """Ask for the telemetry rates, again after each reconnection; poll the EKF origin."""
+        """Ask for the telemetry rates, and poll the EKF origin; start over on each new link."""
         while not self._closing:
             await self._rates_wanted.wait()
+            self._rates_wanted.clear()
             pending = dict(self.rates_hz)
             for _ in range(30):
+                if self._rates_wanted.is_set():
+                    break  # a new link came up meanwhile: ask it everything
                 for name, hz in list(pending.items()):
                     try:
                         await getattr(self._tel, f"set_rate_{name}")(hz)
@@ -304,9 +307,8 @@ class MavsdkAutopilot:
                 if not pending and (self._origin_ok or not self.is_ardupilot):
                     break
                 await asyncio.sleep(1.0)
-            if pending:
+            if pending and not self._rates_wanted.is_set():
                 log.warning("MAVSDK: rates not accepted: %s", sorted(pending))
-            self._rates_wanted.clear()
 
     async def _poll_origin(self) -> None:
         try:
@@ -404,7 +406,10 @@ class MavsdkAutopilot:
         if connected:
             if self.link_state is LinkState.DISCONNECTED:
                 self.stats["reconnects"] += 1
-                self._rates_wanted.set()  # ArduPilot forgets the intervals on a new link
+                # ArduPilot forgets the intervals on a new link, and the vehicle may have rebooted:
+                # ask again, and gather the EKF evidence again
+                self._origin_ok = self._text_gps = False
+                self._rates_wanted.set()
             self._set_link(LinkState.CONNECTED)
         else:
             self._set_link(LinkState.DISCONNECTED)
@@ -469,13 +474,14 @@ class MavsdkAutopilot:
         if self._system is None or self.link_state is not LinkState.CONNECTED:
             raise NotConnected(f"autopilot link {self._url or '(none)'} is {self.link_state.value}")
 
-    async def _call(self, command: int | str, fn: Callable[..., Awaitable], *args) -> Any:
-        """Run one MAVSDK request; its error becomes CommandRefused/CommandTimeout/NotConnected."""
+    async def _call(self, command: int | str, request: Callable[[], Awaitable]) -> Any:
+        """Run one MAVSDK request (``request()`` makes its awaitable, once the link is known up);
+        its error becomes CommandRefused/CommandTimeout/NotConnected."""
         from mavsdk import MavsdkError
 
         self._require_link()
         try:
-            return await asyncio.wait_for(fn(*args), self.command_timeout_s)
+            return await asyncio.wait_for(request(), self.command_timeout_s)
         except TimeoutError:
             raise CommandTimeout(command, self.command_timeout_s) from None
         except MavsdkError as exc:
@@ -504,7 +510,7 @@ class MavsdkAutopilot:
                 if require_ready:
                     await self.wait_ready(max(0.1, deadline - time.monotonic()))
                 if self.state is None or not self.state.armed:
-                    await self._call(CMD_ARM, self._action.arm)
+                    await self._call(CMD_ARM, lambda: self._action.arm())
                     await self._wait_state(lambda s: s.armed, 3.0, "armed")
                 return
             except (CommandRefused, CommandTimeout, TimeoutError, NotConnected) as exc:
@@ -516,8 +522,8 @@ class MavsdkAutopilot:
         raise CommandRefused(CMD_ARM, 1, str(last) if last else (self.texts[-1] if self.texts else ""))
 
     async def takeoff(self, rel_alt_m: float) -> None:
-        await self._call(CMD_TAKEOFF, self._action.set_takeoff_altitude, float(rel_alt_m))
-        await self._call(CMD_TAKEOFF, self._action.takeoff)
+        await self._call(CMD_TAKEOFF, lambda: self._action.set_takeoff_altitude(float(rel_alt_m)))
+        await self._call(CMD_TAKEOFF, lambda: self._action.takeoff())
 
     def _yaw_deg(self, yaw_rad: float | None) -> float:
         if yaw_rad is not None:
@@ -537,15 +543,15 @@ class MavsdkAutopilot:
 
         sp = PositionGlobalYaw(float(lat_deg), float(lon_deg), float(rel_alt_m), self._yaw_deg(yaw_rad),
                                PositionGlobalYaw.AltitudeType.REL_HOME)
-        await self._call(MSG_SET_POSITION_TARGET_GLOBAL_INT, self._offboard.set_position_global, sp)
+        await self._call(MSG_SET_POSITION_TARGET_GLOBAL_INT, lambda: self._offboard.set_position_global(sp))
 
     async def _goto(self, lat_deg: float, lon_deg: float, rel_alt_m: float, yaw_rad: float | None) -> None:
         st = self.state
         if st is None or st.home is None:
             raise CommandRefused(CMD_DO_REPOSITION, 1, "home altitude unknown: goto needs AMSL altitude")
         yaw = math.degrees(yaw_rad) if yaw_rad is not None else math.nan  # NaN: keep heading
-        await self._call(CMD_DO_REPOSITION, self._action.goto_location, float(lat_deg), float(lon_deg),
-                         float(rel_alt_m + st.home[2]), yaw)
+        await self._call(CMD_DO_REPOSITION, lambda: self._action.goto_location(float(lat_deg), float(lon_deg),
+                         float(rel_alt_m + st.home[2]), yaw))
 
     async def hold(self) -> None:
         """Hold here in GUIDED: a target at the current position (resuming is one more
@@ -555,7 +561,7 @@ class MavsdkAutopilot:
             raise NotConnected("no telemetry yet")
         await self.set_target(st.lat_deg, st.lon_deg, st.rel_alt_m, None, st.att_rpy_rad[2])
         if self.setpoints == "offboard" and st.mode != "GUIDED":
-            await self._call(CMD_DO_SET_MODE, self._offboard.start)
+            await self._call(CMD_DO_SET_MODE, lambda: self._offboard.start())
 
     async def set_mode(self, name: str, timeout_s: float = 3.0) -> None:
         """The modes MAVSDK can reach: GUIDED (armed only), LAND, RTL, LOITER."""
@@ -568,7 +574,7 @@ class MavsdkAutopilot:
         elif name == "RTL":
             await self.rtl()
         elif name == "LOITER":
-            await self._call(CMD_DO_SET_MODE, self._action.hold)
+            await self._call(CMD_DO_SET_MODE, lambda: self._action.hold())
         else:
             raise CommandRefused(CMD_DO_SET_MODE, 3, f"mode {name} is not reachable through MAVSDK")
         if self.is_ardupilot:
@@ -578,10 +584,10 @@ class MavsdkAutopilot:
                 raise CommandRefused(CMD_DO_SET_MODE, 4, f"mode still {self.state.mode} after asking {name}") from None
 
     async def land(self) -> None:
-        await self._call(CMD_LAND, self._action.land)
+        await self._call(CMD_LAND, lambda: self._action.land())
 
     async def rtl(self) -> None:
-        await self._call(CMD_DO_SET_MODE, self._action.return_to_launch)
+        await self._call(CMD_DO_SET_MODE, lambda: self._action.return_to_launch())
 
     # ---------------------------------------------------------------- camera
     def _on_camera_list(self, cl) -> bool:
@@ -623,7 +629,7 @@ class MavsdkAutopilot:
         """camera.take_photo when MAVSDK found a camera component; else MAV_CMD_IMAGE_START_CAPTURE
         to the autopilot through mavlink_direct (our SITL's camera answers as the autopilot)."""
         if self._camera_ids:
-            await self._call(CMD_IMAGE_START_CAPTURE, self._camera.take_photo, self._camera_ids[0])
+            await self._call(CMD_IMAGE_START_CAPTURE, lambda: self._camera.take_photo(self._camera_ids[0]))
             return
         from mavsdk.asyncio.plugins.mavlink_direct import MavlinkMessage
 
@@ -632,7 +638,7 @@ class MavsdkAutopilot:
                   "param5": 0, "param6": 0, "param7": 0}
         cmd = MavlinkMessage("COMMAND_LONG", self.system_id, self.component_id, self._sysid(), 1,
                              json.dumps(fields))
-        ack = await self._call(CMD_IMAGE_START_CAPTURE, self._direct.send_command, cmd)
+        ack = await self._call(CMD_IMAGE_START_CAPTURE, lambda: self._direct.send_command(cmd))
         result = int(json.loads(ack.fields_json).get("result", 4)) if ack is not None and ack.fields_json else 4
         if result != 0:
             raise CommandRefused(CMD_IMAGE_START_CAPTURE, result,
@@ -642,11 +648,11 @@ class MavsdkAutopilot:
     async def set_param(self, name: str, value: float, timeout_s: float = 5.0) -> float:
         """Set a parameter (float, or int when the vehicle says it is an integer)."""
         try:
-            await self._call(f"PARAM_SET {name}", self._param.set_param_float, name, float(value))
+            await self._call(f"PARAM_SET {name}", lambda: self._param.set_param_float(name, float(value)))
         except CommandRefused as exc:
             if getattr(exc, "mavsdk_result", "") != "WRONG_TYPE":
                 raise
-            await self._call(f"PARAM_SET {name}", self._param.set_param_int, name, int(value))
+            await self._call(f"PARAM_SET {name}", lambda: self._param.set_param_int(name, int(value)))
         return float(value)
 
     # ----------------------------------------------------------------- close
