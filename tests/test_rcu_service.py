@@ -217,3 +217,49 @@ def test_config_example_loads_and_unit_verifies() -> None:
     problems = [ln for ln in (r.stdout + r.stderr).splitlines()
                 if ln.strip() and "/opt/skynet/.venv/bin/skynet" not in ln and "Failed to" not in ln]
     assert not problems, problems
+
+
+async def test_rcu_waits_for_the_gateway_and_serves_a_plan_file(spawn, free_port, tmp_path) -> None:
+    """No router at start: the daemon retries, becomes ready once the router
+    is up, and serves the given plan file unchanged; systemd hears READY,
+    WATCHDOG and STOPPING on $NOTIFY_SOCKET."""
+    import asyncio
+    import socket
+
+    from rcu.planning.mission import load_mission
+    from rcu.planning.pipeline import plan_mission
+    from rcu.planning.plan import Plan
+
+    plan_file = tmp_path / "given.json"
+    plan_file.write_text(plan_mission(load_mission(MISSION), particles=10, iterations=5).to_json())
+    import tempfile
+
+    sock_path = pathlib.Path(tempfile.mkdtemp(prefix="rcu-", dir="/tmp")) / "notify"   # < 108 bytes
+    notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    notify.bind(str(sock_path))
+    notify.settimeout(60)
+    rcu = spawn(sys.executable, "-m", "skynet", "rcu", "--config", str(_config(tmp_path, free_port, detect=True)),
+                "--plan", str(plan_file),
+                env={"NOTIFY_SOCKET": str(sock_path), "WATCHDOG_USEC": "1000000"})
+    deadline = time.monotonic() + 90
+    while "gateway not reachable" not in rcu.stderr:    # it tried and failed at least once
+        assert rcu.popen.poll() is None, rcu.stderr
+        assert time.monotonic() < deadline, rcu.stderr
+        await asyncio.sleep(0.1)
+    router = MeshConfig(mode=Mode.ROUTER, listen=(f"tcp/127.0.0.1:{free_port}",))
+    async with Mesh.open(router) as mesh:
+        await rcu.await_line("rcu ready", 90)
+        data = await mesh.request(keys.plan(SITE, "bridge-ch6"), None, timeout=30)
+        assert Plan.from_json(data.decode()).to_json() == Plan.from_json(plan_file.read_text()).to_json()
+        heard: list[str] = []
+        while not any(m.startswith("WATCHDOG=1") for m in heard):
+            heard.append((await asyncio.to_thread(notify.recv, 4096)).decode())
+        assert heard[0].startswith("READY=1")
+        assert await _stop(rcu) == 0
+        rest = []
+        while "STOPPING=1" not in rest:
+            rest.append((await asyncio.to_thread(notify.recv, 4096)).decode())
+    notify.close()
+    sock_path.unlink()
+    sock_path.parent.rmdir()
+    assert (tmp_path / "store" / "plan.json").read_bytes() == plan_file.read_bytes()
