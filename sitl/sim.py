@@ -90,6 +90,7 @@ class Sim:
         self._gps_sigma = (hs, hs, vs)
         self._gps_err = [0.0, 0.0, 0.0]
         self.torque_nm = (0.0, 0.0, 0.0)
+        self._noise = (0.0,) * 6     # IMU noise drawn at 50 Hz: attitude (rad) and gyro (rad/s)
 
     # -- inputs from the vehicle logic ------------------------------------------------------------
     def arm(self) -> None:
@@ -204,5 +205,3 @@ class Sim:
         """Battery state of charge of the usable energy, 0..1."""
         usable = self.true.battery_wh * self.true.battery_usable
         return max(0.0, 1.0 - self.energy_used_wh / usable)
-
-    _noise = (0.0,) * 6

@@ -120,6 +120,7 @@ class Vehicle:
         self._rc_switched = False
         self._armed_at: float | None = None
         self._taken_off = False
+        self._takeoff_t = 0.0
         self._touchdown_at: float | None = None
         self._vel_target_at: float | None = None
         self._yaw_rate: float | None = None
@@ -345,8 +346,6 @@ class Vehicle:
         self._taken_off = True
         self._takeoff_t = self.t_s
         return MavResult.ACCEPTED
-
-    _takeoff_t = 0.0
 
     def land(self) -> MavResult:
         self._enter_mode(CopterMode.LAND)
