@@ -293,48 +293,56 @@ class SiteCamera:
             self._grid = (cols.ravel() + 0.5, rows.ravel() + 0.5)
         return self._grid
 
+    CHUNK_PX = 1 << 18      # pixels shaded at once: bounds memory at 12 MP, keeps arrays in cache
+
     def render(self, cam_pos_enu_m: np.ndarray, rot_cam_to_enu: np.ndarray,
                rng: np.random.Generator | None = None) -> np.ndarray:
         """RGB image (H, W, 3) uint8 of the world from a camera pose (site ENU)."""
         w, h = self.model.width_px, self.model.height_px
-        intr = self.model.intrinsics
         cols, rows = self._pixels()
-        dirs = pixel_rays(rot_cam_to_enu, intr, cols, rows)
         origin = np.asarray(cam_pos_enu_m, float)
+        out = np.empty((w * h, 3), np.uint8)
+        for a in range(0, w * h, self.CHUNK_PX):
+            b = min(a + self.CHUNK_PX, w * h)
+            rgb = self._shade(origin, pixel_rays(rot_cam_to_enu, self.model.intrinsics, cols[a:b], rows[a:b]))
+            if rng is not None and self.noise > 0:
+                rgb += rng.normal(0.0, self.noise, (b - a, 1)).astype(np.float32)
+            out[a:b] = (np.clip(rgb, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+        return out.reshape(h, w, 3)
+
+    def _shade(self, origin: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+        """Linear RGB (N, 3) float32 seen along rays ``dirs`` from ``origin``."""
         hits = self.world.site.raycast(origin, dirs)
         n = dirs.shape[0]
         rgb = np.empty((n, 3), np.float32)
-        norm_d = np.linalg.norm(dirs, axis=1)
-        fpix = 1.0 / intr[0]
+        norm_d = np.sqrt(dirs[:, 0] ** 2 + dirs[:, 1] ** 2 + dirs[:, 2] ** 2)
+        fpix = 1.0 / self.model.intrinsics[0]
         hit = hits.hit
         idx = np.flatnonzero(hit)
         if idx.size:
             nrm = hits.normal[idx]
-            dd = dirs[idx] / norm_d[idx, None]
-            cos_i = np.sum(nrm * dd, axis=1)
-            nrm = np.where(cos_i[:, None] > 0, -nrm, nrm)   # back face of a thin polygon
-            rng_m = hits.t[idx] * norm_d[idx]
-            # pixel footprint on the surface: range x angular pixel size / obliquity
-            fp = rng_m * fpix / norm_d[idx] / np.maximum(np.abs(cos_i), 0.25)
+            d = dirs[idx]
+            cos_i = (nrm[:, 0] * d[:, 0] + nrm[:, 1] * d[:, 1] + nrm[:, 2] * d[:, 2]) / norm_d[idx]
+            sun = self.world.sun_dir_enu
+            n_sun = nrm[:, 0] * sun[0] + nrm[:, 1] * sun[1] + nrm[:, 2] * sun[2]
+            n_sun = np.where(cos_i > 0, -n_sun, n_sun)         # back face of a thin polygon
+            # pixel footprint on the surface: depth x angular pixel size / obliquity
+            fp = hits.t[idx] * fpix / np.maximum(np.abs(cos_i), 0.25)
             alb = self.world.albedo(hits.surface[idx], hits.uv_m[idx], fp)
-            light = 1.25 * (0.7 + 0.3 * np.maximum(0.0, nrm @ self.world.sun_dir_enu))  # exposure x (ambient + sun)
-            rgb[idx] = (alb * light)[:, None] * _TINT_CONCRETE
+            light = 1.25 * (0.7 + 0.3 * np.maximum(0.0, n_sun))  # exposure x (ambient + sun)
+            rgb[idx] = (alb * light.astype(np.float32))[:, None] * _TINT_CONCRETE
         miss = np.flatnonzero(~hit)
         if miss.size:
-            dz = dirs[miss, 2]
-            down = dz < -1e-6
-            gi = miss[down]
-            if gi.size and origin[2] > 0:
+            down = dirs[miss, 2] < -1e-6
+            gi = miss[down] if origin[2] > 0 else miss[:0]
+            if gi.size:
                 t = -origin[2] / dirs[gi, 2]
                 xy = origin[:2] + t[:, None] * dirs[gi, :2]
-                fp = t * norm_d[gi] * fpix
-                rgb[gi] = (0.85 * self.world.ground_albedo(xy, fp))[:, None] * _TINT_GROUND
+                rgb[gi] = (0.85 * self.world.ground_albedo(xy, t * norm_d[gi] * fpix))[:, None] * _TINT_GROUND
             si = miss[~down] if origin[2] > 0 else miss
             el = np.clip(dirs[si, 2] / norm_d[si], 0.0, 1.0)
             rgb[si] = (0.78 + 0.15 * el)[:, None] * _TINT_SKY
-        if rng is not None and self.noise > 0:
-            rgb += rng.normal(0.0, self.noise, (n, 1)).astype(np.float32)
-        return (np.clip(rgb, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8).reshape(h, w, 3)
+        return rgb
 
     # ---- capture --------------------------------------------------------
 

@@ -223,8 +223,8 @@ class World:
         names = tuple(n for n in names if any(x.name == n for x in site.surfaces))
         # The planner photographs the inspection surfaces: that is where defects
         # must be, densely enough that recall/precision mean something.
-        spec = spec or (DefectSpec(cracks_per_m2=0.5, spalls_per_m2=0.3, min_per_surface=2) if names
-                        else DefectSpec())
+        spec = spec or (DefectSpec(cracks_per_m2=1.0, spalls_per_m2=0.6, min_per_surface=2, separation_m=0.3)
+                        if names else DefectSpec())
         cam = getattr(mission, "camera", None)
         s_f = getattr(cam, "smallest_feature_m", None) or getattr(cam, "s_f_m", None)
         lo, hi = spec.crack_width_m

@@ -29,15 +29,17 @@ def jpeg(img: np.ndarray, quality: int = 90) -> bytes:
 
 
 def survey(world: World, model: CameraModel, surfaces, standoff_m: float, step_m: float):
-    """Photos up the middle of each inspection surface, head-on at the
-    stand-off, every ``step_m`` (like the planner's primitives, eq. 4.3)."""
+    """Photos of each inspection surface, head-on at the stand-off, on a grid
+    ``step_m`` apart (the planner's primitives, eq. 4.3) around its centre:
+    neighbouring photos overlap."""
     cam = SiteCamera(world, "/unused", model)
     shots = []
     for sf in surfaces:
         poly, n = np.array(sf.polygon), np.array(sf.normal)
         c = poly.mean(axis=0)
-        for z in np.arange(poly[:, 2].min() + 0.6, poly[:, 2].max() - 0.3, step_m):
-            pos = np.array([c[0], c[1], z]) + standoff_m * n
+        side = np.cross([0.0, 0.0, 1.0], n)
+        for du, dz in ((-0.5, -0.5), (0.5, -0.5), (-0.5, 0.5), (0.5, 0.5)):
+            pos = c + step_m * (du * side + dz * np.array([0.0, 0.0, 1.0])) + standoff_m * n
             rot = camera_rotation_enu(math.atan2(-n[1], -n[0]), 0.0)
             img = cam.render(pos, rot, np.random.default_rng(len(shots)))
             pose = D.CameraPose(tuple(pos), matrix_to_quat_xyzw(rot), model.intrinsics,

@@ -67,8 +67,9 @@ def test_world_from_the_ch6_mission_puts_defects_on_inspection_surfaces():
     m = load_mission(MISSION)
     w = World.from_mission(m, seed=1)
     names = {s.name for s in m.inspection.surface}
-    assert len(w.ground_truth()) >= 8
     assert {d.surface_name for d in w.ground_truth()} == names
+    for name in names:
+        assert sum(d.surface_name == name for d in w.ground_truth()) >= 2
     s_f = m.camera.smallest_feature_m
     assert all(d.width_m >= s_f for d in w.ground_truth() if d.kind is DefectKind.CRACK)
 
