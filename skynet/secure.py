@@ -1,0 +1,113 @@
+"""Per-role secure Zenoh configs: mutual TLS on every link plus the SkyNet ACL.
+
+Usage::
+
+    path = secure_config("uav1", "certs/", mode="peer",
+                         listen=["tls/127.0.0.1:7448"], connect=["tls/127.0.0.1:7447"],
+                         site="bridge", out_dir="run/config")
+    cfg = config.build(MeshConfig, {"zenoh_config": path})   # mesh loads it first
+
+The file (JSON, which is JSON5) sets ``transport.link.tls``: the site CA as
+``root_ca_certificate``, the role's key and certificate for both listening
+and connecting, ``enable_mtls`` (a listener demands a client certificate
+signed by the site CA) and ``verify_name_on_connect`` (a connector checks
+the listener's SAN against the endpoint's host; the certificates carry
+localhost/127.0.0.1). ``access_control`` is the one table of skynet/acl.py,
+identical on every node, which enforces it on its own links. Endpoints must
+be ``tls/``: a plain ``tcp/`` listener would accept nodes without a
+certificate (they would match no ACL subject and be denied everything, but
+the rule is simpler: no plain links at all).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+from collections.abc import Sequence
+from typing import Any
+
+from skynet import acl, certs, secrets
+
+__all__ = ["SecureConfigError", "render", "secure_config", "tls_section"]
+
+MODES = ("peer", "router", "client")
+
+
+class SecureConfigError(ValueError):
+    """A secure config cannot be built (bad mode, plain endpoint, missing or open key)."""
+
+
+def tls_section(role: str, certs_dir: str | os.PathLike[str]) -> dict[str, Any]:
+    """The ``transport.link.tls`` section for ``role`` with certificates in ``certs_dir``."""
+    d = pathlib.Path(certs_dir)
+    key, cert = str(d / f"{role}.key"), str(d / f"{role}.pem")
+    return {
+        "root_ca_certificate": str(d / "ca.pem"),
+        "listen_private_key": key,
+        "listen_certificate": cert,
+        "connect_private_key": key,
+        "connect_certificate": cert,
+        "enable_mtls": True,
+        "verify_name_on_connect": True,
+    }
+
+
+def render(role: str, certs_dir: str | os.PathLike[str], *, mode: str, listen: Sequence[str] = (),
+           connect: Sequence[str] = (), site: str, uavs: int, header: str = "") -> str:
+    """The secure JSON5 config text for ``role`` (no file access; see
+    :func:`secure_config`). ``uavs`` sizes the ACL's subjects."""
+    if mode not in MODES:
+        raise SecureConfigError(f"mode {mode!r} is not one of {', '.join(MODES)}")
+    for ep in (*listen, *connect):
+        if not ep.startswith("tls/"):
+            raise SecureConfigError(f"endpoint {ep!r} is not tls/...: secure links are TLS only")
+    if mode == "client" and listen:
+        raise SecureConfigError("a client does not listen")
+    if role not in acl.role_names(uavs):
+        raise SecureConfigError(f"role {role!r} is not one of {', '.join(acl.role_names(uavs))}")
+    conf: dict[str, Any] = {
+        "mode": mode,
+        "listen": {"endpoints": list(listen)},
+        "connect": {"endpoints": list(connect)},
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": mode != "client"}},
+        "transport": {"link": {"tls": tls_section(role, certs_dir)}},
+        "access_control": acl.access_control(site, uavs),
+    }
+    text = json.dumps(conf, indent=2) + "\n"
+    if header:
+        text = "".join(f"// {ln}".rstrip() + "\n" for ln in header.splitlines()) + text
+    return text
+
+
+def secure_config(role: str, certs_dir: str | os.PathLike[str], mode: str = "peer",
+                  listen: Sequence[str] = (), connect: Sequence[str] = (), site: str = "bridge",
+                  out_dir: str | os.PathLike[str] = "run/config", *, uavs: int | None = None) -> pathlib.Path:
+    """Write ``out_dir/zenoh-<role>.json5`` for ``role`` and return its path.
+
+    Checks that the CA, the role's certificate and its private key exist and
+    that the key is not readable by group/others (:mod:`skynet.secrets`).
+    ``uavs`` defaults to the number of uavN certificates in ``certs_dir``.
+    """
+    d = pathlib.Path(certs_dir).resolve()
+    try:
+        site_certs = certs.load_site(d, site)
+    except certs.CertError as exc:
+        raise SecureConfigError(str(exc)) from None
+    if role not in site_certs.roles:
+        raise SecureConfigError(f"{d}: no certificate and key for role {role!r} "
+                                f"(have: {', '.join(site_certs.roles) or 'none'})")
+    try:
+        secrets.check_secret_file(site_certs.key(role))
+    except secrets.SecretFileError as exc:
+        raise SecureConfigError(str(exc)) from None
+    if uavs is None:
+        uavs = sum(1 for r in site_certs.roles if r.startswith("uav")) or 1
+    text = render(role, d, mode=mode, listen=listen, connect=connect, site=site, uavs=uavs)
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"zenoh-{role}.json5"
+    tmp = path.with_suffix(".json5.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+    return path
