@@ -73,6 +73,7 @@ class RcuConfig:
     log_dir: pathlib.Path | None = None
     log_level: str = "info"
     mcap: bool = True
+    log_photo_jpeg: bool = False   # log photo requests with their JPEG (big logs)
     mesh: MeshConfig = MeshConfig(mode=Mode.CLIENT, connect=("tcp/127.0.0.1:7447",))
     detect: DetectConfig = DetectConfig()
     linkmon: LinkmonConfig = LinkmonConfig()

@@ -32,10 +32,12 @@ components (STYLE 6):
   the gateway's log holds the UAV-RCU delays (Fig. 4.10).
 * **Log**: ``rcu.mcap`` (in ``log_dir``, default the store): every request
   received and every photo reply as raw channels on the request's key
-  (replies on ``{key}/reply``; a plan reply as a ``{key}/reply`` event with
-  its size, the plan itself is plan.json), Detection messages, the link
-  monitor's reports, and foxglove.Log lines. A previous
-  run's ``rcu.mcap`` is renamed ``rcu-{time}.mcap``, not overwritten.
+  (replies on ``{key}/reply``). A photo request is logged without its JPEG
+  unless ``log_photo_jpeg`` (the JPEG is in the store), a malformed one cut
+  to 64 KiB; a plan reply is a ``{key}/reply`` event with its size (the
+  plan is plan.json). Also Detection messages, the link monitor's reports
+  and foxglove.Log lines. A previous run's ``rcu.mcap`` is renamed
+  ``rcu-{time}.mcap``, not overwritten.
 
 Readiness: the liveliness token ``skynet/{site}/alive/rcu/0``, "rcu ready"
 on stdout once the queryables are declared, and READY/WATCHDOG/STOPPING to
@@ -495,14 +497,19 @@ class Rcu:
     async def _on_photo(self, key: str, payload: bytes | None) -> bytes:
         self.n.photo_queries += 1
         t_ns = time.time_ns()
-        if self.mcap is not None and payload is not None:
-            self.mcap.raw(key, payload, t_ns, schema="skynet.Photo")
         try:
             photo = self._decode_photo(key, payload)
         except ValueError as exc:
             self.n.bad_photos += 1
             self._log(LogLevel.WARNING, f"{key}: {exc}")
+            if self.mcap is not None and payload:
+                self.mcap.raw(key, payload[:65536], t_ns, schema="skynet.Photo")
             raise
+        if self.mcap is not None:
+            # the JPEG is in the store (and in the agent's log as an image): the request is
+            # logged without it unless asked, so the log's queue never holds MBs per record
+            logged = payload if self.cfg.log_photo_jpeg else dataclasses.replace(photo, jpeg=b"").encode()
+            self.mcap.raw(key, logged, t_ns, schema="skynet.Photo")
         try:
             res = await self._io_call(self.intake.put, photo)
         except Exception as exc:
