@@ -153,3 +153,33 @@ def test_camera_from_sitl_arguments_places_the_vehicle_home_in_the_site(tmp_path
     img = np.asarray(Image.open(cap.path).convert("L"), float)
     assert cap.path.parent == tmp_path.resolve()
     assert 100 < img[200:280, 280:360].mean() < 200       # concrete, not sky (~220) or ground (~60)
+
+
+def test_sitl_answers_image_capture_with_a_rendered_photo(tmp_path, spawn, free_port):
+    """A real `skynet sitl` with the camera: MAV_CMD_IMAGE_START_CAPTURE ->
+    CAMERA_IMAGE_CAPTURED naming the JPEG, whose sidecar pose matches q."""
+    from pymavlink import mavutil
+
+    skynet = pathlib.Path(__import__("sys").executable).with_name("skynet")
+    proc = spawn(str(skynet), "sitl", "-I", "9", "--port", str(free_port), "--camera-mission", str(MISSION),
+                 "--camera-dir", str(tmp_path), "--home=-33.8756,151.1916,25,0")
+    proc.wait_line("sitl 9 ready", timeout=60)
+    m = mavutil.mavlink_connection(f"tcp:127.0.0.1:{free_port}", source_system=255)
+    try:
+        assert m.wait_heartbeat(timeout=30) is not None
+        m.mav.command_long_send(m.target_system, 0, mavutil.mavlink.MAV_CMD_IMAGE_START_CAPTURE,
+                                0, 0, 0, 1, 0, 0, 0, 0)
+        cap = m.recv_match(type="CAMERA_IMAGE_CAPTURED", blocking=True, timeout=60)
+    finally:
+        m.close()
+    assert cap is not None and cap.capture_result == 1 and cap.image_index == 0
+    path = pathlib.Path(cap.file_url)
+    assert path.parent == tmp_path.resolve() and path.exists()
+    meta = C.read_capture_meta(path)
+    w, x, y, z = cap.q
+    np.testing.assert_allclose([x, y, z, w], meta["quat_xyzw_ned"], atol=1e-6)
+    # heading north at boot: the optical axis points north (ENU +y), level
+    r = quat_xyzw_to_matrix(meta["cam_quat_xyzw"])
+    np.testing.assert_allclose(r[:, 2], [0.0, 1.0, 0.0], atol=0.05)
+    with Image.open(path) as im:
+        assert im.size == C.DEMO_RESOLUTION
