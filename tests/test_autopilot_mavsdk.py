@@ -3,10 +3,10 @@
 What MAVSDK does against our ArduPilot-flavoured SITL, asserted as it is:
 telemetry (position, velocity, attitude, armed, exact custom_mode, battery, home,
 health), typed arming refusals before the EKF is ready, arm, takeoff (MAVSDK
-switches to GUIDED itself), offboard global position targets, hold, land, a link
-that drops and comes back, and photos through the mavlink_direct fallback. The goto
-path (MAV_CMD_DO_REPOSITION) is tried and, while our SITL answers it UNSUPPORTED
-(ArduCopter supports it), reported as an expected failure rather than skipped.
+switches to GUIDED itself), offboard global position targets, goto_location targets
+(MAV_CMD_DO_REPOSITION, AMSL altitude), hold, land, a link that drops and comes
+back, photos through the mavlink_direct fallback, and a close() that cannot leave
+blocked MAVSDK threads behind.
 """
 
 from __future__ import annotations
@@ -54,6 +54,33 @@ _SITL_WITH_CAMERA = textwrap.dedent("""
     vehicle = cli.build_vehicle(args, camera_factory=lambda a, home, i: FileCamera())
     sys.exit(serve(vehicle, port=port, instance=44, speedup=%d))
 """ % (SPEEDUP, SPEEDUP))
+
+
+# close() while MAVSDK requests are still blocked on a dead link: Mavsdk.destroy() must
+# wait for them, or their executor threads never return and the process cannot exit.
+_CLOSE_WHILE_BLOCKED = textwrap.dedent("""
+    import asyncio, subprocess, sys
+    from agent.autopilot.base import LinkState
+    from agent.autopilot.mavsdk_backend import MavsdkAutopilot
+    port = int(sys.argv[1])
+    async def main():
+        sitl = subprocess.Popen([sys.executable, "-m", "skynet", "sitl", "-I", "45", "--port", str(port),
+                                 "--speedup", "5"], stdout=subprocess.PIPE, text=True)
+        sitl.stdout.readline()
+        ap = MavsdkAutopilot()
+        await ap.connect(f"tcp:127.0.0.1:{port}", 20)
+        sitl.kill()
+        sitl.wait()
+        ap._set_link(LinkState.CONNECTED)  # before MAVSDK notices: the requests go out and block
+        calls = [asyncio.create_task(ap.land()), asyncio.create_task(ap.takeoff(3.0))]
+        await asyncio.sleep(0.3)
+        for c in calls:
+            c.cancel()
+        await ap.close()
+        print("closed", flush=True)
+    asyncio.run(main())
+    print("exited", flush=True)
+""")
 
 
 async def until(pred, timeout_s, what):
@@ -171,12 +198,10 @@ async def test_goto_location(spawn, free_port):
     try:
         await take_off(ap, 8.0)
         home = frames.Origin(*ap.state.home)
-        try:
-            await fly_to(ap, home, (0.0, 15.0, 8.0))
-        except CommandRefused as exc:
-            # the refusal is typed: DO_REPOSITION (192), MAVSDK's UNSUPPORTED as MAV_RESULT 3
-            assert exc.command == 192 and exc.result == 3 and exc.mavsdk_result == "UNSUPPORTED"
-            pytest.xfail("our SITL answers MAV_CMD_DO_REPOSITION with UNSUPPORTED (ArduCopter accepts it)")
+        # 8 m above home only if rel_alt + home AMSL was converted right (the SITL subtracts its home)
+        await fly_to(ap, home, (0.0, 15.0, 8.0))
+        await fly_to(ap, home, (-10.0, 5.0, 12.0))
+        assert ap.state.mode == "GUIDED"
         await ap.land()
         await until(lambda: not ap.state.armed, 90, "landed and disarmed")
     finally:
@@ -236,3 +261,10 @@ async def test_camera_trigger_refused_without_a_camera(spawn, free_port):
         assert ei.value.command == 2000 and ei.value.result == 3  # MAV_RESULT_UNSUPPORTED
     finally:
         await ap.close()
+
+
+def test_close_waits_for_blocked_requests_then_the_process_exits(spawn, free_port):
+    p = spawn(sys.executable, "-c", _CLOSE_WHILE_BLOCKED, str(free_port))
+    p.wait_line("closed", timeout=90)
+    p.wait_line("exited", timeout=30)
+    assert p.popen.wait(30) == 0

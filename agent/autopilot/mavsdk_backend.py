@@ -178,6 +178,7 @@ class MavsdkAutopilot:
         self._tel = self._action = self._offboard = self._param = self._camera = self._direct = None
         self._autopilot_name = ""
         self._tasks: list[asyncio.Task] = []
+        self._inflight: set[asyncio.Future] = set()  # MAVSDK requests whose thread has not returned
         self._tick = asyncio.Event()  # replaced on every publish; waiters hold the old one
         self._tele_subs: list[asyncio.Queue[VehicleState]] = []
         self._photo_q: asyncio.Queue[PhotoCaptured] = asyncio.Queue(maxsize=1024)
@@ -297,7 +298,7 @@ class MavsdkAutopilot:
                     break  # a new link came up meanwhile: ask it everything
                 for name, hz in list(pending.items()):
                     try:
-                        await getattr(self._tel, f"set_rate_{name}")(hz)
+                        await asyncio.shield(self._track(getattr(self._tel, f"set_rate_{name}")(hz)))
                         pending.pop(name)
                     except Exception as exc:  # MAVSDK TelemetryError: the vehicle may be booting
                         self.stats["rates_failed"] += 1
@@ -312,7 +313,7 @@ class MavsdkAutopilot:
 
     async def _poll_origin(self) -> None:
         try:
-            await asyncio.wait_for(self._tel.get_gps_global_origin(), 5.0)
+            await asyncio.wait_for(asyncio.shield(self._track(self._tel.get_gps_global_origin())), 5.0)
         except Exception as exc:  # not known yet (EKF has no GPS), or unsupported
             log.debug("gps global origin: %s", exc)
             return
@@ -474,6 +475,18 @@ class MavsdkAutopilot:
         if self._system is None or self.link_state is not LinkState.CONNECTED:
             raise NotConnected(f"autopilot link {self._url or '(none)'} is {self.link_state.value}")
 
+    def _track(self, aw: Awaitable) -> asyncio.Future:
+        """Run a MAVSDK request as its own task, kept until its executor thread returns.
+
+        Cancelling the caller does not stop a blocking MAVSDK call, and a call still
+        blocked when ``Mavsdk.destroy()`` runs never returns (its thread then blocks
+        interpreter exit): :meth:`close` waits for these first."""
+        fut = asyncio.ensure_future(aw)
+        self._inflight.add(fut)
+        fut.add_done_callback(self._inflight.discard)
+        fut.add_done_callback(lambda f: f.cancelled() or f.exception())  # retrieved: no warning
+        return fut
+
     async def _call(self, command: int | str, request: Callable[[], Awaitable]) -> Any:
         """Run one MAVSDK request (``request()`` makes its awaitable, once the link is known up);
         its error becomes CommandRefused/CommandTimeout/NotConnected."""
@@ -481,7 +494,7 @@ class MavsdkAutopilot:
 
         self._require_link()
         try:
-            return await asyncio.wait_for(request(), self.command_timeout_s)
+            return await asyncio.wait_for(asyncio.shield(self._track(request())), self.command_timeout_s)
         except TimeoutError:
             raise CommandTimeout(command, self.command_timeout_s) from None
         except MavsdkError as exc:
@@ -664,6 +677,10 @@ class MavsdkAutopilot:
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await t
         self._tasks.clear()
+        if self._inflight:  # MAVSDK times its commands out itself, within seconds
+            _, stuck = await asyncio.wait(set(self._inflight), timeout=30.0)
+            if stuck:
+                log.error("closing MAVSDK with %d requests still blocked", len(stuck))
         if self._mavsdk is not None:
             mv, self._mavsdk = self._mavsdk, None
             # destroy() joins MAVSDK's threads: not on the loop
