@@ -91,7 +91,8 @@ class AgentLog:
     phases: list[tuple[int, str, str, str]] = dataclasses.field(default_factory=list)  # t, old, new, reason
     photos: dict[str, int] = dataclasses.field(default_factory=dict)                   # photo_id -> t
     acks: dict[str, float] = dataclasses.field(default_factory=dict)                   # photo_id -> latency s
-    own_states: dict[int, tuple[int, tuple[float, float, float]]] = dataclasses.field(default_factory=dict)
+    own_states: dict[tuple[int, int], tuple[int, tuple[float, float, float]]] = dataclasses.field(
+        default_factory=dict)
     mesh_latency_ms: list[float] = dataclasses.field(default_factory=list)             # others' states
 
 
@@ -159,7 +160,8 @@ def _read_agent(path: pathlib.Path, uid: int, a: AgentLog, site_hint: list[str])
                 with _suppress():
                     site_hint.append(keys.parse(topic).site)
             if st.uav_id == uid:
-                a.own_states.setdefault(st.seq, (st.t_ns, st.pos_enu_m))
+                # (seq, t_ns): a restarted agent counts seq from 1 again
+                a.own_states.setdefault((st.seq, st.t_ns), (st.t_ns, st.pos_enu_m))
             else:
                 a.mesh_latency_ms.append((t - st.t_ns) / 1e6)
 
