@@ -19,7 +19,7 @@ import time
 import numpy as np
 import pytest
 
-from agent.autopilot.base import CommandRefused, LinkState, NotConnected
+from agent.autopilot.base import CommandRefused, CommandTimeout, LinkState, NotConnected
 from agent.autopilot.mavlink import MODE_NAMES
 from agent.autopilot.mavsdk_backend import MavsdkAutopilot, MavsdkCommandRefused, to_mavsdk_url
 from skynet import frames
@@ -251,14 +251,22 @@ async def test_photos_through_mavlink_direct(spawn, free_port, tmp_path):
         await ap.close()
 
 
-async def test_camera_trigger_refused_without_a_camera(spawn, free_port):
+async def test_params_and_camera_refused_without_a_camera(spawn, free_port):
     sitl(spawn, free_port)
     ap = MavsdkAutopilot()
     await ap.connect(f"tcp:127.0.0.1:{free_port}", 20)
     try:
+        # what the agent sets at start (FS_GCS_*), read back through MAVSDK's param plugin
+        assert await ap.set_param("FS_GCS_TIMEOUT", 7.5) == 7.5
+        assert await ap._param.get_param_float("FS_GCS_TIMEOUT") == pytest.approx(7.5)
+        await ap.set_param("FS_GCS_ENABLE", 1)
+        assert await ap._param.get_param_float("FS_GCS_ENABLE") == 1.0
+        with pytest.raises(CommandTimeout):  # never echoed: MAVSDK's retries run out
+            await ap.set_param("NO_SUCH_PARAM", 1.0)
+        # skynet sitl without a camera answers IMAGE_START_CAPTURE (sent via mavlink_direct) UNSUPPORTED
         with pytest.raises(CommandRefused) as ei:
             await ap.trigger_camera(0)
-        assert ei.value.command == 2000 and ei.value.result == 3  # MAV_RESULT_UNSUPPORTED
+        assert ei.value.command == 2000 and ei.value.result == 3
     finally:
         await ap.close()
 

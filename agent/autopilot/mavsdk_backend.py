@@ -493,6 +493,7 @@ class MavsdkAutopilot:
         from mavsdk import MavsdkError
 
         self._require_link()
+        t0 = time.monotonic()
         try:
             return await asyncio.wait_for(asyncio.shield(self._track(request())), self.command_timeout_s)
         except TimeoutError:
@@ -500,8 +501,8 @@ class MavsdkAutopilot:
         except MavsdkError as exc:
             result = getattr(exc, "result", None)
             name = getattr(result, "name", str(result))
-            if name in _TIMEOUTS:
-                raise CommandTimeout(command, self.command_timeout_s) from exc
+            if name in _TIMEOUTS:  # MAVSDK's own retries ran out
+                raise CommandTimeout(command, time.monotonic() - t0) from exc
             if name in _LINK_DOWN:
                 raise NotConnected(f"{getattr(exc, 'origin', command)}: {name}") from exc
             text = name + (f"; {self.texts[-1]}" if self.texts else "")
@@ -659,7 +660,10 @@ class MavsdkAutopilot:
 
     # ----------------------------------------------------------------- param
     async def set_param(self, name: str, value: float, timeout_s: float = 5.0) -> float:
-        """Set a parameter (float, or int when the vehicle says it is an integer)."""
+        """Set a parameter (float, or int when the vehicle says it is an integer).
+
+        MAVSDK waits for the PARAM_VALUE echo and retries; a name the vehicle does not
+        have is never echoed (ArduPilot ignores it), which ends as :class:`CommandTimeout`."""
         try:
             await self._call(f"PARAM_SET {name}", lambda: self._param.set_param_float(name, float(value)))
         except CommandRefused as exc:
