@@ -5,12 +5,26 @@ d_f = a_fov f / s_s (4.2) (the smaller over both axes, m), and the primitive
 size g = (1 - o_p) a_fov (4.3) (m). Each surface is tiled by primitives of
 g_w × g_h; these are the camera configurations c_i the surface needs.
 
-Triggers: a UAV can photograph a surface at a trajectory sample that lies in
-front of it (signed distance along the outward normal within the stand-off
-band [d_min, d_max] of 6.2) and whose projection falls inside the polygon.
-Each surface is assigned to the UAV that faces it longest; that UAV triggers
-at its first valid sample and again whenever its projection has moved g_w
-along the surface (or g_h across). The camera looks along -normal.
+Triggers. The camera looks along the surface's inward normal (the vehicle
+yaws, the gimbal pitches), so at a trajectory sample at signed distance d
+in front of a surface its footprint on the surface is the rectangle of size
+a(d) = d s_s / f (4.2 solved for a_fov) centred on the sample's projection.
+A sample can photograph the surface when d is in the stand-off band
+[d_min, d_max] (6.2), its footprint covers part of the polygon, and no other
+obstacle cuts the line of sight. Each surface goes to the UAV that faces it
+best: the most of the surface covered, then no yaw conflict with the photos
+it already takes, then the nearest (within 0.25 m), then the fewest surfaces
+so far. Along that UAV's own samples a photo is taken at the first valid
+sample and again whenever the footprint has moved (1 - o_p) a(d) along or
+across the surface since the last one (eq. 4.3 at the actual distance), so
+consecutive footprints overlap by o_p.
+
+Yaw. An agent flies the yaw of its next trigger from 0.5 s after the
+previous one, and a Solo slews at about 90 deg/s: two consecutive triggers
+whose yaws differ by Δψ need at least 0.5 s + Δψ / YAW_RATE_RADPS + YAW_SETTLE_S
+between them. A surface whose triggers would break that for every UAV goes
+to the least conflicting one and its conflicting triggers are dropped (and
+reported in the warnings).
 """
 
 from __future__ import annotations
@@ -20,8 +34,14 @@ import math
 
 import numpy as np
 
-from .mission import Camera, Mission, Surface
+from .mission import Camera, Mission, Obstacle, Surface
 from .plan import Trigger
+
+YAW_RATE_RADPS = math.radians(90.0)   # the Solo's (and our SITL's) yaw slew rate
+YAW_LEAD_S = 0.5                      # the agent keeps the previous trigger's yaw this long after it
+YAW_SETTLE_S = 0.5                    # margin for the attitude loop to settle before the photo
+GRID_M = 0.05                         # coverage grid on each surface, m
+GIMBAL_PITCH_RAD = (-math.pi / 2, 0.0)  # the Solo gimbal's range (down to level)
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -40,6 +60,13 @@ def camera_geometry(cam: Camera) -> CameraGeometry:
     d = min(a[i] * f / (cam.sensor_size_mm[i] / 1000.0) for i in range(2))           # (4.2)
     g = tuple((1 - cam.overlap) * x for x in a)                                       # (4.3)
     return CameraGeometry((float(a[0]), float(a[1])), float(d), (float(g[0]), float(g[1])))
+
+
+def footprint_m(cam: Camera, distance_m: np.ndarray) -> np.ndarray:
+    """Footprint (..., 2) width, height (m) of a camera looking perpendicularly at
+    a surface ``distance_m`` away: (4.2) solved for a_fov, a = d s_s / f."""
+    d = np.asarray(distance_m, float)[..., None]
+    return d * np.asarray(cam.sensor_size_mm, float) / cam.focal_length_mm
 
 
 def _basis(s: Surface):
@@ -71,6 +98,15 @@ def _inside(pts, poly) -> np.ndarray:
     return inside
 
 
+def _grid(uv: np.ndarray, step_m: float) -> np.ndarray:
+    """Points (G, 2) of a ``step_m`` grid inside polygon ``uv`` (surface coordinates)."""
+    lo, hi = uv.min(axis=0), uv.max(axis=0)
+    gu = np.arange(lo[0] + step_m / 2, hi[0], step_m)
+    gw = np.arange(lo[1] + step_m / 2, hi[1], step_m)
+    pts = np.array([(a, b) for a in gu for b in gw]).reshape(-1, 2)
+    return pts[_inside(pts, uv)] if len(pts) else pts
+
+
 def primitives(s: Surface, g_m: tuple[float, float]) -> np.ndarray:
     """Centres (M, 3) of the g_w × g_h primitives tiling surface ``s`` (ENU m)."""
     o, _, u, w, uv = _basis(s)
@@ -82,9 +118,94 @@ def primitives(s: Surface, g_m: tuple[float, float]) -> np.ndarray:
     return o + grid[:, :1] * u + grid[:, 1:2] * w
 
 
+def _blocked(p: np.ndarray, q: np.ndarray, obstacles: tuple[Obstacle, ...], skip: str) -> np.ndarray:
+    """Which sight lines p[i] -> q[i] (ENU m) pass through an obstacle cylinder
+    other than ``skip`` (the surface's own structure), below its top."""
+    out = np.zeros(len(p), bool)
+    d = q[:, :2] - p[:, :2]
+    dd = np.maximum(np.sum(d * d, axis=1), 1e-12)
+    for ob in obstacles:
+        if ob.name == skip:
+            continue
+        c = np.asarray(ob.center, float)
+        s = np.clip(np.sum((c - p[:, :2]) * d, axis=1) / dd, 0.0, 1.0)
+        near = np.linalg.norm(p[:, :2] + s[:, None] * d - c, axis=1) < ob.radius
+        z = p[:, 2] + s * (q[:, 2] - p[:, 2])
+        out |= near & (z <= ob.height)
+    return out
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class _View:
+    """What one UAV can photograph of one surface: per sample the validity,
+    distance (m), footprint centre (surface uv, m) and size (m), and which grid
+    points it covers."""
+
+    ok: np.ndarray
+    dist: np.ndarray
+    centre: np.ndarray
+    size: np.ndarray
+    covers: np.ndarray
+
+
+def _view(m: Mission, s: Surface, smp: np.ndarray, grid: np.ndarray) -> _View:
+    o, n, u, w, uv = _basis(s)
+    p = smp[:, 1:4]
+    d0, d1 = m.inspection.standoff
+    dist = (p - o) @ n
+    centre = np.column_stack([(p - o) @ u, (p - o) @ w])
+    size = footprint_m(m.camera, np.maximum(dist, 0.0))
+    covers = np.all(np.abs(grid[None, :, :] - centre[:, None, :]) <= size[:, None, :] / 2, axis=2)
+    ok = (dist >= d0) & (dist <= d1) & covers.any(axis=1)
+    idx = np.flatnonzero(ok)
+    if idx.size:
+        # sight line to the middle of what the footprint covers
+        tgt = np.array([grid[covers[i]].mean(axis=0) for i in idx])
+        q = o + tgt[:, :1] * u + tgt[:, 1:2] * w
+        ok[idx[_blocked(p[idx], q, m.obstacles, s.obstacle)]] = False
+    covers &= ok[:, None]
+    return _View(ok, dist, centre, size, covers)
+
+
+def _select(v: _View, overlap: float) -> list[int]:
+    """Sample indices to photograph at: the first valid one, then each time the
+    footprint has moved (1 - o_p) of its size along or across the surface (4.3),
+    or, approaching or leaving a surface head-on, has shrunk or grown to o_p of
+    its size (the nested footprints overlap by o_p; closer photos resolve more)."""
+    shots: list[int] = []
+    for i in np.flatnonzero(v.ok):
+        if shots:
+            j = shots[-1]
+            small, large = np.minimum(v.size[i], v.size[j]), np.maximum(v.size[i], v.size[j])
+            moved = np.any(np.abs(v.centre[i] - v.centre[j]) >= (1.0 - overlap) * small)
+            if not moved and small[0] > overlap * large[0]:
+                continue
+        shots.append(int(i))
+    return shots
+
+
+def _min_gap_s(dyaw: float) -> float:
+    """Least time (s) between two triggers whose yaws differ by ``dyaw`` (rad)."""
+    return YAW_LEAD_S + abs(dyaw) / YAW_RATE_RADPS + YAW_SETTLE_S if abs(dyaw) > 1e-3 else 0.0
+
+
+def _dyaw(a: float, b: float) -> float:
+    return abs((a - b + math.pi) % (2 * math.pi) - math.pi)
+
+
+def _conflicts(new: list[Trigger], have: list[Trigger]) -> list[int]:
+    """Indices of ``new`` triggers too close in time to one of ``have`` with another yaw."""
+    bad = []
+    for k, t in enumerate(new):
+        if any(abs(t.t_s - h.t_s) < _min_gap_s(_dyaw(t.yaw_rad, h.yaw_rad)) for h in have):
+            bad.append(k)
+    return bad
+
+
 def assess(m: Mission, trajectories: dict[int, np.ndarray]) -> tuple[dict[int, list[Trigger]], dict]:
     """Triggers per UAV id and a summary dict (camera geometry, per-surface UAV,
-    trigger count, primitives, coverage fraction, warnings).
+    trigger count, primitives, coverage fraction of the surface by the planned
+    footprints, warnings).
 
     ``trajectories`` maps UAV id -> samples (T, 7+) [t, x, y, z, ...]."""
     out: dict[int, list[Trigger]] = {u: [] for u in trajectories}
@@ -99,40 +220,47 @@ def assess(m: Mission, trajectories: dict[int, np.ndarray]) -> tuple[dict[int, l
                     "standoff_m": [d0, d1]})
     if not (d0 <= geo.d_f_m <= d1):
         summary["warnings"].append(f"camera stand-off d_f = {geo.d_f_m:.2f} m is outside the band [{d0}, {d1}] m")
+    load = {u: 0 for u in trajectories}
     for s in m.inspection.surface:
         o, n, u, w, uv = _basis(s)
-        best = None
-        for uid, smp in trajectories.items():
-            p = smp[:, 1:4]
-            dist = (p - o) @ n
-            proj = np.column_stack([(p - o) @ u, (p - o) @ w])
-            ok = (dist >= d0) & (dist <= d1) & _inside(proj, uv)
-            if ok.any() and (best is None or ok.sum() > best[1].sum()):
-                best = (uid, ok, proj, dist)
+        yaw = math.atan2(-n[1], -n[0])
+        pitch_want = math.asin(float(np.clip(-n[2], -1, 1)))
+        pitch = float(np.clip(pitch_want, *GIMBAL_PITCH_RAD))
+        if abs(pitch - pitch_want) > 1e-6:
+            summary["warnings"].append(f"surface {s.name!r}: camera pitch {math.degrees(pitch_want):.0f} deg "
+                                       "is beyond the gimbal's range; clamped")
+        grid = _grid(uv, GRID_M)
         prims = primitives(s, geo.g_m)
-        entry = {"name": s.name, "uav": None, "triggers": 0, "primitives": int(len(prims)), "coverage": 0.0}
-        if best is not None:
-            uid, ok, proj, dist = best
-            smp = trajectories[uid]
-            yaw = math.atan2(-n[1], -n[0])
-            pitch = math.asin(float(np.clip(-n[2], -1, 1)))
-            last = None
-            shots = []
-            for i in np.flatnonzero(ok):
-                if last is None or abs(proj[i, 0] - last[0]) >= geo.g_m[0] or abs(proj[i, 1] - last[1]) >= geo.g_m[1]:
-                    last = proj[i]
-                    shots.append(proj[i])
-                    out[uid].append(Trigger(float(smp[i, 0]), tuple(float(v) for v in smp[i, 1:4]), yaw, pitch,
-                                            s.name, float(dist[i])))
-            if len(prims):
-                pp = np.column_stack([(prims - o) @ u, (prims - o) @ w])
-                sh = np.array(shots)
-                cov = (np.abs(pp[:, None, 0] - sh[None, :, 0]) <= geo.a_fov_m[0] / 2) & \
-                      (np.abs(pp[:, None, 1] - sh[None, :, 1]) <= geo.a_fov_m[1] / 2)
-                entry["coverage"] = float(cov.any(axis=1).mean())
-            entry.update({"uav": int(uid), "triggers": len(shots)})
-        else:
+        entry = {"name": s.name, "uav": None, "triggers": 0, "primitives": int(len(prims)), "coverage": 0.0,
+                 "distance_m": None}
+        options = []
+        for uid, smp in trajectories.items():
+            if len(grid) == 0:
+                break
+            v = _view(m, s, smp, grid)
+            if not v.ok.any():
+                continue
+            shots = _select(v, m.camera.overlap)
+            trig = [Trigger(float(smp[i, 0]), tuple(float(x) for x in smp[i, 1:4]), yaw, pitch, s.name,
+                            float(v.dist[i])) for i in shots]
+            bad = _conflicts(trig, out[uid])
+            cov = float(np.delete(v.covers[shots], bad, axis=0).any(axis=0).mean()) if len(shots) > len(bad) else 0.0
+            closeness = round(float(np.median(v.dist[v.ok])) / 0.25)
+            options.append(((-round(cov, 2), len(bad), closeness, load[uid], uid), uid, trig, bad, cov))
+        if not options:
             summary["warnings"].append(f"surface {s.name!r}: no UAV passes within the stand-off band")
+            summary["surfaces"].append(entry)
+            continue
+        _, uid, trig, bad, cov = min(options, key=lambda x: x[0])
+        if bad:
+            summary["warnings"].append(f"surface {s.name!r}: {len(bad)} of {len(trig)} triggers dropped "
+                                       f"(UAV {uid} cannot yaw between them and its other photos)")
+        keep = [t for k, t in enumerate(trig) if k not in set(bad)]
+        out[uid].extend(keep)
+        load[uid] += 1
+        entry.update({"uav": int(uid), "triggers": len(keep), "coverage": cov,
+                      "distance_m": [min(t.distance_m for t in keep), max(t.distance_m for t in keep)]
+                      if keep else None})
         summary["surfaces"].append(entry)
     for uid in out:
         out[uid].sort(key=lambda tr: tr.t_s)
