@@ -1,7 +1,8 @@
 """The mission report: a synthetic RUN_DIR written with McapLog -> ``skynet report``.
 
 The run is built so every summarise() number is known in advance: two UAVs
-flying the planner's trajectories 3 m apart except one moment at 1.4 m,
+flying the planner's trajectories 3 m apart except one moment at 1.4 m
+(logged by uav1 after its agent restarted: a second file, seq from 0),
 keeper errors 0.1/0.2/0.3 m, UavStates received 5 ms after they were sent,
 LinkReports of 5 ms (UAV-UAV) and 30/40 ms (UAV-RCU), three photos captured
 and two in the RCU store (its log saw one ack), two true defects of which one is found,
@@ -73,7 +74,7 @@ def run_dir(tmp_path_factory) -> pathlib.Path:
             log.event("/agent/phase", {"old": "preflight", "new": "takeoff", "reason": "cmd", "s": 0.0}, T0)
             log.event("/agent/phase", {"old": "takeoff", "new": "formation", "reason": "go", "s": 0.0},
                       T0 + 500_000_000)
-            for k in range(n):
+            for k in range(n if uid == 2 else 10):
                 t = T0 + k * 100_000_000
                 log.raw(keys.uav_state(SITE, uid), _state(uid, k, t, own[k]).encode(), t)
                 # the other UAV's state, received 5 ms after it was sent
@@ -88,6 +89,11 @@ def run_dir(tmp_path_factory) -> pathlib.Path:
             log.event("/agent/photo_ack", {"photo_id": f"bridge-ch6/{uid}/1", "duplicate": False,
                                            "latency_s": 0.05}, T0 + 3 * 10**8)
             log.log(LogLevel.INFO, "agent", "hello", T0)
+    # uav1's agent restarted at k = 10: a second file, its seq counting from 0 again
+    with McapLog(rd / "logs" / "agent-uav1-20261212T000100.mcap") as log:
+        for k in range(10, n):
+            t = T0 + k * 100_000_000
+            log.raw(keys.uav_state(SITE, 1), _state(1, k - 10, t, pos1[k]).encode(), t)
     with McapLog(rd / "logs" / "gateway.mcap") as log:
         for i, (a, b, d) in enumerate((("uav1", "uav2", 5.0), ("uav1", "rcu", 30.0), ("uav2", "rcu", 40.0))):
             rep = messages.LinkReport(sender="gateway", seq=i, t_ns=T0, a=a, b=b, n=10, delay_ms=d,
@@ -139,7 +145,8 @@ def test_summarise_numbers_match_what_was_written(run_dir: pathlib.Path) -> None
     assert s["rcu_latency_ms"]["p50"] == pytest.approx(35.0)
     assert "link monitor" in s["rcu_latency_source"]
     assert sorted(s["mcap_files"]) == sorted(
-        ["logs/agent-uav1-20261212T000000.mcap", "logs/agent-uav2-20261212T000000.mcap",
+        ["logs/agent-uav1-20261212T000000.mcap", "logs/agent-uav1-20261212T000100.mcap",
+         "logs/agent-uav2-20261212T000000.mcap",
          "logs/gateway.mcap", "logs/rcu.mcap"])
 
 
