@@ -59,7 +59,7 @@ def run_rcu(args: argparse.Namespace) -> int:
 
     try:
         return main(cfg)
-    except RcuError as exc:
+    except (RcuError, ConfigError) as exc:  # incl. a bad mission file (MissionError)
         print(f"skynet rcu: {exc}", file=sys.stderr)
         return 2
     except (OSError, RuntimeError, ValueError) as exc:

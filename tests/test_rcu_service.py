@@ -187,7 +187,7 @@ async def test_rcu_daemon_plan_intake_restart_detection(spawn, free_port, tmp_pa
         assert {pid for pid, _ in ps.detections()} == {f"bridge-ch6/1/{k}" for k in (1, 2, 3, 4)}
 
 
-async def test_rcu_without_mission_or_plan_exits_2(tmp_path, free_port) -> None:
+async def test_rcu_without_mission_or_with_a_bad_one_exits_2(tmp_path, free_port) -> None:
     import subprocess
 
     cfg = tmp_path / "rcu.toml"
@@ -195,6 +195,11 @@ async def test_rcu_without_mission_or_plan_exits_2(tmp_path, free_port) -> None:
     r = subprocess.run([sys.executable, "-m", "skynet", "rcu", "--config", str(cfg)],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "neither a mission file nor a plan file" in r.stderr
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[site]\nname = "x"\n')
+    r = subprocess.run([sys.executable, "-m", "skynet", "rcu", "--config", str(cfg), "--mission", str(bad)],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "site.origin" in r.stderr, r.stderr
 
 
 def test_config_example_loads_and_unit_verifies() -> None:
