@@ -194,7 +194,12 @@ class Vehicle:
         z = sim.pos_enu_m[2]
         if self.mode == CopterMode.GUIDED:
             if self._vel_target_at is not None and t - self._vel_target_at > self.params["GUID_TIMEOUT"]:
-                sim.shaper.set_velocity((0.0, 0.0, 0.0))   # ArduCopter stops on a stale velocity target
+                # ArduCopter on a stale target: velocity-only -> stop; position+velocity -> keep the
+                # position, drop the velocity
+                if sim.shaper.goal_pos is not None:
+                    sim.shaper.goal_ff = None
+                else:
+                    sim.shaper.set_velocity((0.0, 0.0, 0.0))
                 self._vel_target_at = None
             if self._yaw_rate is not None:
                 sim.yaw_target = sim.yaw_ref + self._yaw_rate * 0.25
@@ -384,14 +389,16 @@ class Vehicle:
 
     def set_target(self, pos_enu_m=None, vel_enu_mps=None, yaw_enu_rad: float | None = None,
                    yaw_rate_radps: float | None = None) -> bool:
-        """A GUIDED position and/or velocity target (ENU about home); ignored outside GUIDED flight.
-        Returns whether it was applied."""
+        """A GUIDED target (ENU about home): position (persists), velocity (times out after GUID_TIMEOUT),
+        or both (a moving position with velocity feed-forward; the velocity times out, the position
+        stays). Ignored outside GUIDED flight. Returns whether it was applied."""
         sim = self.sim
         if self.mode != CopterMode.GUIDED or not self.armed or not sim.flying:
             return False
         if pos_enu_m is not None:
-            sim.shaper.set_position(tuple(float(v) for v in pos_enu_m))
-            self._vel_target_at = None
+            ff = None if vel_enu_mps is None else tuple(float(v) for v in vel_enu_mps)
+            sim.shaper.set_position(tuple(float(v) for v in pos_enu_m), ff)
+            self._vel_target_at = None if ff is None else self.t_s
             if yaw_enu_rad is None and yaw_rate_radps is None and self.params["WP_YAW_BEHAVIOR"] != 0:
                 b = self._bearing_to(pos_enu_m[:2])
                 if b is not None:

@@ -517,3 +517,25 @@ def test_do_reposition_command_int_moves_in_guided():
     run_for(v, 12)
     x, y, z = v.sim.pos_enu_m
     assert abs(y + 8.0) < 0.3 and abs(x) < 0.3 and abs(z - 6.0) < 0.2
+
+
+def test_streamed_position_velocity_target_is_tracked_closely():
+    """An agent streams pos+vel targets along a line at 3 m/s (10 Hz); ArduCopter follows a moving
+    position with velocity feed-forward, so the lag stays small."""
+    v = guided_hover()
+    errs = []
+    for k in range(10 * 25):
+        t = k * 0.1
+        speed = min(3.0, 0.5 * t)  # ramp up at 0.5 m/s^2
+        x = 0.5 * 0.5 * t * t if t < 6.0 else 9.0 + 3.0 * (t - 6.0)
+        v.set_target((x, 0.0, 5.0), (speed, 0.0, 0.0), 0.0)
+        run_for(v, 0.1)
+        if t > 8.0:
+            errs.append(abs(v.sim.pos_enu_m[0] - (x + speed * 0.1)))
+    assert max(errs) < 0.3, max(errs)
+    print(f"max tracking error {max(errs):.3f} m")
+    # the stream stops: after GUID_TIMEOUT the velocity is dropped and the last position is held
+    x_last = v.sim.shaper.goal_pos[0]
+    run_for(v, 10)
+    # like ArduCopter, the goal keeps moving at the last velocity until the timeout (3 s at 3 m/s)
+    assert abs(v.sim.vel_enu_mps[0]) < 0.1 and abs(v.sim.pos_enu_m[0] - (x_last + 9.0)) < 1.0

@@ -46,7 +46,7 @@ class ReferenceShaper:
     within horizontal speed ``speed_xy``, climb ``speed_up``, descent ``speed_dn`` (m/s) and accelerations
     ``accel_xy`` / ``accel_z`` (m/s^2)."""
 
-    __slots__ = ("pos", "vel", "acc", "goal_pos", "goal_vel", "speed_xy", "speed_up", "speed_dn", "accel_xy",
+    __slots__ = ("pos", "vel", "acc", "goal_pos", "goal_vel", "goal_ff", "speed_xy", "speed_up", "speed_dn", "accel_xy",
                  "accel_z", "jerk_xy", "jerk_z")
 
     def __init__(self, pos_enu_m, speed_xy=5.0, speed_up=2.5, speed_dn=1.5, accel_xy=2.5, accel_z=1.0,
@@ -58,6 +58,7 @@ class ReferenceShaper:
         self.jerk_xy, self.jerk_z = jerk_xy, jerk_z
         self.goal_pos: list | None = list(self.pos)
         self.goal_vel: list | None = None
+        self.goal_ff: list | None = None      # velocity of a moving position goal (m/s)
         self.speed_xy, self.speed_up, self.speed_dn = speed_xy, speed_up, speed_dn
         self.accel_xy, self.accel_z = accel_xy, accel_z
 
@@ -65,24 +66,34 @@ class ReferenceShaper:
         self.pos = [float(v) for v in pos_enu_m]
         self.vel = [float(v) for v in vel_enu_mps]
         self.acc = [0.0, 0.0, 0.0]
-        self.goal_pos, self.goal_vel = list(self.pos), None
+        self.goal_pos, self.goal_vel, self.goal_ff = list(self.pos), None, None
 
-    def set_position(self, pos_enu_m) -> None:
+    def set_position(self, pos_enu_m, vel_ff_enu_mps=None) -> None:
+        """A position goal; with ``vel_ff_enu_mps`` a moving one (ArduCopter's pos+vel target): the goal
+        advances at that velocity and the velocity is fed forward."""
         self.goal_pos, self.goal_vel = [float(v) for v in pos_enu_m], None
+        self.goal_ff = None if vel_ff_enu_mps is None else [float(v) for v in vel_ff_enu_mps]
 
     def set_velocity(self, vel_enu_mps) -> None:
-        self.goal_pos, self.goal_vel = None, [float(v) for v in vel_enu_mps]
+        self.goal_pos, self.goal_vel, self.goal_ff = None, [float(v) for v in vel_enu_mps], None
 
     def update(self, dt: float) -> tuple:
         """Advance by ``dt`` s; returns (pos, vel, acc) of the reference."""
         if self.goal_pos is not None:
+            ff = self.goal_ff or (0.0, 0.0, 0.0)
+            if self.goal_ff is not None:
+                self.goal_pos = [self.goal_pos[i] + ff[i] * dt for i in range(3)]
             dx, dy = self.goal_pos[0] - self.pos[0], self.goal_pos[1] - self.pos[1]
             d = math.hypot(dx, dy)
             v = min(self.speed_xy, abs(sqrt_controller(d, 0.7, 0.6 * self.accel_xy)))
-            want = [v * dx / d, v * dy / d] if d > 1e-9 else [0.0, 0.0]
+            want = [ff[0] + v * dx / d, ff[1] + v * dy / d] if d > 1e-9 else [ff[0], ff[1]]
+            lim = max(self.speed_xy, math.hypot(ff[0], ff[1]))
+            h = math.hypot(want[0], want[1])
+            if h > lim:
+                want = [want[0] * lim / h, want[1] * lim / h]
             dz = self.goal_pos[2] - self.pos[2]
-            vz = sqrt_controller(dz, 0.7, 0.6 * self.accel_z)
-            want.append(min(self.speed_up, max(-self.speed_dn, vz)))
+            vz = ff[2] + sqrt_controller(dz, 0.7, 0.6 * self.accel_z)
+            want.append(min(max(self.speed_up, ff[2]), max(-max(self.speed_dn, -ff[2]), vz)))
         else:
             gv = self.goal_vel
             h = math.hypot(gv[0], gv[1])
@@ -107,7 +118,7 @@ class ReferenceShaper:
         acc = tuple(self.acc)
         self.vel = [self.vel[i] + acc[i] * dt for i in range(3)]
         self.pos = [self.pos[i] + self.vel[i] * dt for i in range(3)]
-        if self.goal_pos is not None:
+        if self.goal_pos is not None and self.goal_ff is None:
             # land exactly on the goal once the sqrt profile has brought us within a step
             for i in range(3):
                 if abs(self.goal_pos[i] - self.pos[i]) < 1e-4 and abs(self.vel[i]) < 1e-3:
