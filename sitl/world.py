@@ -273,7 +273,10 @@ class World:
             iu = np.floor(uvo[m, 0] / texel).astype(np.int64) % size
             iv = np.floor(uvo[m, 1] / texel).astype(np.int64) % size
             out[m] = tex[iv, iu]
-        out += self._bilinear_wrap(self.lowfreq, uvo / LOWFREQ_TEXEL_M)
+        # nearest sample: the staining is smooth over many texels (no visible steps)
+        size = self.lowfreq.shape[0]
+        out += self.lowfreq[np.floor(uvo[:, 1] / LOWFREQ_TEXEL_M).astype(np.int64) % size,
+                            np.floor(uvo[:, 0] / LOWFREQ_TEXEL_M).astype(np.int64) % size]
         for si, defects in self._by_surface.items():
             idx = np.flatnonzero(surface == si)
             if idx.size == 0:

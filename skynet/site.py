@@ -67,7 +67,7 @@ class Cylinder:
     def extent_uv_m(self) -> tuple[float, float]:
         return self.circumference_m, self.height_m
 
-    def _cull(self, o: np.ndarray, d: np.ndarray, dxy2: np.ndarray) -> np.ndarray:
+    def _cull(self, o: np.ndarray, d: np.ndarray, dxy2: np.ndarray, dd: np.ndarray) -> np.ndarray:
         """Rays from one origin ``o`` (3,) whose horizontal line passes within
         the radius: a cheap superset of the hits (``dxy2`` = dx^2 + dy^2)."""
         ox, oy = o[0] - self.center_xy_m[0], o[1] - self.center_xy_m[1]
@@ -171,15 +171,14 @@ class Polygon:
             inside ^= crosses & (x < xint)
         return inside
 
-    def _cull(self, o: np.ndarray, d: np.ndarray, dxy2: np.ndarray) -> np.ndarray:
+    def _cull(self, o: np.ndarray, d: np.ndarray, dxy2: np.ndarray, dd: np.ndarray) -> np.ndarray:
         """Rays from one origin ``o`` (3,) that pass through the polygon's
-        bounding sphere: a cheap superset of the hits."""
+        bounding sphere: a cheap superset of the hits (``dd`` = |d|^2)."""
         p = np.asarray(self.vertices_enu_m)
         c = 0.5 * (p.min(0) + p.max(0))
         rho2 = float(np.max(np.sum((p - c) ** 2, axis=1)))
         oc = c - o
         dot = _dot3(d, oc)
-        dd = _dot3(d * d, np.ones(3))
         return (dot > 0) & (dot * dot >= dd * (float(oc @ oc) - rho2)) | (float(oc @ oc) <= rho2)
 
     def _hit(self, o: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -285,10 +284,29 @@ class Site:
         # One shared origin (a camera): cull each surface with a cheap test and
         # intersect only the candidate rays; most surfaces are out of view.
         shared = o_in.size == 3
-        dxy2 = d[:, 0] ** 2 + d[:, 1] ** 2 if shared else None
+        if shared:
+            o3 = o_in.reshape(3)
+            dxy2 = d[:, 0] ** 2 + d[:, 1] ** 2
+            dd = dxy2 + d[:, 2] ** 2
+            # Azimuth span of the rays about their mean horizontal direction:
+            # a cylinder outside it is skipped without a per-ray test.
+            mx, my = float(d[:, 0].mean()), float(d[:, 1].mean())
+            mn = math.hypot(mx, my)
+            span = math.pi
+            if mn > 1e-6 and n:
+                mx, my = mx / mn, my / mn
+                rel = np.arctan2(d[:, 1] * mx - d[:, 0] * my, d[:, 0] * mx + d[:, 1] * my)
+                span = float(np.max(np.abs(rel)))
         for i, s in enumerate(self.surfaces):
             if shared:
-                idx = np.flatnonzero(s._cull(o_in.reshape(3), d, dxy2))
+                if isinstance(s, Cylinder) and span < math.pi / 2:
+                    cx, cy = s.center_xy_m[0] - o3[0], s.center_xy_m[1] - o3[1]
+                    dist = math.hypot(cx, cy)
+                    if dist > s.radius_m:
+                        az = math.atan2(cy * mx - cx * my, cx * mx + cy * my)
+                        if abs(az) > span + math.asin(s.radius_m / dist):
+                            continue
+                idx = np.flatnonzero(s._cull(o3, d, dxy2, dd))
                 if idx.size == 0:
                     continue
                 t, uv = s._hit(o[: idx.size], d[idx])
