@@ -526,6 +526,24 @@ def _defect_table(run: Run) -> str:
             "<table>" + "".join(rows) + "</table>")
 
 
+def _uav_table(run: Run) -> str:
+    """Per UAV: log files, states, formation samples, photos captured and acknowledged, last phase."""
+    if not run.agents:
+        return ""
+    rows = ["<h2>Per UAV</h2><table><tr><th>UAV</th><th>log files</th><th>own states</th>"
+            "<th>keeper samples</th><th>RMS error (m)</th><th>photos captured</th><th>photos acked</th>"
+            "<th>ack latency p50 (ms)</th><th>last phase</th></tr>"]
+    for uid, a in sorted(run.agents.items()):
+        err = np.array([k[1] for k in a.keeper], float)
+        rms = f"{math.sqrt(float(np.nanmean(err ** 2))):.3f}" if err.size else "—"
+        lat = _pct([1e3 * v for v in a.acks.values()])
+        last = max(a.phases)[2] if a.phases else "—"
+        rows.append(f"<tr><td>uav{uid}</td><td>{len(a.files)}</td><td>{len(a.own_states)}</td>"
+                    f"<td>{len(a.keeper)}</td><td>{rms}</td><td>{len(a.photos)}</td><td>{len(a.acks)}</td>"
+                    f"<td>{lat['p50'] if lat else '—'}</td><td>{html.escape(last)}</td></tr>")
+    return "".join(rows) + "</table>"
+
+
 def write_report(run_dir: str | pathlib.Path, out_dir: str | pathlib.Path | None = None,
                  mission_file: str | pathlib.Path | None = None) -> pathlib.Path:
     """Write ``index.html`` and its PNGs into ``out_dir`` (default
@@ -537,6 +555,8 @@ def write_report(run_dir: str | pathlib.Path, out_dir: str | pathlib.Path | None
     out.mkdir(parents=True, exist_ok=True)
     summary = summarise(run_dir, run)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    for old in out.glob("*.png"):   # a plot that fails now must not show an old run's picture
+        old.unlink()
     sections: list[tuple[str, str, str | None, str]] = []  # title, intro, png, note
     for title, intro, fn in rp.PLOTS:
         try:
@@ -561,6 +581,7 @@ def write_report(run_dir: str | pathlib.Path, out_dir: str | pathlib.Path | None
             parts.append(f'<p><img src="{html.escape(png)}" alt="{html.escape(title)}"></p>')
         if note:
             parts.append(f"<p class=miss>{html.escape(note)}</p>")
+    parts.append(_uav_table(run))
     parts.append("<h2>Defects found against the ground truth</h2>")
     parts.append(_defect_table(run) if (run.merged or run.truth) else
                  "<p class=miss>No defects found and no ground truth.</p>")

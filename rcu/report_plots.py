@@ -284,6 +284,20 @@ def plot_coverage(run: Run, out: pathlib.Path) -> tuple[str | None, str | None]:
             ax.fill(fp[:, 0], fp[:, 1], color=_color(ph.uav_id), alpha=0.12, lw=0.6, ec=_color(ph.uav_id))
             k += 1
         frac = float(covered[inside].mean()) if inside.any() else 0.0
+        n_trig = 0
+        for uav in (run.plan.uavs if run.plan is not None else ()):
+            for tr in uav.triggers:               # where each planned photo's optical axis meets the face
+                if tr.surface != s.name:
+                    continue
+                d = np.array([math.cos(tr.pitch_rad) * math.cos(tr.yaw_rad),
+                              math.cos(tr.pitch_rad) * math.sin(tr.yaw_rad), math.sin(tr.pitch_rad)])
+                den = float(d @ n)
+                if den >= -1e-6:
+                    continue
+                hit = np.asarray(tr.pos_enu_m, float) + float((o - np.asarray(tr.pos_enu_m)) @ n) / den * d
+                ax.plot((hit - o) @ u, (hit - o) @ v, "+", color=_color(uav.uav_id), ms=9, mew=1.5,
+                        label="planned trigger" if n_trig == 0 else None)
+                n_trig += 1
         for t in (run.truth or ()):
             p = np.asarray(t.pos_enu_m, float)
             if abs((p - o) @ n) < 0.3:
@@ -299,7 +313,8 @@ def plot_coverage(run: Run, out: pathlib.Path) -> tuple[str | None, str | None]:
         ax.set_xlabel("along the face (m)")
         notes.append(f"{s.name}: {100 * frac:.0f} %")
     axes[0][0].set_ylabel("up the face (m)")
-    fig.suptitle("camera footprints (filled), true defects (x), defects found (o)", fontsize=10)
+    fig.suptitle("camera footprints (filled), planned triggers (+), true defects (x), defects found (o)",
+                 fontsize=10)
     note = "coverage " + "; ".join(notes)
     if not poses:
         note = "no photo poses in the RCU log: no footprints. " + note
