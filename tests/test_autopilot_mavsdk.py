@@ -25,7 +25,7 @@ from agent.autopilot.mavsdk_backend import MavsdkAutopilot, MavsdkCommandRefused
 from skynet import frames
 
 pytestmark = pytest.mark.timeout(240)
-SPEEDUP = 5
+SPEEDUP = 8
 HOME = (-35.363261, 149.165230, 584.0)  # skynet sitl's default home
 
 
@@ -65,7 +65,7 @@ _CLOSE_WHILE_BLOCKED = textwrap.dedent("""
     port = int(sys.argv[1])
     async def main():
         sitl = subprocess.Popen([sys.executable, "-m", "skynet", "sitl", "-I", "45", "--port", str(port),
-                                 "--speedup", "5"], stdout=subprocess.PIPE, text=True)
+                                 "--speedup", "8"], stdout=subprocess.PIPE, text=True)
         sitl.stdout.readline()
         ap = MavsdkAutopilot()
         await ap.connect(f"tcp:127.0.0.1:{port}", 20)

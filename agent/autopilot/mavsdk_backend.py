@@ -20,7 +20,8 @@ Choices, and why:
   no velocity field, so ``vel_ned_mps`` feed-forward is dropped (counted in
   ``stats["vel_ff_dropped"]``); yaw is always sent (the current yaw when none given).
   MAVSDK stops streaming on its own once a HEARTBEAT shows a mode other than GUIDED
-  (3 s after an ``offboard.start``), so LAND/RTL are not fought by old setpoints.
+  (MAVSDK's offboard_impl; it ignores such HEARTBEATs for 3 s after an
+  ``offboard.start``), so LAND/RTL are not fought by old setpoints.
 * **GUIDED** is entered by MAVSDK's own ArduPilot paths: ``action.takeoff`` switches
   to GUIDED (its FlightMode.OFFBOARD) before MAV_CMD_NAV_TAKEOFF; ``hold``/``set_mode``
   re-enter it with a setpoint at the current position and ``offboard.start``.
@@ -45,7 +46,10 @@ Choices, and why:
   (MAV_CMD_SET_MESSAGE_INTERVAL) on connection and after every reconnection.
 * **Blocking**: every MAVSDK call that may block runs in the default executor
   (``mavsdk.asyncio`` does that); subscriptions arrive on MAVSDK's thread and are
-  handed to the loop with ``call_soon_threadsafe`` by ``mavsdk.asyncio``.
+  handed to the loop with ``call_soon_threadsafe`` by ``mavsdk.asyncio``. A blocking
+  call cannot be cancelled, and one still blocked when ``Mavsdk.destroy()`` runs
+  never returns (its thread then blocks interpreter exit), so :meth:`close` waits
+  for the requests in flight (MAVSDK times them out itself) before destroying.
 
 URLs: ``tcp:HOST:PORT`` -> ``tcpout://HOST:PORT``, ``udpin:HOST:PORT`` ->
 ``udpin://HOST:PORT``; a URL already in MAVSDK's form (``scheme://...``) is passed on.
@@ -344,8 +348,8 @@ class MavsdkAutopilot:
         return changed
 
     def _on_flight_mode(self, fm) -> bool:
-        if self._hb_mode:
-            return False  # the HEARTBEAT's custom_mode is exact
+        if self._hb_mode and self.is_ardupilot:
+            return False  # the HEARTBEAT's custom_mode names the ArduCopter mode exactly
         name = fm.name
         if self.is_ardupilot:
             name = _ARDUCOPTER_NAME.get(name, name)
