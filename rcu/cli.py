@@ -62,7 +62,7 @@ def run_rcu(args: argparse.Namespace) -> int:
     except (RcuError, ConfigError) as exc:  # incl. a bad mission file (MissionError)
         print(f"skynet rcu: {exc}", file=sys.stderr)
         return 2
-    except (OSError, RuntimeError, ValueError) as exc:
+    except Exception as exc:  # noqa: BLE001 - incl. an ExceptionGroup of the TaskGroup: exit 1, systemd restarts
         print(f"skynet rcu: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
 

@@ -41,7 +41,11 @@ components (STYLE 6):
 
 Readiness: the liveliness token ``skynet/{site}/alive/rcu/0``, "rcu ready"
 on stdout once the queryables are declared, and READY/WATCHDOG/STOPPING to
-systemd. SIGTERM/SIGINT: stop intake (undeclare the queryables), drain the
+systemd. The declarations reach the gateway a moment later: a query sent
+right after "rcu ready" may find no queryable (agents retry); a client that
+sees the token through the gateway also finds the queryables, declared
+before it on the same link. The detection loop and the link monitor are
+supervised: a crash is logged and the component restarted. SIGTERM/SIGINT: stop intake (undeclare the queryables), drain the
 detection backlog for at most ``drain_timeout_s`` (what is left stays
 pending in the store), write defects.json, flush the MCAP, close the mesh.
 A second signal exits at once.
@@ -359,7 +363,7 @@ class Rcu:
         plan_key = keys.plan(self.site, self.mission_id)
         async with asyncio.TaskGroup() as tg:
             planner = tg.create_task(self._make_plan(), name="plan")
-            detector = tg.create_task(self._detect_loop(), name="detect")
+            detector = tg.create_task(self._supervise("detection", self._detect_loop), name="detect")
             watchdog = tg.create_task(self._watchdog_loop(), name="watchdog")
             linkmon = self._start_linkmon(tg, mesh)
             q_plan = mesh.queryable(plan_key, self._on_plan)
@@ -400,7 +404,23 @@ class Rcu:
         mon = LinkMonitor(mesh, self.site, "rcu", lambda: sorted(n for n, c in uavs.items() if c > 0),
                           rate_hz=lm.rate_hz, timeout_s=lm.timeout_s, report_s=lm.report_s,
                           window_s=lm.window_s, mcap=self.mcap)
-        return [tg.create_task(follow(), name="linkmon-alive"), tg.create_task(mon.run(), name="linkmon")]
+        return [tg.create_task(self._supervise("liveliness of the uavs", follow), name="linkmon-alive"),
+                tg.create_task(self._supervise("link monitor", mon.run), name="linkmon")]
+
+    async def _supervise(self, name: str, factory: Callable[[], Any], retry_s: float = 2.0) -> None:
+        """Run ``await factory()``; a crash is logged and the component restarted
+        after ``retry_s`` (STYLE 6: the daemon keeps serving photos and plans)."""
+        while True:
+            try:
+                await factory()
+                return
+            except asyncio.CancelledError:
+                raise
+            except Exception as exc:  # logged, then restarted by policy
+                self._log(LogLevel.ERROR, f"{name} crashed ({type(exc).__name__}: {exc}); "
+                                          f"restarting in {retry_s:g} s")
+                self._rescan = True
+                await asyncio.sleep(retry_s)
 
     async def _watchdog_loop(self) -> None:
         interval = Notifier.watchdog_interval_s() or 5.0
