@@ -124,8 +124,8 @@ def test_tracking_lag_along_the_path_still_finds_most_defects(setup):
     """The loopback's UAVs trail their reference by about a metre; the photos
     still overlap enough to find the defects."""
     m, plan, world, model = setup
-    _, s, cov = evaluate(m, plan, world, model, lag_m=1.0)
-    print(f"\nlag 1 m: recall {s.recall:.2f}, precision {s.precision:.2f}, coverage {cov}")
+    _, s, cov = evaluate(m, plan, world, model, lag_m=1.5)
+    print(f"\nlag 1.5 m: recall {s.recall:.2f}, precision {s.precision:.2f}, coverage {cov}")
     assert s.recall >= 0.8 and s.precision >= 0.8, s
 
 
