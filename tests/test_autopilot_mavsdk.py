@@ -190,8 +190,8 @@ async def test_telemetry_refusal_then_takeoff_target_hold_land(spawn, free_port)
         await ap.close()
 
 
-async def test_goto_location(spawn, free_port):
-    """action.goto_location: MAV_CMD_DO_REPOSITION, AMSL altitude from the home altitude."""
+async def test_goto_location_then_rtl(spawn, free_port):
+    """action.goto_location: MAV_CMD_DO_REPOSITION, AMSL altitude from the home altitude; then RTL."""
     sitl(spawn, free_port)
     ap = MavsdkAutopilot(setpoints="goto")
     await ap.connect(f"tcp:127.0.0.1:{free_port}", 20)
@@ -202,8 +202,10 @@ async def test_goto_location(spawn, free_port):
         await fly_to(ap, home, (0.0, 15.0, 8.0))
         await fly_to(ap, home, (-10.0, 5.0, 12.0))
         assert ap.state.mode == "GUIDED"
-        await ap.land()
-        await until(lambda: not ap.state.armed, 90, "landed and disarmed")
+        await ap.rtl()  # action.return_to_launch: mode RTL, back over home, lands
+        await until(lambda: ap.state.mode == "RTL", 10, "mode RTL")
+        await until(lambda: not ap.state.armed, 120, "returned, landed and disarmed")
+        assert enu_error(ap, home, (0.0, 0.0, 0.0)) < 2.0
     finally:
         await ap.close()
 
