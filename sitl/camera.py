@@ -419,6 +419,7 @@ def camera_from_args(args: "argparse.Namespace", home: frames.Origin, instance: 
             raise CameraError(f"--camera-resolution {res!r} is not WxH or 'mission'") from None
         model = model.scaled(w, h)
     world = World.from_mission(mission, seed=int(getattr(args, "world_seed", 1)))
+    world.mip                       # build the texture now, not during the first capture
     cam = SiteCamera(world, pathlib.Path(getattr(args, "camera_dir", "photos")), model, home_enu_m=home_enu,
                      attitude_frame="enu", seed=int(getattr(args, "world_seed", 1)) * 1000 + int(instance))
     cam.set_gimbal_pitch(math.radians(float(getattr(args, "gimbal_pitch_deg", 0.0))))

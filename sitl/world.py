@@ -170,7 +170,6 @@ class World:
         self.site = site
         self.defects = tuple(defects)
         self.seed = int(seed)
-        self.mip, self.lowfreq = _texture(self.seed)
         # Each surface samples the tile at its own offset so piers differ.
         rng = np.random.default_rng([self.seed, 3])
         self.tile_offset_m = rng.uniform(0, TILE_PX * TEXEL_M, (max(1, len(site.surfaces)), 2))
@@ -185,6 +184,15 @@ class World:
                 self._half_extent[d.id] = np.max(np.abs(pts), axis=0) + d.width_m
             else:
                 self._half_extent[d.id] = np.full(2, max(d.shape[0]))
+
+    @property
+    def mip(self) -> list[np.ndarray]:
+        """Concrete texture mipmaps (built on first use: ground truth alone needs none)."""
+        return _texture(self.seed)[0]
+
+    @property
+    def lowfreq(self) -> np.ndarray:
+        return _texture(self.seed)[1]
 
     # ---- construction -------------------------------------------------
 

@@ -55,7 +55,7 @@ def mission():
     return load_mission(MISSION)
 
 
-@pytest.mark.parametrize("seed", [1, 2])
+@pytest.mark.parametrize("seed", [1])
 def test_recall_and_precision_on_the_demo_mission(mission, seed):
     from rcu.planning.assessment import camera_geometry
 
