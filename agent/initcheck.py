@@ -230,6 +230,26 @@ def remaining_route(route: np.ndarray, pos_enu_m: np.ndarray, tol_m: float = 1e-
     return np.vstack([pos_enu_m[None, :], route[k + 1:]])
 
 
+def _remaining_routes(routes: list[np.ndarray], pos: np.ndarray, done: np.ndarray,
+                      tol_m: float = 1e-6) -> list[np.ndarray]:
+    """:func:`remaining_route` for every UAV in one vectorised distance call (arrived: the slot)."""
+    multi = [i for i, r in enumerate(routes) if len(r) > 1 and not done[i]]
+    out = [routes[i][-1:] if done[i] else np.vstack([pos[i], routes[i][-1]]) for i in range(len(routes))]
+    if not multi:
+        return out
+    p = np.concatenate([routes[i][:-1] for i in multi])
+    q = np.concatenate([routes[i][1:] for i in multi])
+    owner = np.concatenate([[i] * (len(routes[i]) - 1) for i in multi])
+    d = seg_seg_dist(p, q, pos[owner], pos[owner])
+    start = 0
+    for i in multi:
+        di = d[start:start + len(routes[i]) - 1]
+        start += len(routes[i]) - 1
+        k = int(np.nonzero(di <= di.min() + tol_m)[0].max())
+        out[i] = np.vstack([pos[i][None, :], routes[i][k + 1:]])
+    return out
+
+
 def route_piece(rem: np.ndarray, length_m: float) -> np.ndarray:
     """The first length_m metres of a polyline, as a polyline."""
     pts = [rem[0]]
@@ -367,7 +387,7 @@ def decide_all(pos_enu_m: np.ndarray, routes: Sequence[np.ndarray], speed_mps: n
     d = params.clearance_m
     slots = np.array([r[-1] for r in routes])
     done = np.linalg.norm(pos - slots, axis=1) <= params.arrive_tol_m
-    rem = [slots[i:i + 1] if done[i] else remaining_route(routes[i], pos[i]) for i in range(n)]
+    rem = _remaining_routes(routes, pos, done)
     remaining_t = np.array([route_length_m(r) for r in rem]) / speed
 
     # dist[k, j] between remaining routes, route k to position j, route j to slot k

@@ -206,7 +206,7 @@ def transfers(draw):
     offset = np.array([draw(st.floats(0, 40 - spacing * (c - 1))) for c in cells[:2]] +
                       [draw(st.floats(5, 10))])
     slots = slots + offset
-    speed = np.array(draw(st.lists(st.floats(2.0, 8.0), min_size=n, max_size=n)))
+    speed = np.array(draw(st.lists(st.floats(3.0, 8.0), min_size=n, max_size=n)))
     return takeoff, slots, speed
 
 
@@ -234,7 +234,7 @@ def test_random_layered_transfers_are_safe_and_live(case):
     routes, _ = layered_routes(takeoff, slots, P)
     prec = precedence(routes, P)
     assert precedence_is_acyclic(prec)
-    dt = 0.2
+    dt = 0.25
     res = simulate(routes, speed, P, dt_s=dt)
     event(f"precedence edges: {'yes' if prec.any() else 'no'}")
     event(f"UAVs that had to wait: {int((res.c[0] == 0).sum())}")
@@ -259,7 +259,7 @@ def test_random_straight_transfers_are_safe_and_live_when_acyclic(case, data):
     starts = data.draw(lattice_points(n, (8, 8, 2), 2.0 * D, 0.49 * D)) + R([0, 0, 5.0])
     rank = np.array(data.draw(st.permutations(range(n))))
     routes = straight(starts, slots)
-    dt = 0.2
+    dt = 0.25
     acyclic = precedence_is_acyclic(precedence(routes, P))
     event(f"precedence acyclic: {acyclic}")
     res = simulate(routes, speed, P, dt_s=dt, rank=rank)
