@@ -43,7 +43,8 @@ Decision rule (Fig. 4.3, made deterministic and non-preemptive):
    in a consistent picture it never fires (its pieces lie inside the checked
    tubes); it is there for stale or inconsistent pictures.
 
-Safety (any routes, starts and slots pairwise >= D apart): flying UAVs have
+Safety (any routes, starts and slots pairwise >= D apart, a consistent
+picture, UAVs on their routes): flying UAVs have
 pairwise disjoint tubes (each starter checks against all flyers, and tubes
 only shrink), and no flyer's tube contains a holding or arrived UAV (checked
 at start; a holder only moves once it has checked the flyers' tubes; an
@@ -84,6 +85,16 @@ above the highest slot; route = (T.xy, h_i) -> (G.xy, h_i) -> G. Horizontal
 legs are then >= D from every other layer, start and slot, and the only
 precedences left are "lower slot first" and "lower layer leaves first", both
 along the layer order, hence acyclic.
+
+API. At transfer start: ``routes`` (from the plan or :func:`layered_routes`),
+``rank = priority_order(routes, speed_mps)``. Each round:
+``decide(i, pos_enu_m, routes, speed_mps, moving, rank, params, active=...,
+vel_enu_mps=...) -> Decision(uav, c, reason, blocking_uav, rank,
+remaining_time_s)``; ``decide_all`` gives c (N,) and every Decision.
+:func:`simulate` runs kinematic agents on it (for tests and for the planner to
+validate an initialisation). On real vehicles, ``arrive_tol_m`` must cover the
+autopilot's settling error and ``margin_m`` its tracking error plus speed
+times state latency.
 
 Pure numpy; no I/O, no asyncio.
 """
