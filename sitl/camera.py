@@ -58,16 +58,17 @@ class CameraError(RuntimeError):
 
 @dataclasses.dataclass(frozen=True, slots=True)
 class CameraModel:
-    """Pinhole camera. Defaults: a GoPro Hero 4 Black with the thesis' focal
-    length (34.4 mm, section 4.5, read as 35 mm-equivalent, i.e. on a 36 x 27 mm
-    4:3 frame: 55 deg horizontal field of view) at a demo resolution of
+    """Pinhole camera. Defaults: a GoPro Hero 4 Black, 1/2.3" sensor of
+    6.17 x 4.55 mm behind a 2.92 mm lens (the example missions' [camera];
+    93 deg horizontal field of view; the thesis's "34.4 mm", section 4.5,
+    would be a 35 mm-equivalent figure, not this sensor's), at the demo resolution
     640 x 480. 4000 x 3000 (12 MP) is the real sensor's."""
 
     width_px: int = 640
     height_px: int = 480
-    focal_length_mm: float = 34.4
-    sensor_width_mm: float = 36.0
-    sensor_height_mm: float = 27.0
+    focal_length_mm: float = 2.92
+    sensor_width_mm: float = 6.17
+    sensor_height_mm: float = 4.55
 
     def __post_init__(self) -> None:
         if min(self.width_px, self.height_px) < 8 or min(self.focal_length_mm, self.sensor_width_mm,

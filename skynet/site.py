@@ -407,8 +407,8 @@ def site_from_parts(obstacles: Iterable[Any], inspection: Any = None) -> Site:
 def camera_rotation_enu(yaw_enu_rad: float, pitch_rad: float, roll_rad: float = 0.0) -> np.ndarray:
     """Camera -> ENU rotation (3, 3) for an optical axis pointing at ENU yaw
     (0 = east, counter-clockwise) and pitch (positive up, e.g. a gimbal at
-    -pi/2 looks straight down), rolled by ``roll_rad`` about the optical axis
-    (positive: image x axis tilts up, i.e. clockwise as seen from behind)."""
+    -pi/2 looks straight down), optionally rolled by ``roll_rad`` about the
+    optical axis (0 for a stabilised gimbal: image rows stay horizontal)."""
     cy, sy = math.cos(yaw_enu_rad), math.sin(yaw_enu_rad)
     cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
     fwd = np.array([cp * cy, cp * sy, sp])
