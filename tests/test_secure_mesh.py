@@ -123,6 +123,29 @@ def _cmd(p: "Proc", line: str, ok: str | None = None) -> str:
     return p.wait_line(ok or f"ok {line.split()[0]}", 30)
 
 
+_qids = iter(range(1_000_000))
+
+
+def _ask(p: "Proc", key: str, timeout_s: float = 3.0, payload: str = "") -> list[str]:
+    """Query ``key`` from node ``p``; the replies as ``ok TEXT`` / ``err TEXT``."""
+    qid = f"q{next(_qids)}"
+    p.send(f"get {qid} {key} {timeout_s} {payload}".rstrip())
+    p.wait_line(f"done {qid} ", timeout_s + 30)
+    return [ln.split(" ", 2)[2] for ln in p.lines if ln.startswith(f"reply {qid} ")]
+
+
+def _ask_until(p: "Proc", key: str, expect: str, budget_s: float = 30.0, payload: str = "") -> None:
+    """Positive control: query until the only reply is ``expect`` (declarations
+    propagate asynchronously), within ``budget_s``."""
+    deadline = time.monotonic() + budget_s
+    while True:
+        got = _ask(p, key, 2.0, payload)
+        if got == [expect]:
+            return
+        assert not got, f"{key}: unexpected replies {got}"
+        assert time.monotonic() < deadline, f"{key}: no reply {expect!r} within {budget_s} s"
+
+
 class Site:
     def __init__(self, base: pathlib.Path, procs: list) -> None:
         self.base = base
@@ -146,13 +169,10 @@ class Site:
         _cmd(self.rcu, f"queryable {K}/uav/*/photo/* photo-ack")
         _cmd(self.rcu, f"token {K}/alive/rcu/0")
         _cmd(self.gcs, f"sub state {K}/uav/*/state")
-        _cmd(self.gcs, f"alive members {K}/alive/**")
-        # the mesh is up: gcs sees uav1 (direct or via the router) and the rcu (via the router)
-        seen: set[str] = set()
-        deadline = time.monotonic() + 30
-        while seen != {f"{K}/alive/uav/1", f"{K}/alive/rcu/0"}:
-            seen.add(self.gcs.wait_line("alive members", max(deadline - time.monotonic(), 0.1)).split()[2])
-        self.gcs.wait_line(f"sample state {K}/uav/1/state genuine", 30)
+        self.gcs.wait_line(f"sample state {K}/uav/1/state genuine", 30)  # linked
+        # the rcu (a client behind the router) answers: the whole mesh is up. (Not
+        # liveliness: Zenoh 1.10 peers sometimes miss a peer's token, tcp or tls.)
+        _ask_until(self.gcs, f"{K}/plan/m1", "ok real-plan")
 
     def intruder(self, name: str, conf: dict) -> "Proc":
         path = self.conf / f"intruder-{name}.json5"
@@ -231,30 +251,22 @@ def test_uav2_certificate_cannot_publish_uav1_state_nor_answer_plan(site):
     _no_forged_state(site, "forged", "own")
     assert int(_cmd(rogue, "links", "links").split()[1]) >= 1
     # the real plan arrives; the forged one never does (at uav1 directly or via the router)
-    for i in range(3):
-        site.uav1.send(f"get p{i} {K}/plan/m1 3")
-        done = site.uav1.wait_line(f"done p{i}", 30)
-        replies = [ln for ln in site.uav1.lines if ln.startswith(f"reply p{i} ")]
-        assert replies == [f"reply p{i} ok real-plan"], (replies, done)
+    _ask_until(site.uav1, f"{K}/plan/m1", "ok real-plan")
+    for _ in range(3):
+        assert _ask(site.uav1, f"{K}/plan/m1") == ["ok real-plan"]
     rogue.kill()
 
 
 def test_gcs_can_command_uav1_but_uav2_cannot(site):
-    site.gcs.send(f"get c1 {K}/uav/1/cmd 5")
-    assert site.gcs.wait_line("reply c1", 30) == "reply c1 ok ack-uav1"
-    site.gcs.wait_line("done c1 1", 30)
+    _ask_until(site.gcs, f"{K}/uav/1/cmd", "ok ack-uav1")
     rogue = site.intruder("rogue-cmd", site.config_of("uav2", acl_on=False, connect=_all_eps(site)))
-    # wait until the rogue is linked (authenticated) so a refusal is the ACL's doing
-    site.gcs.send(f"sub probe {K}/uav/2/state")
-    _cmd(rogue, f"every {K}/uav/2/state own")
-    site.gcs.wait_line(f"sample probe {K}/uav/2/state own", 30)
-    rogue.send(f"get r1 {K}/uav/1/cmd 3")
-    assert rogue.wait_line("done r1", 30) == "done r1 0"
+    # positive control: the rogue is linked and may fetch the plan, so a refusal
+    # below is the ACL's doing, not a missing route
+    _ask_until(rogue, f"{K}/plan/m1", "ok real-plan")
+    assert _ask(rogue, f"{K}/uav/1/cmd") == []
     # photo intake: uav1 delivers its own photo; uav2 cannot deliver one as uav1
-    site.uav1.send(f"get ph1 {K}/uav/1/photo/7 10 jpegbytes")
-    assert site.uav1.wait_line("reply ph1", 30) == "reply ph1 ok photo-ack"
-    rogue.send(f"get r2 {K}/uav/1/photo/7 3 fakebytes")
-    assert rogue.wait_line("done r2", 30) == "done r2 0"
+    _ask_until(site.uav1, f"{K}/uav/1/photo/7", "ok photo-ack", payload="jpegbytes")
+    assert _ask(rogue, f"{K}/uav/1/photo/7", payload="fakebytes") == []
     rogue.kill()
 
 
