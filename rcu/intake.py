@@ -196,7 +196,8 @@ class PhotoStore:
                     if old != sha:
                         return StoreResult(photo.photo_id, True, True, old, self.path_of(old), conflict=True,
                                            message=f"photo id already stored with other content (sha256 {old})")
-                    return StoreResult(photo.photo_id, True, True, sha, self.path_of(sha))
+                    # a duplicate whose file was lost (disk trouble) heals from the resent bytes
+                    return StoreResult(photo.photo_id, True, True, sha, self._write_object(sha, photo.jpeg))
                 path = self._write_object(sha, photo.jpeg)
                 vals = (photo.photo_id, photo.sender, photo.seq, photo.t_ns, photo.uav_id, photo.photo_seq,
                         photo.mission_id, photo.capture_t_ns,

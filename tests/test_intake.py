@@ -131,6 +131,10 @@ def test_verify_finds_missing_corrupt_and_orphan_files(tmp_path):
         assert rep.missing == ("m1/2/1",) and rep.corrupt == ("m1/2/2",) and rep.orphans == (str(stray),)
         with pytest.raises(StoreError):
             st.get("m1/2/1")
+        # the sender resends the lost photo: acknowledged as a duplicate, and the file is back
+        assert st.put(photo(seq=1, jpeg=b"aaaa")).duplicate
+        assert st.get("m1/2/1").jpeg == b"aaaa"
+        assert st.verify().missing == ()
 
 
 def test_detections_are_indexed_and_replaced(tmp_path):
