@@ -155,8 +155,11 @@ def _view(m: Mission, s: Surface, smp: np.ndarray, grid: np.ndarray) -> _View:
     dist = (p - o) @ n
     centre = np.column_stack([(p - o) @ u, (p - o) @ w])
     size = footprint_m(m.camera, np.maximum(dist, 0.0))
-    covers = np.all(np.abs(grid[None, :, :] - centre[:, None, :]) <= size[:, None, :] / 2, axis=2)
-    ok = (dist >= d0) & (dist <= d1) & covers.any(axis=1)
+    ok = (dist >= d0) & (dist <= d1)
+    covers = np.zeros((len(p), len(grid)), bool)
+    band = np.flatnonzero(ok)
+    covers[band] = np.all(np.abs(grid[None, :, :] - centre[band, None, :]) <= size[band, None, :] / 2, axis=2)
+    ok &= covers.any(axis=1)
     idx = np.flatnonzero(ok)
     if idx.size:
         # sight line to the middle of what the footprint covers
