@@ -71,7 +71,8 @@ def render(role: str, certs_dir: str | os.PathLike[str], *, mode: str, listen: S
         "listen": {"endpoints": list(listen)},
         "connect": {"endpoints": list(connect)},
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": mode != "client"}},
-        "transport": {"link": {"tls": tls_section(role, certs_dir)}},
+        # TLS links only, in and out: never a plain link to a gossiped tcp/ locator
+        "transport": {"link": {"protocols": ["tls"], "tls": tls_section(role, certs_dir)}},
         "access_control": acl.access_control(site, uavs),
     }
     text = json.dumps(conf, indent=2) + "\n"

@@ -270,6 +270,27 @@ def test_gcs_can_command_uav1_but_uav2_cannot(site):
     rogue.kill()
 
 
+def test_uav2_is_not_sent_what_it_may_not_read(site):
+    # least privilege on reading too: RCU results reach the gcs, never uav2
+    _cmd(site.gcs, f"sub results {K}/rcu/**")
+    _cmd(site.rcu, f"every {K}/rcu/detection/1/7 defect")
+    rogue = site.intruder("rogue-read", site.config_of("uav2", acl_on=False, connect=_all_eps(site)))
+    # (a subscription to skynet/bridge/** would get nothing at all: a rule must
+    # include the whole declared key expression)
+    _cmd(rogue, f"sub results {K}/rcu/**")
+    _cmd(rogue, f"sub state {K}/uav/*/state")
+    rogue.wait_line(f"sample state {K}/uav/1/state genuine", 30)  # positive control: it may read state
+    n = 0
+    deadline = time.monotonic() + 30
+    while n < 25:  # 25 results delivered to the gcs while uav2 was subscribed
+        site.gcs.wait_line(f"sample results {K}/rcu/detection/1/7 defect", max(deadline - time.monotonic(), 0.1))
+        n += 1
+    rogue.send("links")
+    rogue.wait_line("links", 30)
+    assert not [ln for ln in rogue.lines if ln.startswith("sample results")]
+    rogue.kill()
+
+
 # --------------------------------------------------------------------------- ACL and configs
 
 
@@ -305,6 +326,7 @@ def test_secure_config_rejects_plain_endpoints_and_unknown_roles(tmp_path):
     p = secure.secure_config("uav2", s.dir, "peer", ["tls/127.0.0.1:1"], [], SITE, tmp_path)
     conf = json.loads(p.read_text())
     assert conf["transport"]["link"]["tls"]["enable_mtls"] is True
+    assert conf["transport"]["link"]["protocols"] == ["tls"]  # never dials a plain tcp/ locator
     assert {x["id"] for x in conf["access_control"]["subjects"]} == {"uav1", "uav2", "gateway", "rcu", "gcs"}
     zenoh.Config.from_file(str(p))
 
