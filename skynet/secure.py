@@ -81,8 +81,8 @@ def render(role: str, certs_dir: str | os.PathLike[str], *, mode: str, listen: S
     return text
 
 
-def secure_config(role: str, certs_dir: str | os.PathLike[str], mode: str = "peer",
-                  listen: Sequence[str] = (), connect: Sequence[str] = (), site: str = "bridge",
+def secure_config(role: str, certs_dir: str | os.PathLike[str], mode: str,
+                  listen: Sequence[str], connect: Sequence[str], site: str,
                   out_dir: str | os.PathLike[str] = "run/config", *, uavs: int | None = None) -> pathlib.Path:
     """Write ``out_dir/zenoh-<role>.json5`` for ``role`` and return its path.
 

@@ -291,6 +291,33 @@ def test_uav2_is_not_sent_what_it_may_not_read(site):
     rogue.kill()
 
 
+async def test_skynet_mesh_opens_with_a_secure_config(tmp_path):
+    # the services' path: MeshConfig.zenoh_config, endpoints overridden by the fields
+    from skynet.mesh import Mesh, MeshConfig, QueryTimeout
+
+    s = certs.create_site(tmp_path / "c", SITE, 1)
+    p_uav, p_gcs = get_free_ports(2)
+    f_uav = secure.secure_config("uav1", s.dir, "peer", ["tls/127.0.0.1:1"], [], SITE, tmp_path)
+    f_gcs = secure.secure_config("gcs", s.dir, "peer", [], [], SITE, tmp_path)
+    uav_cfg = MeshConfig(zenoh_config=f_uav, listen=(f"tls/127.0.0.1:{p_uav}",))
+    gcs_cfg = MeshConfig(zenoh_config=f_gcs, listen=(f"tls/127.0.0.1:{p_gcs}",),
+                         connect=(f"tls/127.0.0.1:{p_uav}",))
+
+    async def on_cmd(key: str, payload: bytes | None) -> bytes:
+        return b"ack:" + (payload or b"")
+
+    async with Mesh.open(uav_cfg) as uav, Mesh.open(gcs_cfg) as gcs:
+        uav.queryable(f"{K}/uav/1/cmd", on_cmd)
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                assert await gcs.request(f"{K}/uav/1/cmd", b"hold", timeout=2.0) == b"ack:hold"
+                break
+            except QueryTimeout:  # the queryable's declaration is still on its way
+                if time.monotonic() > deadline:
+                    raise
+
+
 # --------------------------------------------------------------------------- ACL and configs
 
 
