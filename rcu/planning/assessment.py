@@ -12,9 +12,10 @@ a(d) = d s_s / f (4.2 solved for a_fov) centred on the sample's projection.
 A sample can photograph the surface when d is in the stand-off band
 [d_min, d_max] (6.2), its footprint covers part of the polygon, and no other
 obstacle cuts the line of sight. Each surface goes to the UAV that faces it
-best: the most of the surface covered, then no yaw conflict with the photos
-it already takes, then the nearest (within 0.25 m), then the fewest surfaces
-so far. Along that UAV's own samples a photo is taken at the first valid
+best: the most of the surface covered from within d_f (sharp enough to
+resolve s_f), then the most covered at all, then no yaw conflict with the
+photos it already takes, then the nearest (within 0.25 m), then the fewest
+surfaces so far. Along that UAV's own samples a photo is taken at the first valid
 sample and again whenever the footprint has moved (1 - o_p) a(d) along or
 across the surface since the last one (eq. 4.3 at the actual distance), so
 consecutive footprints overlap by o_p.
@@ -247,9 +248,13 @@ def assess(m: Mission, trajectories: dict[int, np.ndarray]) -> tuple[dict[int, l
             trig = [Trigger(float(smp[i, 0]), tuple(float(x) for x in smp[i, 1:4]), yaw, pitch, s.name,
                             float(v.dist[i])) for i in shots]
             bad = _conflicts(trig, out[uid])
-            cov = float(np.delete(v.covers[shots], bad, axis=0).any(axis=0).mean()) if len(shots) > len(bad) else 0.0
+            kept = np.delete(np.asarray(shots), bad)
+            cov = float(v.covers[kept].any(axis=0).mean()) if kept.size else 0.0
+            sharp = kept[v.dist[kept] <= geo.d_f_m * 1.05]             # photos that resolve s_f (4.1-4.2)
+            cov_f = float(v.covers[sharp].any(axis=0).mean()) if sharp.size else 0.0
             closeness = round(float(np.median(v.dist[v.ok])) / 0.25)
-            options.append(((-round(cov, 2), len(bad), closeness, load[uid], uid), uid, trig, bad, cov))
+            options.append(((-round(cov_f, 2), -round(cov, 2), len(bad), closeness, load[uid], uid),
+                            uid, trig, bad, cov))
         if not options:
             summary["warnings"].append(f"surface {s.name!r}: no UAV passes within the stand-off band")
             summary["surfaces"].append(entry)
