@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import pathlib
 from collections.abc import Sequence
 from typing import Any
@@ -32,6 +33,9 @@ from skynet import acl, certs, secrets
 __all__ = ["SecureConfigError", "render", "secure_config", "tls_section", "examples", "docs_block"]
 
 MODES = ("peer", "router", "client")
+# a JSON list of strings spread over lines, to be put on one line (readable examples)
+_STRING = re.compile(r'"(?:[^"\\]|\\.)*"')
+_SCALAR_LIST = re.compile(r'\[\s*"(?:[^"\\]|\\.)*"(?:,\s*"(?:[^"\\]|\\.)*")*\s*\]')
 
 
 class SecureConfigError(ValueError):
@@ -75,7 +79,8 @@ def render(role: str, certs_dir: str | os.PathLike[str], *, mode: str, listen: S
         "transport": {"link": {"protocols": ["tls"], "tls": tls_section(role, certs_dir)}},
         "access_control": acl.access_control(site, uavs),
     }
-    text = json.dumps(conf, indent=2) + "\n"
+    text = _SCALAR_LIST.sub(lambda m: "[" + ", ".join(_STRING.findall(m.group(0))) + "]",
+                            json.dumps(conf, indent=2)) + "\n"
     if header:
         text = "".join(f"// {ln}".rstrip() + "\n" for ln in header.splitlines()) + text
     return text
