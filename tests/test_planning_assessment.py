@@ -106,3 +106,13 @@ def test_each_surface_goes_to_the_closest_uav_and_yaw_conflicts_are_avoided():
     trig1, summary1 = assess(m, {1: track([30, 30, 10], [56, 30, 10])})
     assert {x.surface for x in trig1[1]} == {"wall south"}
     assert any("dropped" in w for w in summary1["warnings"])
+
+
+def test_a_near_uav_that_resolves_the_smallest_feature_beats_a_far_one_seeing_more():
+    m = mission()
+    near, far = track([30, 31.0, 10], [56, 31.0, 10]), track([30, 27.0, 10], [56, 27.0, 10])   # d = 1 m, 5 m
+    trig, summary = assess(m, {1: far, 2: near})
+    s = summary["surfaces"][0]
+    assert s["uav"] == 2 and trig[1] == []
+    assert 0.7 < s["coverage"] < 0.9                       # a level camera 1 m away sees +-0.78 m of the 2 m wall
+    assert s["distance_m"] == pytest.approx([1.0, 1.0])

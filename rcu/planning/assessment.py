@@ -43,6 +43,7 @@ YAW_LEAD_S = 0.5                      # the agent keeps the previous trigger's y
 YAW_SETTLE_S = 0.5                    # margin for the attitude loop to settle before the photo
 GRID_M = 0.05                         # coverage grid on each surface, m
 GIMBAL_PITCH_RAD = (-math.pi / 2, 0.0)  # the Solo gimbal's range (down to level)
+SHARP_SLACK = 1.05                    # a photo from up to 5 % beyond d_f still counts as resolving s_f
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -250,7 +251,7 @@ def assess(m: Mission, trajectories: dict[int, np.ndarray]) -> tuple[dict[int, l
             bad = _conflicts(trig, out[uid])
             kept = np.delete(np.asarray(shots), bad)
             cov = float(v.covers[kept].any(axis=0).mean()) if kept.size else 0.0
-            sharp = kept[v.dist[kept] <= geo.d_f_m * 1.05]             # photos that resolve s_f (4.1-4.2)
+            sharp = kept[v.dist[kept] <= geo.d_f_m * SHARP_SLACK]      # photos that resolve s_f (4.1-4.2)
             cov_f = float(v.covers[sharp].any(axis=0).mean()) if sharp.size else 0.0
             closeness = round(float(np.median(v.dist[v.ok])) / 0.25)
             options.append(((-round(cov_f, 2), -round(cov, 2), len(bad), closeness, load[uid], uid),
