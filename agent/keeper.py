@@ -51,6 +51,7 @@ class KeeperParams:
     k_vel: float = 0.4
     max_pos_corr_m: float = 1.5
     max_vel_corr_mps: float = 1.0
+    rate_slew_per_s: float = 0.25   # how fast the progress rate may change (1/s)
 
     def __post_init__(self) -> None:
         if not 0 <= self.err_free_m < self.err_stop_m:
@@ -79,9 +80,18 @@ def progress_rate(s_self: float, s_fresh_others, err_m: float, p: KeeperParams) 
 
 
 def advance(s_self: float, s_fresh_others, err_m: float, dt_s: float, duration_s: float,
-            p: KeeperParams) -> tuple[float, float]:
-    """Advance own progress by one tick; returns (new s, rate). Clamped to [0, duration]."""
+            p: KeeperParams, rate_prev: float | None = None) -> tuple[float, float]:
+    """Advance own progress by one tick; returns (new s, rate). Clamped to [0, duration].
+
+    With ``rate_prev`` the rate changes by at most ``rate_slew_per_s``·dt: the
+    reference then accelerates and brakes within what the autopilot can follow
+    (at 3 m/s plan speed, 0.25/s is 0.75 m/s², below ArduCopter's WPNAV_ACCEL),
+    so a member slowing down for a lagging one never stops the reference dead
+    under a vehicle still doing 3 m/s."""
     rate = progress_rate(s_self, s_fresh_others, err_m, p)
+    if rate_prev is not None:
+        step = p.rate_slew_per_s * dt_s
+        rate = float(np.clip(rate, rate_prev - step, rate_prev + step))
     return float(min(max(s_self + rate * dt_s, 0.0), duration_s)), rate
 
 

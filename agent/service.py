@@ -94,6 +94,7 @@ class Agent:
         self.forwarder: Forwarder | None = None
         self.origin: frames.Origin | None = None
         self._routes = None
+        self.rejoin_since = 0.0
 
     # ------------------------------------------------------------------ utils
     def _next_seq(self) -> int:
@@ -114,6 +115,8 @@ class Agent:
             log.warning("%s", exc)
             return
         if tr is not None:
+            if tr.new is not Phase.FORMATION:
+                self.rate = 0.0  # whatever comes next starts the reference from rest
             log.info("phase %s -> %s (%s)", tr.old.value, tr.new.value, reason)
             self.event("phase", old=tr.old.value, new=tr.new.value, reason=reason, s=self.s)
             if self.mcap is not None:
@@ -227,30 +230,50 @@ class Agent:
             with contextlib.suppress(AutopilotError):
                 await self.ap.set_param("FS_GCS_ENABLE", _FS_GCS[cfg.autopilot.vehicle_failsafe])
                 await self.ap.set_param("FS_GCS_TIMEOUT", cfg.autopilot.gcs_timeout_s)
-        st = self.ap.state
+        st = await self._first_fix(15.0)
         if st is not None and st.armed and st.rel_alt_m > 1.0:
             await self._rejoin(st)
         elif cfg.flight.autostart:
             asyncio.get_running_loop().call_soon(lambda: asyncio.ensure_future(self._takeoff()))
 
+    async def _first_fix(self, timeout_s: float) -> VehicleState | None:
+        """The first telemetry with a position (the streams start after our request)."""
+        deadline = mono_s() + timeout_s
+        while mono_s() < deadline:
+            st = self.ap.state
+            if st is not None and math.isfinite(st.lat_deg) and math.isfinite(st.rel_alt_m):
+                return st
+            await asyncio.sleep(0.1)
+        return self.ap.state
+
     async def _rejoin(self, st: VehicleState) -> None:
-        """Restarted in the air: resume the phase from the mesh and the autopilot."""
-        await asyncio.sleep(1.5)  # hear the others' state and status first
-        now = mono_s()
-        others = self.fresh(now)
-        phases = {n.status.phase for n in others.values() if n.status is not None}
-        self.s = keeper.rejoin_progress([n.state.progress_s for n in others.values()], 0.0)
-        self.takeoff_alt = st.rel_alt_m
+        """Restarted in the air: hold where the vehicle is (GUIDED), until the
+        mesh tells which phase and progress to resume (:meth:`_rejoin_tick`)."""
         if st.mode != "GUIDED":
             with contextlib.suppress(AutopilotError):
                 await self.ap.set_mode("GUIDED")
-        if Phase.INITIALISE in phases or (not phases and self.s == 0.0):
-            new = Phase.INITIALISE
-        else:
-            new = Phase.FORMATION
-        self.phases.phase = Phase.HOLD
+        self.takeoff_alt = st.rel_alt_m
+        self.hold_point = self.enu_of(st)
+        self.hold_cause = "rejoin"
+        self.rejoin_since = mono_s()
+        self.phases.phase = Phase.TAKEOFF  # airborne; HOLD needs a phase to interrupt
+        self.set_phase(Phase.HOLD, "restarted in the air: holding until the mesh is heard")
+
+    def _rejoin_tick(self, now: float) -> None:
+        others = {m: n for m, n in self.fresh(now).items() if n.status is not None}
+        expected = [m for m in self.members if m != self.id]
+        if len(others) < len(expected) and now - self.rejoin_since < 10.0:
+            return  # give every member a chance to be heard
+        if not others:
+            return  # nobody to take the phase from: keep holding (safe)
+        phases = {n.status.phase for n in others.values()}
+        self.s = keeper.rejoin_progress([n.state.progress_s for n in others.values()], 0.0)
+        new = Phase.INITIALISE if Phase.INITIALISE in phases and self.s == 0.0 else Phase.FORMATION
+        self.hold_cause = None
         self.phases.resume_to = None
-        self.set_phase(new, f"restarted in the air; resumed at s={self.s:.1f} from the mesh")
+        self.phases.phase = Phase.HOLD
+        self.hold_point = None
+        self.set_phase(new, f"restarted in the air; resumed {new.value} at s={self.s:.1f} from the mesh")
 
     async def _fetch_plan(self):
         from rcu.planning.plan import Plan
@@ -478,6 +501,7 @@ class Agent:
 
     def _start_formation(self, reason: str) -> None:
         self.s = 0.0
+        self.rate = 0.0  # the reference accelerates from rest (keeper rate slew)
         self.set_phase(Phase.FORMATION, reason)
 
     # -------------------------------------------------------------- control
@@ -552,6 +576,8 @@ class Agent:
         elif ph is Phase.FORMATION:
             await self._formation_tick(now, dt)
         elif ph is Phase.HOLD:
+            if self.hold_cause == "rejoin":
+                self._rejoin_tick(now)
             if self.hold_point is None:
                 self.hold_point = self.pos_enu.copy()
             await self.send_target(self.hold_point, np.zeros(3), None)
@@ -634,8 +660,7 @@ class Agent:
         ref_pos, ref_vel = self.plan.reference(self.id, self.s)
         self.err_m = float(np.linalg.norm(np.asarray(ref_pos) - self.pos_enu))
         self.s, self.rate = keeper.advance(self.s, others_s, self.err_m, dt * self.cfg.flight.time_scale,
-                                           self.plan.duration_s,
-                                           self.cfg.keeper)
+                                           self.plan.duration_s, self.cfg.keeper, self.rate)
         ref_pos, ref_vel = self.plan.reference(self.id, self.s)
         cmd = keeper.correct(ref_pos, ref_vel, self.pos_enu, self.rate, self.cfg.keeper)
         yaw = self._yaw_at(self.s)

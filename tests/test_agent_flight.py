@@ -19,7 +19,6 @@ import time
 
 import numpy as np
 import pytest
-from mcap.reader import make_reader
 
 from skynet import frames, keys, messages
 from skynet.mesh import Mesh, MeshConfig, Mode, QoS
@@ -102,7 +101,10 @@ class Watch:
     async def _run(self, mesh, site):
         async with mesh.subscribe(keys.uav_status_all(site), QoS.CONTROL) as sub:
             async for s in sub:
-                m = messages.UavStatus.decode(s.payload)
+                try:
+                    m = messages.UavStatus.decode(s.payload)
+                except messages.WireError:  # the garbage the fault test injects
+                    continue
                 self.status[m.uav_id] = m
 
     async def until(self, pred, timeout_s, what):
@@ -119,17 +121,18 @@ def read_logs(logdir: pathlib.Path):
     states: dict[int, list[tuple[float, np.ndarray]]] = {}
     errs: list[float] = []
     phases: dict[int, list[str]] = {}
+    from rcu.report import iter_mcap  # reads a SIGKILLed writer's file up to its last chunk
+
     for f in sorted(logdir.glob("agent-uav*.mcap")):
         uid = int(f.name.split("-")[1][3:])
-        with open(f, "rb") as fh:
-            for schema, channel, msg in make_reader(fh).iter_messages():
-                if channel.topic == keys.uav_state("bridge", uid):
-                    st = messages.UavState.decode(msg.data)
-                    states.setdefault(uid, []).append((msg.log_time / 1e9, np.array(st.pos_enu_m)))
-                elif channel.topic == "/agent/keeper":
-                    errs.append(json.loads(msg.data)["err_m"])
-                elif channel.topic == "/agent/phase":
-                    phases.setdefault(uid, []).append(json.loads(msg.data)["new"])
+        for topic, _schema, log_time, data in iter_mcap(f):
+            if topic == keys.uav_state("bridge", uid):
+                st = messages.UavState.decode(data)
+                states.setdefault(uid, []).append((log_time / 1e9, np.array(st.pos_enu_m)))
+            elif topic == "/agent/keeper":
+                errs.append(json.loads(data)["err_m"])
+            elif topic == "/agent/phase":
+                phases.setdefault(uid, []).append(json.loads(data)["new"])
     return states, errs, phases
 
 
@@ -179,3 +182,83 @@ async def test_three_agents_crossing_initialisation_then_formation(spawn, free_p
         assert phases[uid][:4] == ["takeoff", "initialise", "formation", "land"], phases[uid]
     rms = float(np.sqrt(np.mean(np.square(errs))))
     assert rms < 0.5, f"formation RMS {rms:.2f} m"
+
+
+async def test_kill_restart_garbage_and_rcu_late(spawn, free_ports, tmp_path, plan):
+    """One flight, four faults: malformed and forged state payloads all along;
+    uav2's agent SIGKILLed mid-formation (its vehicle holds, the others hold
+    by policy) and restarted (it resumes); the RCU only comes up after the
+    photos were taken (they queue, then each arrives exactly once)."""
+    import sqlite3
+
+    fleet = Fleet(spawn, free_ports, tmp_path, plan,
+                  extra_agent={"failsafe": {"hold_timeout_s": 60.0}})
+    # cameras on: the SITL renders the mission's synthetic site
+    for k, uid in enumerate(fleet.ids):
+        lat, lon, alt = frames.enu_to_geodetic(plan.uav(uid).takeoff, fleet.origin)
+        p = spawn(sys.executable, "-m", "skynet", "sitl", "-I", str(60 + k), "--port", str(fleet.sitl_ports[k]),
+                  "--speedup", str(SPEEDUP), "--ekf-delay", "2", f"--home={lat:.9f},{lon:.9f},{alt:.3f},0",
+                  "--camera-mission", str(MISSION), "--camera-dir", str(tmp_path / f"photos{uid}"))
+        p.wait_line("sitl", 60)
+    for uid in fleet.ids:
+        fleet.start_agent(uid)
+    async with Mesh.open(fleet.gcs()) as mesh:
+        watch = Watch(mesh, plan.site)
+        stop_garbage = asyncio.Event()
+
+        async def garbage():
+            forged = messages.UavState(sender="uav3", seq=1, t_ns=time.time_ns(), uav_id=3, pos_enu_m=(0, 0, 0),
+                                       lat_deg=0, lon_deg=0, alt_m=0, vel_enu_mps=(0, 0, 0), att_rpy_rad=(0, 0, 0),
+                                       mode="GUIDED", armed=True, battery_pct=50, battery_v=15).encode()
+            while not stop_garbage.is_set() and not mesh.closed:
+                mesh.put(keys.uav_state(plan.site, 2), b"\x93\x01garbage", QoS.STATE)
+                mesh.put(keys.uav_state(plan.site, 1), forged, QoS.STATE)  # uav3's message on uav1's key
+                mesh.put(keys.uav_status(plan.site, 3), b"\xff" * 64, QoS.CONTROL)
+                await asyncio.sleep(0.05)
+
+        g = asyncio.create_task(garbage())
+        for uid in fleet.ids:
+            assert (await command(mesh, plan.site, uid, messages.Action.TAKEOFF)).accepted
+        await watch.until(lambda s: len(s) == 3 and all(m.phase is messages.Phase.FORMATION for m in s.values())
+                          and s[2].progress_s > 3.0, 300, "formation under way")
+        fleet.agents[2].kill()
+        await watch.until(lambda s: s[1].phase is messages.Phase.HOLD and s[3].phase is messages.Phase.HOLD,
+                          30, "the others hold")
+        held_at = {u: watch.status[u].progress_s for u in (1, 3)}
+        await asyncio.sleep(2.0)
+        assert all(abs(watch.status[u].progress_s - held_at[u]) < 0.2 for u in (1, 3)), "progress frozen in HOLD"
+        fleet.start_agent(2)
+        await watch.until(lambda s: all(m.phase in (messages.Phase.FORMATION, messages.Phase.LAND,
+                                                    messages.Phase.DONE) for m in s.values()), 60, "resumed")
+        await watch.until(lambda s: all(m.phase is messages.Phase.DONE for m in s.values()), 400, "all landed")
+        stop_garbage.set()
+        await g
+        drops = {u: m.drops for u, m in watch.status.items()}
+        queued = sum(m.photo_queue for m in watch.status.values())
+    assert all(d > 0 for d in drops.values()), drops
+    # the RCU comes up now: the queued photos drain, each stored once
+    store = tmp_path / "rcu"
+    (tmp_path / "rcu.toml").write_text(toml({
+        "site": plan.site, "mission": plan.mission_id, "plan_file": str(tmp_path / "plan.json"),
+        "store": str(store), "mesh": {"mode": "peer", "connect": [f"tcp/127.0.0.1:{p}" for p in fleet.agent_ports]},
+        "detect": {"enabled": False}}))
+    rcu = spawn(sys.executable, "-m", "skynet", "rcu", "--config", str(tmp_path / "rcu.toml"))
+    rcu.wait_line("rcu ready", 60)
+    captured = sum(1 for uid in fleet.ids for _ in (tmp_path / f"photos{uid}").glob("*.jpg"))
+    assert queued > 0 and captured >= queued
+    async with Mesh.open(fleet.gcs()) as mesh:
+        watch = Watch(mesh, plan.site)
+        await watch.until(lambda s: len(s) == 3 and all(m.photo_queue == 0 for m in s.values()), 120,
+                          "photo queues drained")
+    rcu.signal(signal.SIGTERM)
+    assert rcu.popen.wait(60) == 0
+    n_files = sum(1 for uid in fleet.ids for _ in (tmp_path / f"photos{uid}").glob("*.jpg"))
+    db = next(store.rglob("index.sqlite"))
+    with sqlite3.connect(db) as con:
+        rows = con.execute("SELECT photo_id FROM photo").fetchall()
+    ids = [r[0] for r in rows]
+    assert len(ids) == len(set(ids)) == n_files, (len(ids), len(set(ids)), n_files)
+    # the restarted agent resumed from the autopilot: its vehicle held where it was
+    states, _errs, phases = read_logs(tmp_path / "logs")
+    assert "formation" in phases[2] and phases[2][-1] == "done"
+    assert min_separation(states) >= 2 * 0.5

@@ -86,3 +86,11 @@ def test_formation_frame_error_rotates_with_the_fitted_shape():
 def test_rejoin_adopts_slowest():
     assert keeper.rejoin_progress([12.0, 10.5]) == 10.5
     assert keeper.rejoin_progress([], 3.0) == 3.0
+
+
+def test_rate_slews_smoothly():
+    # a sudden reason to stop only lowers the rate by rate_slew_per_s per second
+    _s, r = keeper.advance(5.0, [5.0 - 10.0], 0.0, 0.1, 100.0, P, rate_prev=1.0)
+    assert r == pytest.approx(1.0 - P.rate_slew_per_s * 0.1)
+    _s, r = keeper.advance(5.0, [5.0], 0.0, 0.1, 100.0, P, rate_prev=0.0)
+    assert r == pytest.approx(P.rate_slew_per_s * 0.1)
