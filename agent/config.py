@@ -76,7 +76,7 @@ class AutopilotConfig:
     ready_timeout_s: float = 180.0
     arm_timeout_s: float = 90.0
     source_system: int = 255
-    target_rate_hz: float = 10.0
+    target_rate_hz: float = 20.0
     signing_key_file: pathlib.Path | None = None
     vehicle_failsafe: VehicleFailsafe = VehicleFailsafe.BRAKE
     gcs_timeout_s: float = 5.0

@@ -10,9 +10,13 @@ time per second, the product of two factors:
 * its own lag: when its tracking error exceeds ``err_free_m`` the rate falls,
   reaching 0 at ``err_stop_m``, so a member that cannot keep up (wind, a slow
   vehicle) slows its own reference instead of running away from itself;
-* consensus: the rate falls linearly with how far it *leads* the slowest
-  fresh member, reaching 0 at ``lead_max_s``, so no member gets ahead of the
-  slowest one by more than ``lead_max_s`` of plan time.
+* consensus: before advancing, its ``s`` is capped at the slowest fresh
+  member's ``s`` plus ``lead_max_s``, so no member gets ahead of the slowest
+  by more than ``lead_max_s`` of plan time plus one tick. The cap leaves room
+  for the state messages' latency (a member reading the others' ``s`` one
+  tick late is not held back), and is tight enough that members in single
+  file (an alignment IWP) stay on the same plan time: 0.15 s is 0.45 m at
+  3 m/s.
 
 So when one UAV lags, its ``s`` lags, and the others slow down rather than
 stretch the shape. There is no leader: each member runs the same rule on
@@ -44,11 +48,11 @@ from skynet import formation
 class KeeperParams:
     """Tuning of formation keeping (see module docstring)."""
 
-    err_free_m: float = 0.6
-    err_stop_m: float = 3.0
-    lead_max_s: float = 1.0
-    k_pos: float = 0.5
-    k_vel: float = 0.4
+    err_free_m: float = 1.0
+    err_stop_m: float = 4.0
+    lead_max_s: float = 0.15
+    k_pos: float = 0.2
+    k_vel: float = 0.0
     max_pos_corr_m: float = 1.5
     max_vel_corr_mps: float = 1.0
     rate_slew_per_s: float = 0.25   # how fast the progress rate may change (1/s)
@@ -70,25 +74,27 @@ class Command:
     rate: float
 
 
-def progress_rate(s_self: float, s_fresh_others, err_m: float, p: KeeperParams) -> float:
-    """Rate of plan time per second for this member, in [0, 1]."""
+def progress_rate(err_m: float, p: KeeperParams) -> float:
+    """This member's own rate of plan time per second, in [0, 1], from its
+    tracking error (the lag factor)."""
     lag = 1.0 - (err_m - p.err_free_m) / (p.err_stop_m - p.err_free_m)
-    s_min = min([s_self, *[float(s) for s in s_fresh_others]])
-    lead = s_self - s_min
-    cons = 1.0 - lead / p.lead_max_s
-    return float(np.clip(lag, 0.0, 1.0) * np.clip(cons, 0.0, 1.0))
+    return float(np.clip(lag, 0.0, 1.0))
 
 
 def advance(s_self: float, s_fresh_others, err_m: float, dt_s: float, duration_s: float,
             p: KeeperParams, rate_prev: float | None = None) -> tuple[float, float]:
     """Advance own progress by one tick; returns (new s, rate). Clamped to [0, duration].
 
-    With ``rate_prev`` the rate changes by at most ``rate_slew_per_s``·dt: the
-    reference then accelerates and brakes within what the autopilot can follow
-    (at 3 m/s plan speed, 0.25/s is 0.75 m/s², below ArduCopter's WPNAV_ACCEL),
-    so a member slowing down for a lagging one never stops the reference dead
-    under a vehicle still doing 3 m/s."""
-    rate = progress_rate(s_self, s_fresh_others, err_m, p)
+    ``s`` is first capped at min(fresh others' s) + lead_max_s (consensus),
+    then advanced by rate·dt. With ``rate_prev`` the rate changes by at most
+    ``rate_slew_per_s``·dt: the reference then accelerates and brakes within
+    what the autopilot can follow (at 3 m/s plan speed, 0.25/s is 0.75 m/s²,
+    below ArduCopter's WPNAV_ACCEL), so a member slowing down for a lagging
+    one never stops the reference dead under a vehicle still doing 3 m/s."""
+    others = [float(x) for x in s_fresh_others]
+    if others:
+        s_self = min(s_self, min(others) + p.lead_max_s)
+    rate = progress_rate(err_m, p)
     if rate_prev is not None:
         step = p.rate_slew_per_s * dt_s
         rate = float(np.clip(rate, rate_prev - step, rate_prev + step))

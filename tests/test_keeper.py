@@ -9,16 +9,17 @@ from agent import keeper
 P = keeper.KeeperParams()
 
 
-def test_rate_is_one_when_on_track_and_level():
-    assert keeper.progress_rate(5.0, [5.0, 5.2], 0.1, P) == 1.0
+def test_rate_is_one_when_on_track():
+    assert keeper.progress_rate(0.1, P) == 1.0
 
 
 def test_lagging_member_slows_itself_and_leaders_wait():
     # a member with a large tracking error slows its own reference
-    assert keeper.progress_rate(5.0, [5.0], P.err_stop_m, P) == 0.0
-    assert 0 < keeper.progress_rate(5.0, [5.0], (P.err_free_m + P.err_stop_m) / 2, P) < 1
-    # a member leading the slowest by lead_max_s stops
-    assert keeper.progress_rate(5.0 + P.lead_max_s, [5.0, 6.0], 0.0, P) == 0.0
+    assert keeper.progress_rate(P.err_stop_m, P) == 0.0
+    assert 0 < keeper.progress_rate((P.err_free_m + P.err_stop_m) / 2, P) < 1
+    # a member far ahead of the slowest is pulled back to within lead_max_s
+    s, _ = keeper.advance(9.0, [5.0, 6.0], 0.0, 0.1, 100.0, P)
+    assert s == pytest.approx(5.0 + P.lead_max_s + 0.1)
 
 
 def test_three_members_one_lags_the_shape_does_not_stretch():
@@ -34,7 +35,7 @@ def test_three_members_one_lags_the_shape_does_not_stretch():
         new = s.copy()
         for i in range(3):
             others = [s[j] for j in range(3) if j != i]
-            new[i], _ = keeper.advance(s[i], others, lag[i], dt, 1e9, P)
+            new[i], _ = keeper.advance(s[i], others, lag[i], dt, 1e9, P, rate_prev=None)
         s = new
         spread.append(s.max() - s.min())
     assert max(spread) <= P.lead_max_s + dt + 1e-9
@@ -48,10 +49,11 @@ def test_lost_member_does_not_stop_the_others():
 
 
 @settings(max_examples=200)
-@given(st.floats(0, 100), st.lists(st.floats(0, 100), max_size=5), st.floats(0, 10))
-def test_rate_bounded(s, others, err):
-    r = keeper.progress_rate(s, others, err, P)
-    assert 0.0 <= r <= 1.0
+@given(st.floats(0, 100), st.lists(st.floats(0, 100), max_size=5), st.floats(0, 10), st.floats(0, 1))
+def test_progress_bounded(s, others, err, prev):
+    s2, r = keeper.advance(s, others, err, 0.1, 1e9, P, rate_prev=prev)
+    assert 0.0 <= r <= 1.0 and abs(r - prev) <= P.rate_slew_per_s * 0.1 + 1e-12
+    assert s2 <= min([s, *[o + P.lead_max_s for o in others]]) + 0.1 + 1e-9
 
 
 @settings(max_examples=200)
@@ -67,7 +69,7 @@ def test_correction_bounded(ref, pos, rate):
 
 def test_correction_points_at_the_reference():
     cmd = keeper.correct([10.0, 0, 5], [0, 0, 0], [9.0, 0, 5], 1.0, P)
-    assert cmd.pos_enu_m[0] > 10.0 and cmd.vel_enu_mps[0] > 0
+    assert cmd.pos_enu_m[0] > 10.0 and cmd.vel_enu_mps[0] >= 0
 
 
 def test_formation_frame_error_rotates_with_the_fitted_shape():
@@ -90,7 +92,7 @@ def test_rejoin_adopts_slowest():
 
 def test_rate_slews_smoothly():
     # a sudden reason to stop only lowers the rate by rate_slew_per_s per second
-    _s, r = keeper.advance(5.0, [5.0 - 10.0], 0.0, 0.1, 100.0, P, rate_prev=1.0)
+    _s, r = keeper.advance(5.0, [5.0], P.err_stop_m, 0.1, 100.0, P, rate_prev=1.0)
     assert r == pytest.approx(1.0 - P.rate_slew_per_s * 0.1)
     _s, r = keeper.advance(5.0, [5.0], 0.0, 0.1, 100.0, P, rate_prev=0.0)
     assert r == pytest.approx(P.rate_slew_per_s * 0.1)
