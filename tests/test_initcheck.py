@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from hypothesis import event, given, settings, strategies as st
 
-from agent.initcheck import (
-    InitCheckError, InitParams, Reason, decide, decide_all, layered_routes, polyline_dist_matrix,
+from agent.initcheck import (  # noqa: I001
+    _EPS, InitCheckError, InitParams, Reason, decide, decide_all, layered_routes, polyline_dist_matrix,
     precedence, precedence_is_acyclic, priority_order, remaining_route, route_length_m,
     seg_seg_dist, simulate,
 )
@@ -47,8 +47,10 @@ def test_seg_seg_dist_matches_dense_sampling(p1, q1, p2, q2, point1, point2):
     brute = np.linalg.norm(a[:, None] - b[None], axis=2).min()
     # brute force over samples can only overestimate, by at most half a sample step per segment
     slack = (np.linalg.norm(q1 - p1) + np.linalg.norm(q2 - p2)) / 200
-    assert d <= brute + 1e-9
-    assert d >= brute - slack - 1e-9
+    # segments shorter than sqrt(_EPS) count as points: distances agree within that
+    tol = 1e-9 + 2 * _EPS ** 0.5
+    assert d <= brute + tol
+    assert d >= brute - slack - tol
 
 
 def test_polyline_distance_and_remaining_route():
