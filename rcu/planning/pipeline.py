@@ -166,7 +166,10 @@ def plan_mission(mission: Mission, *, algorithm: str | None = None, seed: int | 
     return Plan(m.id, m.site.name, tuple(float(x) for x in m.site.origin), m.leg.ground_speed_mps, p.algorithm,
                 seed_used, path, ref.as_array(), tuple(uavs),
                 tuple(reconf), costs, res.history, res.evaluations, time.perf_counter() - t0,
-                res.iterations_to_converge, feas.to_dict(), summary, init_summary)
+                res.iterations_to_converge, feas.to_dict(), summary, init_summary,
+                bounds_min=tuple(float(x) for x in m.site.bounds_min),
+                bounds_max=tuple(float(x) for x in m.site.bounds_max),
+                uav_radius_m=float(m.formation.uav_radius), altitude=tuple(float(x) for x in m.leg.altitude))
 
 
 def _phases(ref: trajectory.CentroidRef, c: iwp_mod.Iwp, m: Mission) -> tuple[float, float, float, float]:

@@ -114,6 +114,12 @@ class Plan:
     feasibility: dict[str, Any]
     assessment: dict[str, Any]
     initialisation: dict[str, Any]
+    #: the site bounds (ENU m), the UAV radius r_Q (m) and the altitude band (m),
+    #: so an agent can check its failsafes with the plan alone
+    bounds_min: tuple[float, float, float] | None = None
+    bounds_max: tuple[float, float, float] | None = None
+    uav_radius_m: float = 0.5
+    altitude: tuple[float, float] | None = None
 
     # --- lookups an agent calls every control tick ----------------------------------------
     @property
@@ -188,6 +194,10 @@ class Plan:
             "elapsed_s": self.elapsed_s, "iterations_to_converge": self.iterations_to_converge,
             "feasibility": self.feasibility, "assessment": self.assessment,
             "initialisation": self.initialisation,
+            "site_bounds": None if self.bounds_min is None else {"min": list(self.bounds_min),
+                                                                  "max": list(self.bounds_max)},
+            "uav_radius_m": self.uav_radius_m,
+            "altitude": None if self.altitude is None else list(self.altitude),
         }
 
     def to_json(self, indent: int | None = None) -> str:
@@ -214,7 +224,11 @@ class Plan:
                    d["algorithm"], d["seed"], np.array(c["waypoints"], float).reshape(-1, 3),
                    np.array(c["samples"], float).reshape(-1, 9), uavs, iwps, d["costs"],
                    np.array(d["history"], float), int(d["evaluations"]), float(d["elapsed_s"]),
-                   int(d["iterations_to_converge"]), d["feasibility"], d["assessment"], d["initialisation"])
+                   int(d["iterations_to_converge"]), d["feasibility"], d["assessment"], d["initialisation"],
+                   bounds_min=tuple(d["site_bounds"]["min"]) if d.get("site_bounds") else None,
+                   bounds_max=tuple(d["site_bounds"]["max"]) if d.get("site_bounds") else None,
+                   uav_radius_m=float(d.get("uav_radius_m", 0.5)),
+                   altitude=tuple(d["altitude"]) if d.get("altitude") else None)
 
     @classmethod
     def from_json(cls, text: str | bytes) -> "Plan":
