@@ -43,7 +43,7 @@ from PIL import Image
 from scipy import ndimage
 
 from skynet.messages import Defect
-from skynet.site import Site, pixel_rays, project, quat_xyzw_to_matrix
+from skynet.site import Polygon, Site, pixel_rays, project, quat_xyzw_to_matrix
 
 
 class DetectError(ValueError):
@@ -91,6 +91,7 @@ class DetectParams:
     max_crack_fill: float = 0.22      # area / length^2 below this: a crack
     min_spall_diameter_m: float = 0.05
     min_spall_fill: float = 0.3
+    inspected_only: bool = True       # where the mission names inspection surfaces, look only there
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -129,7 +130,8 @@ def decode_gray(jpeg: bytes, max_width_px: int = 2048) -> np.ndarray:
 
 
 def _structure(site: Site, pose: CameraPose, shape: tuple[int, int], scale: float,
-               grid: int, edge_px: int, min_cos: float) -> tuple[np.ndarray, np.ndarray]:
+               grid: int, edge_px: int, min_cos: float,
+               inspected_only: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Mask of work pixels that see a structure (away from outlines) and the
     surface footprint of a work pixel there (m, nan elsewhere), from rays on
     a coarse grid."""
@@ -149,6 +151,11 @@ def _structure(site: Site, pose: CameraPose, shape: tuple[int, int], scale: floa
     e = max(1, int(math.ceil(edge_px / grid))) * 2 + 1
     same = (ndimage.minimum_filter(surf, e, mode="nearest") == ndimage.maximum_filter(surf, e, mode="nearest"))
     inner = same & (surf >= 0) & (cos_i.reshape(gh, gw) >= min_cos)
+    polys = np.array([isinstance(x, Polygon) for x in site.surfaces] + [False])
+    if inspected_only and polys.any():
+        # the mission's [[inspection.surface]] polygons: a dark blob on the bare
+        # cylinder around them is not on a surface anybody asked us to inspect
+        inner &= polys[np.where(surf >= 0, surf, -1)]
     up = lambda a: np.repeat(np.repeat(a, grid, 0), grid, 1)[:h, :w]  # noqa: E731
     return up(inner), up(fp)
 
@@ -186,7 +193,7 @@ def detect(jpeg_or_gray: bytes | np.ndarray, pose: CameraPose, site: Site,
     if not (0.99 * pose.height / h <= scale <= 1.01 * pose.height / h):
         raise DetectError(f"image {w}x{h} does not match the pose's {pose.width}x{pose.height}")
     mask, fp = _structure(site, pose, (h, w), scale, params.grid_px, params.edge_margin_px,
-                          params.min_view_cos)
+                          params.min_view_cos, params.inspected_only)
     if mask.sum() < 100:
         return []
     fp_med = float(np.nanmedian(fp[mask]))
