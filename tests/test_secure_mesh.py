@@ -366,3 +366,5 @@ def test_deploy_examples_and_docs_match_the_code():
         zenoh.Config.from_file(str(path))
     doc = (root / "docs" / "security.md").read_text()
     assert secure.docs_block() in doc, "docs/security.md is stale: run python -m skynet.secure"
+    readme = (root / "README.md").read_text()
+    assert secure.docs_block() in readme, "README.md's ACL table is stale: paste secure.docs_block()"
