@@ -82,6 +82,7 @@ class Agent:
         self.health = "starting"
         self.next_trigger = 0
         self.photo_index = 0
+        self.photos_captured = 0
         self.pending_captures: dict[int, tuple[float, int]] = {}
         self.stop = asyncio.Event()
         self.notifier = Notifier()
@@ -401,7 +402,8 @@ class Agent:
             c_i=self.c_i, health=self.health[:256], photo_queue=len(q) if q else 0,
             photo_queue_bytes=q.bytes if q else 0, drops=self.bad_input + self.forged,
             capture_enabled=self.capture_enabled, mission_id=self.plan.mission_id if self.plan else "",
-            at_slot=self.at_slot, progress_s=float(self.s))
+            at_slot=self.at_slot, progress_s=float(self.s), photos_captured=self.photos_captured,
+            photos_acked=self.forwarder.acked if self.forwarder else 0)
         data = msg.encode()
         try:
             self.mesh.put(keys.uav_status(self.site, self.id), data, QoS.CONTROL)
@@ -728,6 +730,7 @@ class Agent:
             self.capture_enabled = False
             self.health = "photo queue full: capture stopped"
             self._publish_status()
+        self.photos_captured += 1
         self.event("photo", photo_id=photo.photo_id, bytes=len(data), queued=len(self.queue))
         if self.mcap is not None:
             self.mcap.image(f"/uav{self.id}/camera", photo.capture_t_ns, photo.jpeg, f"uav{self.id}_camera")
@@ -747,9 +750,13 @@ def make_autopilot(cfg: AgentConfig):
 
         key = read_secret_file(a.signing_key_file, size=32)
     if a.backend is Backend.MAVSDK:
+        if key is not None:
+            # MAVSDK 4.1's Python binding exposes no MAVLink 2 signing: never fly unsigned by surprise
+            raise ConfigError(f"[autopilot] signing_key_file is set but backend 'mavsdk' cannot sign MAVLink; "
+                              f"use backend 'pymavlink' or remove the key")
         from .autopilot.mavsdk_backend import MavsdkAutopilot
 
-        return MavsdkAutopilot()
+        return MavsdkAutopilot(system_id=a.source_system)
     from .autopilot.mavlink import MavlinkAutopilot
 
     return MavlinkAutopilot(source_system=a.source_system, target_system=None, signing_key=key)

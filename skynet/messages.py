@@ -282,6 +282,8 @@ class UavStatus(Message):
     mission_id: str = _f(maxlen=128, default="")
     at_slot: bool = _f(default=False)
     progress_s: float = _f(lo=-1e6, hi=1e7, default=0.0)
+    photos_captured: int = _f(lo=0, hi=2**31, default=0)
+    photos_acked: int = _f(lo=0, hi=2**31, default=0)
 
 
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
