@@ -752,8 +752,11 @@ def make_autopilot(cfg: AgentConfig):
     if a.backend is Backend.MAVSDK:
         if key is not None:
             # MAVSDK 4.1's Python binding exposes no MAVLink 2 signing: never fly unsigned by surprise
-            raise ConfigError(f"[autopilot] signing_key_file is set but backend 'mavsdk' cannot sign MAVLink; "
-                              f"use backend 'pymavlink' or remove the key")
+            from skynet.config import ConfigError
+
+            raise ConfigError(None, "autopilot.signing_key_file",
+                              "backend 'mavsdk' cannot sign MAVLink (MAVSDK 4.1's Python API has no signing); "
+                              "use backend 'pymavlink' or remove the key")
         from .autopilot.mavsdk_backend import MavsdkAutopilot
 
         return MavsdkAutopilot(system_id=a.source_system)
