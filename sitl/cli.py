@@ -62,6 +62,10 @@ def register(subparsers) -> None:
                    help="add the inertia uncertainty of thesis Table 3.2 (as fractions of the nominal inertia)")
     p.add_argument("--no-imu-noise", dest="imu_noise", action="store_false",
                    help="perfect attitude and gyro measurements (default: 0.05 deg / 0.2 deg/s white noise)")
+    p.add_argument("--signing-key-file", default=None, metavar="PATH",
+                   help="MAVLink 2 signing: a 32-byte raw key file, mode 0600 or stricter. Outgoing packets are "
+                        "signed and incoming ones that are unsigned or badly signed are ignored, as ArduPilot "
+                        "does (RADIO_STATUS excepted); see docs/signing.md. SETUP_SIGNING also installs a key")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="set an ArduCopter parameter at boot, e.g. FS_GCS_ENABLE=1 (repeatable)")
     cam = _camera_module()
@@ -148,9 +152,19 @@ def _sitl(args: argparse.Namespace) -> int:
     except (ValueError, KeyError) as exc:
         print(f"skynet sitl: {exc}", file=sys.stderr)
         return 2
+    key = None
+    if args.signing_key_file is not None:
+        from skynet.secrets import SecretFileError, read_secret_file
+
+        try:
+            key = read_secret_file(args.signing_key_file, size=32)
+        except SecretFileError as exc:
+            print(f"skynet sitl: --signing-key-file: {exc}", file=sys.stderr)
+            return 2
     port = args.port if args.port is not None else 5760 + 10 * args.instance
     try:
-        return serve(vehicle, port=port, instance=args.instance, speedup=args.speedup, outs=args.out)
+        return serve(vehicle, port=port, instance=args.instance, speedup=args.speedup, outs=args.out,
+                     signing_key=key)
     except EndpointError as exc:
         print(f"skynet sitl: {exc}", file=sys.stderr)
         return 1

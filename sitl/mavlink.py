@@ -15,12 +15,20 @@ What a client sees (as on ArduCopter, see :mod:`sitl.vehicle` and the reference 
 Camera hook: ``vehicle.camera`` may hold an object implementing :class:`Camera`; then
 MAV_CMD_IMAGE_START_CAPTURE and MAV_CMD_DO_DIGICAM_CONTROL are ACCEPTED and each capture emits
 CAMERA_IMAGE_CAPTURED; without one they get MAV_RESULT_UNSUPPORTED.
+
+MAVLink 2 signing (``signing_key``, ``skynet sitl --signing-key-file``; see :class:`Signing` and
+docs/signing.md): with a key, every outgoing packet is signed, and an incoming packet is only handled
+if it carries a valid signature with a fresh timestamp. Unsigned, MAVLink 1, wrongly keyed and replayed
+packets are dropped silently (no COMMAND_ACK, no effect; an unsigned HEARTBEAT does not even count for
+the GCS failsafe), except RADIO_STATUS and RADIO, which ArduPilot accepts unsigned. SETUP_SIGNING
+installs a key (all-zero key and timestamp: signing off); once signing is on it must itself be signed.
 """
 
 from __future__ import annotations
 
 import asyncio
 import dataclasses
+import hashlib
 import math
 import os
 import signal
@@ -208,13 +216,139 @@ STREAMABLE = {M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK
               M.MAVLINK_MSG_ID_SYSTEM_TIME, M.MAVLINK_MSG_ID_HOME_POSITION, M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN}
 
 
+# 2015-01-01T00:00:00Z: the epoch of MAVLink 2 signing timestamps (10 us units)
+SIGNING_EPOCH_UNIX_S = 1420070400
+# ArduPilot's accept_unsigned_callback accept list (libraries/GCS_MAVLink/GCS_Signing.cpp)
+UNSIGNED_OK = frozenset({M.MAVLINK_MSG_ID_RADIO_STATUS, M.MAVLINK_MSG_ID_RADIO})
+MAX_SIGNING_STREAMS = 16       # MAVLINK_MAX_SIGNING_STREAMS of the C library
+NEW_STREAM_WINDOW = 6000 * 1000  # a new stream may be at most 60 s (in 10 us) behind our timestamp
+
+
+def signing_timestamp_now() -> int:
+    """The current time as a MAVLink 2 signing timestamp: 10 us units since 2015-01-01 UTC."""
+    return max(0, int((time.time() - SIGNING_EPOCH_UNIX_S) * 100_000))
+
+
+class Signing:
+    """MAVLink 2 signing state of the vehicle, shared by all its links, done the way ArduPilot does it.
+
+    ArduPilot (libraries/GCS_MAVLink/GCS_Signing.cpp with the C library's ``mavlink_signature_check``
+    in mavlink_helpers.h):
+
+    * one key for all channels; a channel's outgoing packets are signed with ``link_id`` = channel
+      number and a timestamp that starts 60 s after the stored one, is raised to GPS time at GPS
+      lock, increments per packet and is raised to any newer timestamp received;
+    * an incoming packet is accepted if its SHA-256 signature (first 48 bits) over key + header +
+      payload + CRC + link id + timestamp matches, and its timestamp is newer than the last one of
+      its (link id, sysid, compid) stream, or, for a stream not seen before, no more than 60 s
+      behind our timestamp; at most 16 streams are tracked;
+    * anything else (unsigned, MAVLink 1, bad signature, replay) is dropped by the parser before
+      any handler sees it, unless ``accept_unsigned_callback`` allows it: RADIO_STATUS and RADIO on
+      every channel, and everything on channel 0 (SERIAL0, "assumed secure: USB"). So a signing
+      autopilot does not ACK, and does not act on, an unsigned COMMAND_LONG;
+    * SETUP_SIGNING stores key and timestamp and applies them at once on all channels; an all-zero
+      key with a zero timestamp disables signing.
+
+    Differences: our TCP links stand for the companion's serial port (TELEM, not channel 0), so the
+    USB exemption is not emulated and every link enforces signing. A key from SETUP_SIGNING lives
+    until the process exits (ArduPilot keeps it in FRAM). The outgoing timestamp starts at the
+    wall clock (what ArduPilot's GPS lock gives it), as our GPS has a fix from boot.
+    """
+
+    def __init__(self, key: bytes | None = None) -> None:
+        self.key: bytes | None = None
+        self.timestamp = 0
+        self.streams: dict[tuple[int, int, int], int] = {}
+        self.counts = {"accepted": 0, "unsigned": 0, "bad_signature": 0, "replay": 0, "no_streams": 0,
+                       "unsigned_allowed": 0}
+        if key is not None:
+            self.install(key, 0)
+
+    @property
+    def active(self) -> bool:
+        return self.key is not None
+
+    def install(self, key: bytes, initial_timestamp: int) -> None:
+        """Apply a key (as SETUP_SIGNING does); all-zero key and zero timestamp switch signing off."""
+        key = bytes(key)
+        if len(key) != 32:
+            raise ValueError("MAVLink signing key must be 32 bytes")
+        if initial_timestamp == 0 and not any(key):
+            self.key = None
+            return
+        self.key = key
+        self.timestamp = max(self.timestamp, int(initial_timestamp), signing_timestamp_now())
+        self.streams.clear()
+
+    def configure(self, enc, link_id: int) -> None:
+        """Set up (or tear down) outgoing signing on a link's encoder."""
+        if self.key is None:
+            enc.signing.secret_key = None
+            enc.signing.sign_outgoing = False
+            return
+        enc.signing.secret_key = self.key
+        enc.signing.link_id = link_id & 0xFF
+        # a new link starts at the current time, so a peer with a good clock accepts the new stream
+        enc.signing.timestamp = max(enc.signing.timestamp, self.timestamp, signing_timestamp_now())
+        enc.signing.sign_outgoing = True
+
+    def accept(self, msg, enc=None) -> bool:
+        """Whether an incoming packet may be handled; counts why not. ``enc``: the link's encoder,
+        whose timestamp is raised to the accepted one (as mavlink_signature_check does)."""
+        if self.key is None:
+            return True
+        hdr = msg.get_header()
+        buf = bytes(msg.get_msgbuf())
+        signed = buf[:1] == bytes([M.PROTOCOL_MARKER_V2]) and hdr.incompat_flags & M.MAVLINK_IFLAG_SIGNED
+        if signed:
+            reason = self._check(buf, hdr.srcSystem, hdr.srcComponent)
+            if reason is None:
+                self.counts["accepted"] += 1
+                if enc is not None:
+                    enc.signing.timestamp = max(enc.signing.timestamp, self.timestamp)
+                return True
+        else:
+            reason = "unsigned"
+        if hdr.msgId in UNSIGNED_OK:
+            self.counts["unsigned_allowed"] += 1
+            return True
+        self.counts[reason] += 1
+        return False
+
+    def _check(self, buf: bytes, sysid: int, compid: int) -> str | None:
+        """mavlink_signature_check: the signature first, then the stream's timestamp."""
+        if len(buf) < 13 + 12:
+            return "bad_signature"
+        sig = hashlib.sha256(self.key + buf[:-6]).digest()[:6]
+        if sig != buf[-6:]:
+            return "bad_signature"
+        link_id = buf[-13]
+        tstamp = int.from_bytes(buf[-12:-6], "little")
+        stream = (link_id, sysid, compid)
+        last = self.streams.get(stream)
+        if last is None:
+            if len(self.streams) >= MAX_SIGNING_STREAMS:
+                return "no_streams"
+            if tstamp + NEW_STREAM_WINDOW < max(self.timestamp, signing_timestamp_now()):
+                return "replay"
+        elif tstamp <= last:
+            return "replay"
+        self.streams[stream] = tstamp
+        self.timestamp = max(self.timestamp, tstamp)
+        return None
+
+
 class Link:
     """One client: its own parser, sequence numbers and message rates (reset per connection)."""
 
-    def __init__(self, name: str, send, sysid: int, now_s: float):
+    def __init__(self, name: str, send, sysid: int, now_s: float, signing: Signing | None = None,
+                 link_id: int = 0):
         self.name = name
         self._send = send
+        self.link_id = link_id
         self.enc = M.MAVLink(None, srcSystem=sysid, srcComponent=1)
+        if signing is not None:
+            signing.configure(self.enc, link_id)
         self.parser = M.MAVLink(None, srcSystem=sysid, srcComponent=1)
         self.parser.robust_parsing = True
         self.interval_s = {mid: 1.0 / hz for mid, hz in DEFAULT_RATES_HZ.items()}
@@ -260,8 +394,10 @@ class Endpoint:
     """Serves one vehicle; :meth:`run` until :meth:`stop`."""
 
     def __init__(self, vehicle: Vehicle, port: int, instance: int = 0, speedup: float = 1.0,
-                 outs: list[str] | None = None, host: str = "127.0.0.1"):
+                 outs: list[str] | None = None, host: str = "127.0.0.1", signing_key: bytes | None = None):
         self.v = vehicle
+        self.signing = Signing(signing_key)
+        self._next_link_id = 1  # ArduPilot: link_id = channel number; 0 is its (exempt) USB channel
         self.port = port
         self.host = host
         self.instance = instance
@@ -284,7 +420,8 @@ class Endpoint:
             if writer.transport.get_write_buffer_size() < WRITE_BUFFER_LIMIT:
                 writer.write(b)
 
-        link = Link(f"tcp:{writer.get_extra_info('peername')}", send, self.v.cfg.sysid, self.v.t_s)
+        link = Link(f"tcp:{writer.get_extra_info('peername')}", send, self.v.cfg.sysid, self.v.t_s,
+                    self.signing, self._new_link_id())
         self.links.append(link)
         try:
             while not self.stop_event.is_set():
@@ -314,8 +451,14 @@ class Endpoint:
                     endpoint.handle(link, msg)
 
         transport, _ = await loop.create_datagram_endpoint(Proto, remote_addr=(host, int(port)))
-        link = Link(f"udp:{host}:{port}", transport.sendto, self.v.cfg.sysid, self.v.t_s)
+        link = Link(f"udp:{host}:{port}", transport.sendto, self.v.cfg.sysid, self.v.t_s, self.signing,
+                    self._new_link_id())
         self.links.append(link)
+
+    def _new_link_id(self) -> int:
+        lid = self._next_link_id
+        self._next_link_id = self._next_link_id % 255 + 1
+        return lid
 
     def broadcast(self, msg) -> None:
         for link in list(self.links):
@@ -323,13 +466,17 @@ class Endpoint:
 
     # -- inbound -------------------------------------------------------------------------------------
     def handle(self, link: Link, msg) -> None:
-        """Dispatch one message from ``link``."""
+        """Dispatch one message from ``link`` (dropped unless its signature passes, when signing)."""
         v = self.v
+        if not self.signing.accept(msg, link.enc):
+            return
         t = msg.get_type()
         target = getattr(msg, "target_system", None)
         if target not in (None, 0, v.cfg.sysid):
             return
-        if t == "HEARTBEAT":
+        if t == "SETUP_SIGNING":
+            self._setup_signing(msg)
+        elif t == "HEARTBEAT":
             if msg.get_srcSystem() != v.cfg.sysid:  # not our own echo (a UDP loop)
                 v.gcs_heartbeat()
         elif t in ("COMMAND_LONG", "COMMAND_INT"):
@@ -371,6 +518,16 @@ class Endpoint:
                     lk.send(self._param_value(lk, name, names.index(name), len(names)))
         elif t == "TIMESYNC" and msg.tc1 == 0:
             link.send(link.enc.timesync_encode(int(v.t_s * 1e9), msg.ts1))
+
+    def _setup_signing(self, msg) -> None:
+        """SETUP_SIGNING: install the key on all links at once (no reply, as in ArduPilot)."""
+        try:
+            self.signing.install(bytes(msg.secret_key), int(msg.initial_timestamp))
+        except ValueError:
+            return
+        for lk in list(self.links):
+            self.signing.configure(lk.enc, lk.link_id)
+        self.v.outbox.append(StatusText(6, "Signing " + ("enabled" if self.signing.active else "disabled")))
 
     def _param_value(self, link: Link, name: str, index: int, count: int):
         return link.enc.param_value_encode(name.encode(), float(self.v.params[name]), M.MAV_PARAM_TYPE_REAL32,
@@ -626,11 +783,12 @@ class Endpoint:
                 pass
 
 
-def serve(vehicle: Vehicle, port: int, instance: int = 0, speedup: float = 1.0, outs: list[str] | None = None) -> int:
+def serve(vehicle: Vehicle, port: int, instance: int = 0, speedup: float = 1.0, outs: list[str] | None = None,
+          signing_key: bytes | None = None) -> int:
     """Run the endpoint until SIGTERM/SIGINT; prints the ready line. Returns the exit code."""
 
     async def main() -> None:
-        ep = Endpoint(vehicle, port, instance, speedup, outs)
+        ep = Endpoint(vehicle, port, instance, speedup, outs, signing_key=signing_key)
         loop = asyncio.get_running_loop()
         def on_signal() -> None:
             if ep.stop_event.is_set():
