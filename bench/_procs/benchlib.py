@@ -1,0 +1,183 @@
+"""Helpers shared by bench/photo_path.py and bench/agent_load.py.
+
+Child processes with line-synchronised start-up, free ports, a realistic
+12 MP JPEG (rendered once by sitl.camera and cached), Photo messages built
+around it, percentiles and /proc sampling. Not a library: bench glue.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+import pathlib
+import queue
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+MISSION = ROOT / "deploy" / "missions" / "bridge-ch6.toml"
+CACHE = pathlib.Path(os.environ.get("SKYNET_BENCH_CACHE", "/tmp/skynet-bench-cache"))
+
+
+def free_ports(n: int) -> list[int]:
+    socks = []
+    for _ in range(n):
+        s = socket.socket()
+        s.bind(("127.0.0.1", 0))
+        socks.append(s)
+    ports = [s.getsockname()[1] for s in socks]
+    for s in socks:
+        s.close()
+    return ports
+
+
+def pct(xs, q: float) -> float:
+    if not xs:
+        return float("nan")
+    s = sorted(xs)
+    return s[min(len(s) - 1, int(round(q / 100 * (len(s) - 1))))]
+
+
+def toml_text(d: dict) -> str:
+    from sitl.loopback import toml_text as t
+
+    return t(d)
+
+
+class Proc:
+    """A child process whose stdout lines are read by a thread (never blocks
+    the caller); stderr goes to ``log``."""
+
+    def __init__(self, name: str, argv: list[str], log: pathlib.Path, stdin: bool = False) -> None:
+        self.name = name
+        self.log = log
+        self._err = open(log, "wb")
+        self.popen = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=self._err, text=True,
+                                      stdin=subprocess.PIPE if stdin else subprocess.DEVNULL, cwd=ROOT)
+        self.lines: queue.Queue[str] = queue.Queue()
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        assert self.popen.stdout is not None
+        for line in self.popen.stdout:
+            self.lines.put(line.rstrip("\n"))
+        self.lines.put("")  # EOF marker
+
+    def wait_line(self, prefix: str, timeout: float) -> str:
+        t_end = time.monotonic() + timeout
+        while True:
+            left = t_end - time.monotonic()
+            if left <= 0:
+                raise RuntimeError(f"{self.name}: no {prefix!r} within {timeout:g} s; see {self.log}")
+            try:
+                line = self.lines.get(timeout=min(left, 1.0))
+            except queue.Empty:
+                continue
+            if line == "" and self.popen.poll() is not None:
+                raise RuntimeError(f"{self.name} exited ({self.popen.returncode}); see {self.log}")
+            if line.startswith(prefix):
+                return line
+
+    def send(self, line: str) -> None:
+        assert self.popen.stdin is not None
+        self.popen.stdin.write(line + "\n")
+        self.popen.stdin.flush()
+
+    def stop(self, timeout: float = 30.0) -> int | None:
+        if self.popen.poll() is None:
+            self.popen.terminate()
+            try:
+                self.popen.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.popen.kill()
+                self.popen.wait(10)
+        self._err.close()
+        return self.popen.returncode
+
+
+def skynet(*args: str) -> list[str]:
+    return [sys.executable, "-m", "skynet", *args]
+
+
+# --------------------------------------------------------------------------- the photo
+
+
+SIZES = {"12mp": (4000, 3000), "demo": None}  # None: sitl.camera's demo resolution
+
+
+def make_jpeg(size: str, quality: int) -> tuple[bytes, dict]:
+    """A JPEG rendered by sitl.camera (the mission's synthetic concrete with
+    seeded defects, head-on at the stand-off d_f, eq. 4.2) and its camera
+    pose; cached in CACHE. Returns (jpeg, meta)."""
+    from sitl.camera import DEMO_RESOLUTION
+
+    w, h = SIZES[size] or DEMO_RESOLUTION
+    jpg = CACHE / f"photo-{w}x{h}-q{quality}.jpg"
+    meta_p = jpg.with_suffix(".json")
+    if jpg.exists() and meta_p.exists():
+        return jpg.read_bytes(), json.loads(meta_p.read_text())
+    import numpy as np
+    from PIL import Image
+
+    from rcu.planning.assessment import camera_geometry
+    from rcu.planning.mission import load_mission
+    from skynet.site import camera_rotation_enu, inspection_surfaces, matrix_to_quat_xyzw
+    from sitl.camera import CameraModel, SiteCamera
+    from sitl.world import World
+
+    mission = load_mission(MISSION)
+    geo = camera_geometry(mission.camera)
+    world = World.from_mission(mission, seed=1)
+    sf = inspection_surfaces(mission.inspection)[0]
+    poly, n = np.array(sf.polygon), np.array(sf.normal)
+    c = poly.mean(axis=0)
+    pos = np.array([c[0], c[1], poly[:, 2].min() + 0.6]) + geo.d_f_m * n
+    rot = camera_rotation_enu(math.atan2(-n[1], -n[0]), 0.0)
+    model = CameraModel.from_mission(mission).scaled(w, h)
+    img = SiteCamera(world, "/unused", model).render(pos, rot, np.random.default_rng(0))
+    buf = io.BytesIO()
+    Image.fromarray(img).save(buf, "JPEG", quality=quality)
+    meta = {"width": w, "height": h, "cam_pos_enu_m": [float(x) for x in pos],
+            "cam_quat_xyzw": [float(x) for x in matrix_to_quat_xyzw(rot)],
+            "intrinsics": [float(x) for x in model.intrinsics], "site": mission.site.name,
+            "mission": mission.id}
+    CACHE.mkdir(parents=True, exist_ok=True)
+    jpg.write_bytes(buf.getvalue())
+    meta_p.write_text(json.dumps(meta))
+    return buf.getvalue(), meta
+
+
+def make_photo(jpeg: bytes, meta: dict, uav_id: int, seq: int, mission: str):
+    """A Photo message carrying ``jpeg``; capture time is now (UTC ns)."""
+    from skynet.messages import Photo
+
+    t = time.time_ns()
+    pos = tuple(meta["cam_pos_enu_m"])
+    return Photo(sender=f"uav{uav_id}", seq=seq, t_ns=t, uav_id=uav_id, photo_seq=seq,
+                 photo_id=f"{mission}/{uav_id}/{seq}", mission_id=mission, capture_t_ns=t,
+                 lat_deg=45.0, lon_deg=7.6, alt_m=300.0, pos_enu_m=pos, att_rpy_rad=(0.0, 0.0, 0.0),
+                 cam_pos_enu_m=pos, cam_quat_xyzw=tuple(meta["cam_quat_xyzw"]),
+                 intrinsics=tuple(meta["intrinsics"]), width=meta["width"], height=meta["height"],
+                 jpeg=jpeg)
+
+
+# --------------------------------------------------------------------------- /proc
+
+
+def proc_cpu_s(pid: int) -> float:
+    """utime + stime of ``pid`` (s)."""
+    text = pathlib.Path(f"/proc/{pid}/stat").read_text()
+    fields = text[text.rindex(")") + 2:].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def proc_rss_mb(pid: int) -> float:
+    for line in pathlib.Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
