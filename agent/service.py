@@ -11,6 +11,7 @@ STOPPING over $NOTIFY_SOCKET.
 from __future__ import annotations
 
 import asyncio
+import collections
 import contextlib
 import dataclasses
 import logging
@@ -96,6 +97,7 @@ class Agent:
         self.origin: frames.Origin | None = None
         self._routes = None
         self.rejoin_since = 0.0
+        self.s_hist: collections.deque[tuple[float, float]] = collections.deque(maxlen=40)
 
     # ------------------------------------------------------------------ utils
     def _next_seq(self) -> int:
@@ -503,6 +505,7 @@ class Agent:
 
     def _start_formation(self, reason: str) -> None:
         self.s = 0.0
+        self.s_hist.clear()
         self.rate = 0.0  # the reference accelerates from rest (keeper rate slew)
         self.set_phase(Phase.FORMATION, reason)
 
@@ -659,12 +662,18 @@ class Agent:
     async def _formation_tick(self, now: float, dt: float) -> None:
         fresh = self.fresh(now)
         others_s = [n.state.progress_s for n in fresh.values()]
-        ref_pos, ref_vel = self.plan.reference(self.id, self.s)
-        self.err_m = float(np.linalg.norm(np.asarray(ref_pos) - self.pos_enu))
+        # e_n (5.16) at equal times: the position was measured at the telemetry's
+        # time, so compare it with the reference of that moment, not of now
+        t_meas = self.vstate.t_mono_ns / 1e9
+        hist = self.s_hist
+        s_meas = float(np.interp(t_meas, [h[0] for h in hist], [h[1] for h in hist])) if hist else self.s
+        err_vec = np.asarray(self.plan.reference(self.id, s_meas)[0]) - self.pos_enu
+        self.err_m = float(np.linalg.norm(err_vec))
         self.s, self.rate = keeper.advance(self.s, others_s, self.err_m, dt * self.cfg.flight.time_scale,
                                            self.plan.duration_s, self.cfg.keeper, self.rate)
+        hist.append((now, self.s))
         ref_pos, ref_vel = self.plan.reference(self.id, self.s)
-        cmd = keeper.correct(ref_pos, ref_vel, self.pos_enu, self.rate, self.cfg.keeper)
+        cmd = keeper.correct(ref_pos, ref_vel, np.asarray(ref_pos) - err_vec, self.rate, self.cfg.keeper)
         yaw = self._yaw_at(self.s)
         await self.send_target(cmd.pos_enu_m, cmd.vel_enu_mps, yaw)
         self.event("keeper", s=self.s, rate=self.rate, err_m=self.err_m,
