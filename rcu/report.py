@@ -26,13 +26,12 @@ import html
 import json
 import math
 import pathlib
-import struct
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 
 from skynet import keys, messages
+from skynet.mcaplog import read_messages
 
 #: The thesis's link delays (Fig. 4.10, section 4.4.5): mean, std in ms.
 THESIS_UAV_UAV_MS = (6.4, 3.6)
@@ -46,28 +45,8 @@ class ReportError(RuntimeError):
 # --------------------------------------------------------------------------- reading MCAP
 
 
-def iter_mcap(path: pathlib.Path) -> Iterator[tuple[str, str, int, bytes]]:
-    """(topic, schema name, log_time ns, data) of every message in ``path``,
-    in file order; a truncated file (killed writer) is read up to its last
-    complete chunk."""
-    from mcap.exceptions import McapError
-    from mcap.records import Channel, Message, Schema
-    from mcap.stream_reader import StreamReader
-
-    schemas: dict[int, str] = {}
-    channels: dict[int, tuple[str, int]] = {}
-    with open(path, "rb") as fh:
-        try:
-            for rec in StreamReader(fh).records:
-                if isinstance(rec, Message):
-                    topic, sid = channels.get(rec.channel_id, ("", 0))
-                    yield topic, schemas.get(sid, ""), rec.log_time, rec.data
-                elif isinstance(rec, Channel):
-                    channels[rec.id] = (rec.topic, rec.schema_id)
-                elif isinstance(rec, Schema):
-                    schemas[rec.id] = rec.name
-        except (McapError, ValueError, EOFError, struct.error):
-            return
+# A tolerant MCAP reader lives in the shared core; re-exported under its old name.
+iter_mcap = read_messages
 
 
 # --------------------------------------------------------------------------- the run

@@ -38,11 +38,13 @@ import base64
 import enum
 import json
 import math
+import os
 import pathlib
+import struct
 import queue
 import threading
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from typing import Any
 
 from mcap.writer import CompressionType, Writer
@@ -399,3 +401,27 @@ class McapLog:
                                "data": base64.b64encode(jpeg).decode("ascii"),
                                "format": fmt}, separators=(",", ":")).encode()
         self._writer.add_message(channel_id=cid, log_time=t_ns, data=data, publish_time=t_ns)
+
+
+def read_messages(path: str | os.PathLike) -> Iterator[tuple[str, str, int, bytes]]:
+    """(topic, schema name, log_time ns, data) of every message in ``path``,
+    in file order; a truncated file (killed writer) is read up to its last
+    complete chunk."""
+    from mcap.exceptions import McapError
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import StreamReader
+
+    schemas: dict[int, str] = {}
+    channels: dict[int, tuple[str, int]] = {}
+    with open(path, "rb") as fh:
+        try:
+            for rec in StreamReader(fh).records:
+                if isinstance(rec, Message):
+                    topic, sid = channels.get(rec.channel_id, ("", 0))
+                    yield topic, schemas.get(sid, ""), rec.log_time, rec.data
+                elif isinstance(rec, Channel):
+                    channels[rec.id] = (rec.topic, rec.schema_id)
+                elif isinstance(rec, Schema):
+                    schemas[rec.id] = rec.name
+        except (McapError, ValueError, EOFError, struct.error):
+            return

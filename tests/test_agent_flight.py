@@ -121,7 +121,7 @@ def read_logs(logdir: pathlib.Path):
     states: dict[int, list[tuple[float, np.ndarray]]] = {}
     errs: list[float] = []
     phases: dict[int, list[str]] = {}
-    from rcu.report import iter_mcap  # reads a SIGKILLed writer's file up to its last chunk
+    from skynet.mcaplog import read_messages as iter_mcap  # reads a SIGKILLed writer's file up to its last chunk
 
     for f in sorted(logdir.glob("agent-uav*.mcap")):
         uid = int(f.name.split("-")[1][3:])
