@@ -138,6 +138,11 @@ def test_unsigned_wrong_key_and_replayed_commands_are_ignored(spawn, free_port, 
         wrong = encoder(WRONG, link_id=9)
         assert_ignored(c, good, set_mode(wrong, ALT_HOLD).pack(wrong), STABILIZE, "wrongly keyed")
 
+        # a forgery on the good stream with a timestamp far ahead must not lock that stream out
+        forger = encoder(WRONG, link_id=7)
+        forger.signing.timestamp = good.signing.timestamp + 10**9
+        assert_ignored(c, good, set_mode(forger, ALT_HOLD).pack(forger), STABILIZE, "forged")
+
         # correctly signed: ACCEPTED and applied
         accepted = c.send(good, set_mode(good, ALT_HOLD))
         ack = c.ack(M.MAV_CMD_DO_SET_MODE)
@@ -202,7 +207,7 @@ async def test_agent_backend_flies_with_the_key_and_not_without(spawn, free_port
     # wrong key: every packet of the vehicle fails verification, so no heartbeat is ever accepted
     bad = MavlinkAutopilot(signing_key=WRONG)
     try:
-        with pytest.raises(NotConnected):
+        with pytest.raises(NotConnected, match="signature"):
             await bad.connect(url, 4)
     finally:
         await bad.close()
@@ -226,3 +231,28 @@ async def test_agent_backend_flies_with_the_key_and_not_without(spawn, free_port
         assert ap._mav.signing.badsig_count == 0 and ap._mav.signing.reject_count == 0
     finally:
         await ap.close()
+
+
+def test_agent_parser_is_not_locked_out_by_a_forged_future_timestamp():
+    """pymavlink records a stream's timestamp before checking the signature; the agent's parser
+    checks the signature first (agent.autopilot.mavlink.check_signature)."""
+    vehicle = encoder(KEY, link_id=2, component=1)
+    forger = encoder(WRONG, link_id=2, component=1)
+    forger.signing.timestamp = vehicle.signing.timestamp + 10**9
+
+    def heartbeat(enc):
+        return enc.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 0).pack(enc)
+
+    forged, genuine = heartbeat(forger), heartbeat(vehicle)
+    stock = M.MAVLink(None)
+    stock.robust_parsing = True
+    stock.signing.secret_key = KEY
+    # the flaw (if this fails, pymavlink fixed it and the override can go)
+    assert [m.get_type() for m in stock.parse_buffer(forged + genuine)] == ["BAD_DATA", "BAD_DATA"]
+    ap = MavlinkAutopilot(signing_key=KEY)
+    got = ap._mav.parse_buffer(forged + genuine + heartbeat(vehicle))
+    assert [m.get_type() for m in got] == ["BAD_DATA", "HEARTBEAT", "HEARTBEAT"]
+    assert got[1].get_signed()
+    unsigned = encoder(None, 0)
+    assert [m.get_type() for m in ap._mav.parse_buffer(heartbeat(unsigned))] == ["BAD_DATA"]
+    assert ap._mav.signing.reject_count == 2  # the forgery and the unsigned one

@@ -26,6 +26,13 @@ was measured on ArduCopter SITL (shared/reference/ardupilot-guided-notes.md):
   GUID_TIMEOUT (3 s), so the agent streams targets at 10-20 Hz.
 * The link is a small state machine (:class:`LinkState`) with one
   supervisor task that reconnects with exponential backoff.
+* MAVLink 2 signing (``signing_key``, docs/signing.md): every packet out is
+  signed; a packet in is dropped unless correctly signed and fresh (the
+  vehicle's telemetry, once ArduPilot signs, is signed too). pymavlink's own
+  check records a stream's timestamp *before* it verifies the signature, so
+  one forged packet with a future timestamp would make every genuine one
+  after it look replayed; :func:`check_signature` verifies first, as the C
+  library's mavlink_signature_check does.
 
 The socket is read with asyncio streams (non-blocking) and parsed by
 pymavlink's MAVLink parser; nothing here blocks the event loop.
@@ -37,8 +44,10 @@ import asyncio
 import contextlib
 import dataclasses
 import logging
+import hashlib
 import math
 import time
+import types
 from collections.abc import AsyncIterator
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -99,6 +108,30 @@ def parse_url(url: str) -> tuple[str, str, int]:
         return scheme, host, int(port)
     except ValueError:
         raise ValueError(f"autopilot url {url!r}: expected tcp:HOST:PORT or udpin:HOST:PORT") from None
+
+
+SIGNING_EPOCH_UNIX_S = 1420070400  # MAVLink 2 signing timestamps: 10 us units since 2015-01-01 UTC
+
+
+def check_signature(mav, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
+    """pymavlink's ``MAVLink.check_signature``, in the C library's order: the 48-bit SHA-256
+    signature first, then the (link id, sysid, compid) stream's timestamp must be newer than the
+    last accepted one (a new stream: no more than 60 s behind ours). Only an authentic packet
+    updates the stream state, so forged packets cannot lock out genuine ones."""
+    sig = mav.signing
+    if len(msgbuf) < 13 or hashlib.sha256(sig.secret_key + bytes(msgbuf[:-6])).digest()[:6] != bytes(msgbuf[-6:]):
+        return False
+    tstamp = int.from_bytes(bytes(msgbuf[-12:-6]), "little")
+    stream = (msgbuf[-13], src_system, src_component)
+    last = sig.stream_timestamps.get(stream)
+    if last is None:
+        if tstamp + 6000 * 1000 < sig.timestamp:
+            return False
+    elif tstamp <= last:
+        return False
+    sig.stream_timestamps[stream] = tstamp
+    sig.timestamp = max(sig.timestamp, tstamp)
+    return True
 
 
 class _UdpProtocol(asyncio.DatagramProtocol):
@@ -171,8 +204,11 @@ class MavlinkAutopilot:
         if len(key) != 32:
             raise ValueError("MAVLink signing key must be 32 bytes")
         # timestamp in 10 us units since 2015-01-01, as the MAVLink 2 signing spec says
-        ts = int((time.time() - 1420070400) * 1e5)
+        ts = int((time.time() - SIGNING_EPOCH_UNIX_S) * 1e5)
+        self._mav.check_signature = types.MethodType(check_signature, self._mav)
         self._mav.signing.secret_key = key
+        # reject every unsigned packet, but count it (pymavlink only counts with a callback)
+        self._mav.signing.allow_unsigned_callback = lambda _mav, _msgid: False
         self._mav.signing.link_id = 0
         self._mav.signing.timestamp = ts
         self._mav.signing.sign_outgoing = True
@@ -186,7 +222,12 @@ class MavlinkAutopilot:
         try:
             await asyncio.wait_for(self._wait_heartbeat(), timeout_s)
         except TimeoutError:
-            raise NotConnected(f"no autopilot heartbeat on {url} within {timeout_s:.0f} s") from None
+            sig = self._mav.signing
+            why = ""
+            if sig.secret_key is not None and sig.reject_count:
+                why = (f" ({sig.reject_count} packets failed the MAVLink signature check: wrong key, or the "
+                       f"autopilot does not sign)")
+            raise NotConnected(f"no autopilot heartbeat on {url} within {timeout_s:.0f} s{why}") from None
 
     async def _wait_heartbeat(self) -> None:
         while self.state is None or self.link_state is not LinkState.CONNECTED:
