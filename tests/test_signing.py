@@ -256,3 +256,26 @@ def test_agent_parser_is_not_locked_out_by_a_forged_future_timestamp():
     unsigned = encoder(None, 0)
     assert [m.get_type() for m in ap._mav.parse_buffer(heartbeat(unsigned))] == ["BAD_DATA"]
     assert ap._mav.signing.reject_count == 2  # the forgery and the unsigned one
+
+
+def test_agent_config_key_goes_to_pymavlink_and_is_refused_for_mavsdk(tmp_path):
+    from agent import config as agent_config
+    from agent.service import make_autopilot
+    from skynet.config import ConfigError
+    from skynet.secrets import SecretFileError
+
+    path = key_file(tmp_path)
+
+    def cfg(backend):
+        f = tmp_path / f"{backend}.toml"
+        f.write_text(f'uav_id = 1\nsite = "s"\nmission = "m"\n[autopilot]\nbackend = "{backend}"\n'
+                     f'signing_key_file = "{path}"\n')
+        return agent_config.load(f)
+
+    ap = make_autopilot(cfg("pymavlink"))
+    assert ap._mav.signing.secret_key == KEY and ap._mav.signing.sign_outgoing
+    with pytest.raises(ConfigError, match="cannot sign"):
+        make_autopilot(cfg("mavsdk"))
+    os.chmod(path, 0o640)
+    with pytest.raises(SecretFileError, match="chmod 600"):
+        make_autopilot(cfg("pymavlink"))
