@@ -1,0 +1,46 @@
+"""`skynet agent` with faster position/attitude telemetry, for bench/agent_load.py.
+
+    python bench/_procs/agent_rates.py HZ agent --config uav1.toml
+
+The agent publishes one UavState per autopilot telemetry sample (rate-capped
+at flight.state_rate_hz), and its pymavlink backend asks for
+GLOBAL_POSITION_INT/ATTITUDE at 20 Hz and then REQUEST_DATA_STREAM(ALL,
+10 Hz), which our SITL applies last: telemetry, hence state, arrives at
+10 Hz whatever state_rate_hz says. To fly at 50 Hz state without editing the
+agent, this wrapper re-sends MAV_CMD_SET_MESSAGE_INTERVAL for those two
+messages at HZ after every stream request (what a 50 Hz configuration of the
+backend would do), then runs the ordinary CLI. Nothing else changes.
+The state loop skips a sample that comes less than 1/state_rate_hz after
+the last one, so 50 Hz telemetry gives about 30 Hz state (jitter makes
+every other sample early); 100 Hz telemetry gives about 50 Hz.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from agent.autopilot import mavlink as backend
+
+HZ = float(sys.argv.pop(1))
+FAST = (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_ATTITUDE)
+_orig = backend.MavlinkAutopilot._request_streams
+
+
+def _request_streams(self) -> None:
+    _orig(self)
+    ts, tc = self.target_system, self.target_component
+    with contextlib.suppress(backend.NotConnected):
+        for msg_id in FAST:
+            self._send(self._mav.command_long_encode(ts, tc, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                                     msg_id, 1e6 / HZ, 0, 0, 0, 0, 0))
+
+
+backend.MavlinkAutopilot._request_streams = _request_streams
+
+if __name__ == "__main__":
+    from skynet.cli import main
+
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,294 @@
+"""Agent load benchmark (issue 5): an agent's CPU and memory flying with 3
+members at 50 Hz, and the state latency while 4 MB photos are in flight.
+
+    .venv/bin/python bench/agent_load.py [--hz 50] [--backlog 60] [--bulk-uavs 1]
+                                         [--window 8] [--size 12mp|demo]
+
+Real processes on loopback: `skynet gateway`, three `skynet sitl` (camera
+on, demo resolution: the agents take and queue their own photos too) and
+three `skynet agent` with ``flight.state_rate_hz = --hz``, flying the
+bridge-ch6 plan (from a plan file) in real time. This process is the
+observer: one Zenoh peer the agents connect to directly (as they connect to
+each other) and one client session through the gateway; both timestamp
+every UavState in the Zenoh callback. Latency = receive time - UavState.t_ns,
+the same host clock.
+
+The bulk traffic: before the agents start, each of ``--bulk-uavs`` gets a
+store-and-forward backlog of ``--backlog`` 4.5 MB Photo messages (the 12 MP
+frame of bench/photo_path.py) in its on-disk queue, as after an RCU outage.
+The RCU is down at first (the flight goes on, photos queue): window A,
+"flying, no bulk". Then `skynet rcu` starts and the agents forward their
+backlogs through the gateway while flying: window B, "flying + bulk", until
+the bulk agents' queues are empty (or the formation lands). Per agent and
+window: CPU % of one core (utime+stime from /proc/PID/stat over the
+window), RSS (VmRSS from /proc/PID/status, mean and max of 0.5 s samples),
+state messages received per second and the latency p50/p99, for the direct
+peer and the via-gateway path. The agents without a backlog are the
+control within window B.
+
+The machine is shared (2 cores) and this run puts 8 processes on it: the
+numbers are noisy, and CPU contention shows in the latency tails.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import pathlib
+import sys
+import tempfile
+import time
+
+HERE = pathlib.Path(__file__).resolve()
+sys.path.insert(0, str(HERE.parent / "_procs"))
+
+import benchlib as B  # noqa: E402
+
+
+def load_plan():
+    from rcu.planning.plan import Plan
+
+    p = B.CACHE / "plan-bridge-ch6.json"
+    if not p.exists():
+        from rcu.planning.mission import load_mission
+        from rcu.planning.pipeline import plan_mission
+
+        B.CACHE.mkdir(parents=True, exist_ok=True)
+        p.write_text(plan_mission(load_mission(B.MISSION)).to_json())
+    return Plan.from_json(p.read_text()), p
+
+
+def prefill(queue_dir: pathlib.Path, uav: int, n: int, jpeg: bytes, meta: dict, mission: str) -> int:
+    """Write ``n`` Photo messages into an agent's PhotoQueue directory (the
+    queue's own file format: ``{seq:010d}.photo``); returns bytes written."""
+    queue_dir.mkdir(parents=True, exist_ok=True)
+    total = 0
+    for i in range(1, n + 1):
+        data = B.make_photo(jpeg, meta, uav, 1_000_000 + i, mission).encode()
+        (queue_dir / f"{i:010d}.photo").write_bytes(data)
+        total += len(data)
+    return total
+
+
+class Sampler:
+    """CPU and RSS of the agent processes over a window."""
+
+    def __init__(self, pids: dict[int, int]) -> None:
+        self.pids = pids
+        self.t0 = time.monotonic()
+        self.cpu0 = {u: B.proc_cpu_s(p) for u, p in pids.items()}
+        self.rss: dict[int, list[float]] = {u: [] for u in pids}
+
+    def sample(self) -> None:
+        for u, p in self.pids.items():
+            self.rss[u].append(B.proc_rss_mb(p))
+
+    def finish(self) -> dict[int, dict]:
+        dt = time.monotonic() - self.t0
+        self.sample()
+        return {u: {"cpu_pct": (B.proc_cpu_s(p) - self.cpu0[u]) / dt * 100,
+                    "rss_mean": sum(self.rss[u]) / len(self.rss[u]), "rss_max": max(self.rss[u]),
+                    "t0": self.t0, "t1": self.t0 + dt} for u, p in self.pids.items()}
+
+
+async def run(a: argparse.Namespace) -> dict:
+    from skynet import keys, messages
+    from skynet.mesh import Mesh, MeshConfig, Mode, QoS
+
+    plan, plan_p = load_plan()
+    site, ids = plan.site, list(plan.uav_ids)
+    tmp = pathlib.Path(tempfile.mkdtemp(prefix="agentload-"))
+    procs: list[B.Proc] = []
+
+    def start(name: str, argv: list[str]) -> B.Proc:
+        p = B.Proc(name, argv, tmp / f"{name}.log")
+        procs.append(p)
+        return p
+
+    from skynet import frames
+
+    origin = frames.Origin.from_seq(plan.origin)
+    jpeg, meta = B.make_jpeg(a.size, 97)
+    bulk = [int(x) for x in a.bulk_uavs.split(",") if x]
+    backlog_b = {u: prefill(tmp / f"queue{u}", u, a.backlog, jpeg, meta, plan.mission_id) for u in bulk}
+    gw_port, obs_port, *ports = B.free_ports(2 + 2 * len(ids))
+    sitl_ports, agent_ports = ports[:len(ids)], ports[len(ids):]
+    gw = f"tcp/127.0.0.1:{gw_port}"
+    out: dict = {"tmp": str(tmp), "photo_mb": len(jpeg) / 1e6, "backlog_mb": {u: b / 1e6 for u, b in backlog_b.items()}}
+    try:
+        (tmp / "site.toml").write_text(B.toml_text({"site": site, "mesh": {"listen": [gw]},
+                                                    "log": {"dir": str(tmp / "logs")}}))
+        start("gateway", B.skynet("gateway", "--config", str(tmp / "site.toml"))).wait_line("gateway ready", 60)
+        for k, uid in enumerate(ids):
+            lat, lon, alt = frames.enu_to_geodetic(plan.uav(uid).takeoff, origin)
+            start(f"sitl{uid}", B.skynet("sitl", "-I", str(80 + k), "--port", str(sitl_ports[k]),
+                                         f"--home={lat:.9f},{lon:.9f},{alt:.3f},0", "--seed", str(k),
+                                         "--camera-mission", str(B.MISSION),
+                                         "--camera-dir", str(tmp / f"photos{uid}"))).wait_line("sitl", 60)
+        agents: dict[int, B.Proc] = {}
+        for k, uid in enumerate(ids):
+            eps = [f"tcp/127.0.0.1:{p}" for j, p in enumerate(agent_ports) if j != k]
+            cfg = {"uav_id": uid, "site": site, "mission": plan.mission_id, "members": ids,
+                   "plan_file": str(plan_p),
+                   "autopilot": {"url": f"tcp:127.0.0.1:{sitl_ports[k]}"},
+                   "mesh": {"mode": "peer", "listen": [f"tcp/127.0.0.1:{agent_ports[k]}"],
+                            "connect": [*eps, gw, f"tcp/127.0.0.1:{obs_port}"]},
+                   "photos": {"queue_dir": str(tmp / f"queue{uid}"), "budget_bytes": 4_000_000_000},
+                   "log": {"dir": str(tmp / "logs")},
+                   "flight": {"state_rate_hz": a.hz}}
+            (tmp / f"agent{uid}.toml").write_text(B.toml_text(cfg))
+            argv = B.skynet("agent", "--config", str(tmp / f"agent{uid}.toml"))
+            if a.telemetry_hz > 0:  # see bench/_procs/agent_rates.py: the backend's 10 Hz telemetry caps state
+                argv = [sys.executable, str(HERE.parent / "_procs" / "agent_rates.py"), str(a.telemetry_hz),
+                        *argv[3:]]
+            agents[uid] = start(f"agent{uid}", argv)
+        for uid, p in agents.items():
+            p.wait_line(f"agent uav{uid} ready", 120)
+        pids = {u: p.popen.pid for u, p in agents.items()}
+
+        # observers: samples (receive t_ns, uav, latency ms) per path
+        got: dict[str, list[tuple[int, int, float]]] = {"direct": [], "gateway": []}
+
+        async def observe(mesh, path: str) -> None:
+            async with mesh.subscribe(keys.uav_state_all(site), QoS.STATE) as sub:
+                async for s in sub:
+                    try:
+                        m = messages.UavState.decode(s.payload)
+                    except messages.WireError:
+                        continue
+                    got[path].append((s.t_ns, m.uav_id, (s.t_ns - m.t_ns) / 1e6))
+
+        status: dict[int, messages.UavStatus] = {}
+
+        async def watch(mesh) -> None:
+            async with mesh.subscribe(keys.uav_status_all(site), QoS.CONTROL) as sub:
+                async for s in sub:
+                    try:
+                        m = messages.UavStatus.decode(s.payload)
+                    except messages.WireError:
+                        continue
+                    status[m.uav_id] = m
+
+        async def until(pred, timeout: float, what: str) -> None:
+            t_end = time.monotonic() + timeout
+            while not pred():
+                if time.monotonic() > t_end:
+                    raise RuntimeError(f"{what} not within {timeout:g} s: "
+                                       + str({u: m.phase.value for u, m in status.items()}))
+                await asyncio.sleep(0.1)
+
+        P = messages.Phase
+        airborne = (P.INITIALISE, P.FORMATION, P.HOLD)
+        direct = MeshConfig(mode=Mode.PEER, listen=(f"tcp/127.0.0.1:{obs_port}",),
+                            connect=tuple(f"tcp/127.0.0.1:{p}" for p in agent_ports))
+        via_gw = MeshConfig(mode=Mode.CLIENT, connect=(gw,))
+        async with Mesh.open(direct) as dm, Mesh.open(via_gw) as gm:
+            tasks = [asyncio.create_task(observe(dm, "direct")), asyncio.create_task(observe(gm, "gateway")),
+                     asyncio.create_task(watch(dm))]
+            for uid in ids:
+                cmd = messages.Command(sender="bench", seq=uid, t_ns=time.time_ns(), uav_id=uid,
+                                       action=messages.Action.TAKEOFF, mission_id=plan.mission_id)
+                reply = messages.CommandReply.decode(await dm.request(keys.uav_cmd(site, uid), cmd.encode(),
+                                                                     timeout=120.0))
+                if not reply.accepted:
+                    raise RuntimeError(f"uav{uid} refused takeoff: {reply.message}")
+            await until(lambda: len(status) == len(ids) and all(m.phase in airborne for m in status.values()),
+                        240, "all airborne")
+            phases_a = {u: m.phase.value for u, m in status.items()}
+            s = Sampler(pids)
+            t_a = time.monotonic() + a.window
+            while time.monotonic() < t_a:
+                s.sample()
+                await asyncio.sleep(0.5)
+            out["A"] = s.finish()
+            out["A_phases"] = [phases_a, {u: m.phase.value for u, m in status.items()}]
+            out["A_ns"] = (time.time_ns() - int(a.window * 1e9), time.time_ns())
+
+            # the RCU comes up: the backlogs drain while the formation flies on
+            (tmp / "rcu.toml").write_text(B.toml_text({
+                "site": site, "mission": plan.mission_id, "plan_file": str(plan_p), "store": str(tmp / "rcu"),
+                "log_dir": str(tmp / "logs"), "mesh": {"mode": "client", "connect": [gw]},
+                "detect": {"enabled": False}}))
+            start("rcu", B.skynet("rcu", "--config", str(tmp / "rcu.toml"))).wait_line("rcu ready", 60)
+            q0 = {u: status[u].photo_queue for u in bulk}
+            await until(lambda: any(status[u].photo_queue < q0[u] for u in bulk), 60, "forwarding started")
+            s = Sampler(pids)
+            b0 = time.time_ns()
+            phases_b = {u: m.phase.value for u, m in status.items()}
+            t_max = time.monotonic() + a.max_bulk_s
+            while time.monotonic() < t_max:
+                s.sample()
+                if all(status[u].photo_queue <= max(0, q0[u] - a.backlog) for u in bulk):
+                    break  # the backlog is through (the agents' own photos may remain)
+                if any(m.phase in (P.LAND, P.DONE) for m in status.values()):
+                    break
+                await asyncio.sleep(0.5)
+            out["B"] = s.finish()
+            out["B_ns"] = (b0, time.time_ns())
+            out["B_phases"] = [phases_b, {u: m.phase.value for u, m in status.items()}]
+            out["B_sent"] = {u: q0[u] - status[u].photo_queue for u in bulk}
+            for t in tasks:
+                t.cancel()
+        out["got"] = got
+    finally:
+        for p in reversed(procs):
+            p.stop(40)
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--hz", type=float, default=50.0, help="flight.state_rate_hz of every agent")
+    ap.add_argument("--telemetry-hz", type=float, default=100.0,
+                    help="position/attitude telemetry the agents ask their SITL for (0: the backend's own "
+                         "request, 10 Hz in effect; see bench/_procs/agent_rates.py)")
+    ap.add_argument("--backlog", type=int, default=150, help="4.5 MB photos queued in each bulk agent")
+    ap.add_argument("--bulk-uavs", default="1", help="agents with a backlog, comma separated")
+    ap.add_argument("--window", type=float, default=8.0, help="window A length (s)")
+    ap.add_argument("--max-bulk-s", type=float, default=30.0, help="window B at most (s)")
+    ap.add_argument("--size", choices=sorted(B.SIZES), default="12mp", help="backlog photo size")
+    a = ap.parse_args()
+    load0 = os.getloadavg()[0]
+    t0 = time.monotonic()
+    r = asyncio.run(run(a))
+    bulk = [int(x) for x in a.bulk_uavs.split(",") if x]
+    tel = f"telemetry requested at {a.telemetry_hz:g} Hz" if a.telemetry_hz > 0 else "backend's own telemetry rates"
+    print(f"3 agents flying bridge-ch6 in real time, state_rate_hz {a.hz:g} ({tel}); backlog {a.backlog} x "
+          f"{r['photo_mb']:.2f} MB photos in uav{',uav'.join(map(str, bulk))}")
+    print(f"wall time {time.monotonic() - t0:.0f} s; load average before {load0:.2f}, after "
+          f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs (shared machine: noisy numbers)")
+    for w in ("A", "B"):
+        print(f"window {w}: phases at start {r[w + '_phases'][0]}, at end {r[w + '_phases'][1]}")
+    dur_b = (r["B_ns"][1] - r["B_ns"][0]) / 1e9
+    for u, n in r["B_sent"].items():
+        print(f"window B: uav{u} forwarded {n} photos in {dur_b:.1f} s "
+              f"({n * r['photo_mb'] / dur_b:.1f} MB/s, while flying)")
+    print()
+    hdr = (f"{'window':<16} {'uav':>4} {'bulk':>5} {'CPU %':>6} {'RSS MB':>7} {'max':>6} "
+           f"{'path':>8} {'msg/s':>6} {'p50 ms':>7} {'p99 ms':>7} {'max ms':>7} {'p99/A':>6}")
+    print(hdr)
+    print("-" * len(hdr))
+    base: dict = {}
+    for w, label in (("A", "flying"), ("B", "flying + bulk")):
+        lo, hi = r[w + "_ns"]
+        for u, c in sorted(r[w].items()):
+            for path in ("direct", "gateway"):
+                lat = [x[2] for x in r["got"][path] if x[1] == u and lo <= x[0] <= hi]
+                p99 = B.pct(lat, 99)
+                if w == "A":
+                    base[(u, path)] = p99
+                ratio = p99 / base.get((u, path), float("nan"))
+                print(f"{label:<16} {u:>4} {'yes' if w == 'B' and u in bulk else 'no':>5} "
+                      f"{c['cpu_pct']:>6.1f} {c['rss_mean']:>7.1f} {c['rss_max']:>6.1f} {path:>8} "
+                      f"{len(lat) / ((hi - lo) / 1e9):>6.1f} {B.pct(lat, 50):>7.2f} {p99:>7.2f} "
+                      f"{(max(lat) if lat else float('nan')):>7.2f} {ratio:>6.2f}")
+    print("(CPU % of one core over the window; msg/s: UavState received by the observer from that uav; "
+          "p99/A: against the same uav and path in window A)")
+    print("note: shared 2-core machine running gateway, 3 sitl, 3 agents, the RCU and this observer.")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
