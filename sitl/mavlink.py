@@ -527,7 +527,6 @@ class Endpoint:
             return
         for lk in list(self.links):
             self.signing.configure(lk.enc, lk.link_id)
-        self.v.outbox.append(StatusText(6, "Signing " + ("enabled" if self.signing.active else "disabled")))
 
     def _param_value(self, link: Link, name: str, index: int, count: int):
         return link.enc.param_value_encode(name.encode(), float(self.v.params[name]), M.MAV_PARAM_TYPE_REAL32,
