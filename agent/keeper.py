@@ -25,6 +25,13 @@ out of the minimum, so losing any one member does not stop the others (the
 failsafe decides whether they hold first). A member that rejoins adopts the
 slowest fresh ``s`` it hears (:func:`rejoin_progress`).
 
+**Acceleration feed-forward.** GUIDED position+velocity targets carry no
+acceleration (we send none: not every autopilot honours it), so a vehicle
+lags its reference while the plan accelerates or brakes. The velocity fed
+forward is therefore the plan's velocity ``vel_lead_s`` ahead, v(s + τ) ≈
+v(s) + a·τ: the same as v(s) at constant speed, ahead of it while the
+reference speeds up or slows down.
+
 **Error correction.** The command sent to the autopilot is the reference
 plus a bounded correction of the inertial error e_n (5.16): the position
 target leads by ``k_pos·e_n`` and the velocity feed-forward adds ``k_vel·e_n``,
@@ -56,6 +63,7 @@ class KeeperParams:
     max_pos_corr_m: float = 1.5
     max_vel_corr_mps: float = 1.0
     rate_slew_per_s: float = 0.25   # how fast the progress rate may change (1/s)
+    vel_lead_s: float = 0.5         # velocity feed-forward taken this far ahead on the plan (s)
 
     def __post_init__(self) -> None:
         if not 0 <= self.err_free_m < self.err_stop_m:

@@ -672,7 +672,8 @@ class Agent:
         self.s, self.rate = keeper.advance(self.s, others_s, self.err_m, dt * self.cfg.flight.time_scale,
                                            self.plan.duration_s, self.cfg.keeper, self.rate)
         hist.append((now, self.s))
-        ref_pos, ref_vel = self.plan.reference(self.id, self.s)
+        ref_pos, _ = self.plan.reference(self.id, self.s)
+        _, ref_vel = self.plan.reference(self.id, self.s + self.cfg.keeper.vel_lead_s * self.rate)
         cmd = keeper.correct(ref_pos, ref_vel, np.asarray(ref_pos) - err_vec, self.rate, self.cfg.keeper)
         yaw = self._yaw_at(self.s)
         await self.send_target(cmd.pos_enu_m, cmd.vel_enu_mps, yaw)
