@@ -34,9 +34,9 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import json
 import os
 import pathlib
+import shutil
 import sys
 import tempfile
 import time
@@ -95,7 +95,7 @@ class Sampler:
 
 async def run(a: argparse.Namespace) -> dict:
     from skynet import keys, messages
-    from skynet.mesh import Mesh, MeshConfig, Mode, QoS
+    from skynet.mesh import Mesh, MeshConfig, Mode, Policy, QoS
 
     plan, plan_p = load_plan()
     site, ids = plan.site, list(plan.uav_ids)
@@ -152,7 +152,8 @@ async def run(a: argparse.Namespace) -> dict:
         got: dict[str, list[tuple[int, int, float]]] = {"direct": [], "gateway": []}
 
         async def observe(mesh, path: str) -> None:
-            async with mesh.subscribe(keys.uav_state_all(site), QoS.STATE) as sub:
+            # a FIFO, not the agents' newest-only policy: every sample counts, however late it is read
+            async with mesh.subscribe(keys.uav_state_all(site), Policy.QUEUE, maxsize=1 << 20) as sub:
                 async for s in sub:
                     try:
                         m = messages.UavState.decode(s.payload)
@@ -235,6 +236,10 @@ async def run(a: argparse.Namespace) -> dict:
     finally:
         for p in reversed(procs):
             p.stop(40)
+        if a.keep:
+            print(f"run directory: {tmp}")
+        else:
+            shutil.rmtree(tmp, ignore_errors=True)
     return out
 
 
@@ -244,10 +249,11 @@ def main() -> int:
     ap.add_argument("--telemetry-hz", type=float, default=100.0,
                     help="position/attitude telemetry the agents ask their SITL for (0: the backend's own "
                          "request, 10 Hz in effect; see bench/_procs/agent_rates.py)")
-    ap.add_argument("--backlog", type=int, default=150, help="4.5 MB photos queued in each bulk agent")
+    ap.add_argument("--backlog", type=int, default=120, help="4.5 MB photos queued in each bulk agent")
     ap.add_argument("--bulk-uavs", default="1", help="agents with a backlog, comma separated")
     ap.add_argument("--window", type=float, default=8.0, help="window A length (s)")
     ap.add_argument("--max-bulk-s", type=float, default=30.0, help="window B at most (s)")
+    ap.add_argument("--keep", action="store_true", help="keep the run directory (logs, MCAPs, store)")
     ap.add_argument("--size", choices=sorted(B.SIZES), default="12mp", help="backlog photo size")
     a = ap.parse_args()
     load0 = os.getloadavg()[0]

@@ -41,6 +41,7 @@ import asyncio
 import json
 import os
 import pathlib
+import shutil
 import socket
 import sqlite3
 import statistics
@@ -332,6 +333,7 @@ def main() -> int:
     ap.add_argument("--rate", type=float, default=4.0, help="paced phase: photos/s over all agents")
     ap.add_argument("--detect-photos", type=int, default=6, help="photos for the detection-on run (0: skip)")
     ap.add_argument("--quality", type=int, default=97, help="JPEG quality of the rendered photo")
+    ap.add_argument("--keep", action="store_true", help="keep the run directory (stores, logs, configs)")
     # internal modes
     ap.add_argument("--tcp-sink", nargs=2, metavar=("PORT", "DIR"), help=argparse.SUPPRESS)
     ap.add_argument("--sender", action="store_true", help=argparse.SUPPRESS)
@@ -346,6 +348,17 @@ def main() -> int:
     if a.sender:
         asyncio.run(sender(a))
         return 0
+    tmp = pathlib.Path(tempfile.mkdtemp(prefix="photopath-"))
+    try:
+        return bench(a, tmp)
+    finally:
+        if a.keep:
+            print(f"run directory: {tmp}")
+        else:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def bench(a: argparse.Namespace, tmp: pathlib.Path) -> int:
 
     t_start = time.monotonic()
     load0 = os.getloadavg()[0]
@@ -356,7 +369,6 @@ def main() -> int:
     mb = len(payload) / 1e6
     per_agent = max(1, a.photos // a.agents)
     n = per_agent * a.agents
-    tmp = pathlib.Path(tempfile.mkdtemp(prefix="photopath-"))
     print(f"photo: {meta['width']}x{meta['height']} sitl.camera render, JPEG q{a.quality}: "
           f"{len(jpeg) / 1e6:.2f} MB (Photo message {mb:.2f} MB); {n} photos per phase from {a.agents} agents")
     print(f"load average before: {load0:.2f} on {os.cpu_count()} CPUs (shared machine: noisy numbers)")
@@ -377,7 +389,7 @@ def main() -> int:
         paced = summarise(sys_off.phase(per_agent, a.agents / a.rate))
     finally:
         sys_off.close()
-    rows.append((f"mesh burst, detect off", n, burst["sustained"], burst["lat"], burst["rtt"]))
+    rows.append(("mesh burst, detect off", n, burst["sustained"], burst["lat"], burst["rtt"]))
     rows.append((f"mesh paced {a.rate:g}/s, detect off", n, paced["wall"], paced["lat"], paced["rtt"]))
 
     det_rows = []
@@ -390,7 +402,7 @@ def main() -> int:
             t_rows = sys_on.detections(dpa * a.agents + a.agents, 60 + 20 * dpa * a.agents)
         finally:
             sys_on.close()
-        rows.append((f"mesh burst, detect on", r["n"], r["sustained"], r["lat"], r["rtt"]))
+        rows.append(("mesh burst, detect on", r["n"], r["sustained"], r["lat"], r["rtt"]))
         after = [t for t in t_rows if t >= r["first_cap"]]
         gaps = [(b - c) / 1e9 for c, b in zip(after, after[1:])]
         done_s = (max(t_rows) - r["first_cap"]) / 1e9

@@ -79,7 +79,9 @@ class Proc:
             except queue.Empty:
                 continue
             if line == "" and self.popen.poll() is not None:
-                raise RuntimeError(f"{self.name} exited ({self.popen.returncode}); see {self.log}")
+                self._err.flush()
+                tail = "\n  ".join(self.log.read_text(errors="replace").splitlines()[-15:])
+                raise RuntimeError(f"{self.name} exited ({self.popen.returncode}); {self.log}:\n  {tail}")
             if line.startswith(prefix):
                 return line
 
@@ -152,11 +154,21 @@ def make_jpeg(size: str, quality: int) -> tuple[bytes, dict]:
     return buf.getvalue(), meta
 
 
+def unique_jpeg(jpeg: bytes, tag: str) -> bytes:
+    """``jpeg`` with a COM segment holding ``tag`` after SOI: the same image,
+    different bytes. The RCU's store is content-addressed and skips writing
+    (and fsyncing) content it already holds, so every photo must differ."""
+    body = tag.encode()[:60000]
+    return jpeg[:2] + b"\xff\xfe" + (len(body) + 2).to_bytes(2, "big") + body + jpeg[2:]
+
+
 def make_photo(jpeg: bytes, meta: dict, uav_id: int, seq: int, mission: str):
-    """A Photo message carrying ``jpeg``; capture time is now (UTC ns)."""
+    """A Photo message carrying ``jpeg`` made unique (unique_jpeg); capture
+    time is now (UTC ns)."""
     from skynet.messages import Photo
 
     t = time.time_ns()
+    jpeg = unique_jpeg(jpeg, f"{mission}/{uav_id}/{seq}/{t}")
     pos = tuple(meta["cam_pos_enu_m"])
     return Photo(sender=f"uav{uav_id}", seq=seq, t_ns=t, uav_id=uav_id, photo_seq=seq,
                  photo_id=f"{mission}/{uav_id}/{seq}", mission_id=mission, capture_t_ns=t,
