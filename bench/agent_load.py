@@ -1,13 +1,19 @@
 """Agent load benchmark (issue 5): an agent's CPU and memory flying with 3
 members at 50 Hz, and the state latency while 4 MB photos are in flight.
 
-    .venv/bin/python bench/agent_load.py [--hz 50] [--backlog 60] [--bulk-uavs 1]
-                                         [--window 8] [--size 12mp|demo]
+    .venv/bin/python bench/agent_load.py [--hz 50] [--telemetry-hz 100] [--backlog 120]
+                                         [--bulk-uavs 1] [--window 8] [--size 12mp|demo] [--keep]
 
 Real processes on loopback: `skynet gateway`, three `skynet sitl` (camera
 on, demo resolution: the agents take and queue their own photos too) and
 three `skynet agent` with ``flight.state_rate_hz = --hz``, flying the
-bridge-ch6 plan (from a plan file) in real time. This process is the
+bridge-ch6 plan (from a plan file) in real time. The agent sends one
+UavState per autopilot telemetry sample, and its backend's own stream
+request gives 10 Hz telemetry in our SITL, so by default the agents run
+through bench/_procs/agent_rates.py, which asks for position and attitude
+at ``--telemetry-hz`` (the agent itself is unchanged); the msg/s column
+shows the state rate actually reached (about 30-37 Hz here, not 50: see
+that file). This process is the
 observer: one Zenoh peer the agents connect to directly (as they connect to
 each other) and one client session through the gateway; both timestamp
 every UavState in the Zenoh callback. Latency = receive time - UavState.t_ns,
@@ -290,6 +296,11 @@ def main() -> int:
                       f"{c['cpu_pct']:>6.1f} {c['rss_mean']:>7.1f} {c['rss_max']:>6.1f} {path:>8} "
                       f"{len(lat) / ((hi - lo) / 1e9):>6.1f} {B.pct(lat, 50):>7.2f} {p99:>7.2f} "
                       f"{(max(lat) if lat else float('nan')):>7.2f} {ratio:>6.2f}")
+    lo, hi = r["A_ns"]
+    rate = sum(1 for x in r["got"]["direct"] if lo <= x[0] <= hi) / 3 / ((hi - lo) / 1e9)
+    if rate < 0.9 * a.hz:
+        print(f"note: state_rate_hz {a.hz:g} but {rate:.0f} msg/s per agent measured: UavState goes out once per "
+              f"telemetry sample, at most one per 1/state_rate_hz (see bench/_procs/agent_rates.py)")
     print("(CPU % of one core over the window; msg/s: UavState received by the observer from that uav; "
           "p99/A: against the same uav and path in window A)")
     print("note: shared 2-core machine running gateway, 3 sitl, 3 agents, the RCU and this observer.")
