@@ -266,6 +266,7 @@ class LoopbackRun:
         self.L = Launcher(args, self.out)
         self.t_start = time.monotonic()
         self.statuses: dict = {}
+        self.status_t: dict[int, float] = {}  # monotonic receive time of each UAV's newest status
         self.detections = 0
         self.summary: dict = {"completed": False, "uavs": len(ids)}
         self.mesh = None
@@ -414,6 +415,7 @@ class LoopbackRun:
                     m = messages.UavStatus.decode(s.payload)
                     if m.uav_id in self.ids:
                         self.statuses[m.uav_id] = m
+                        self.status_t[m.uav_id] = time.monotonic()
 
     async def _watch_detections(self) -> None:
         from skynet import keys, messages

@@ -1,0 +1,1 @@
+"""Fault-injection suite: one loopback mission per fault (see scenarios.py)."""
