@@ -16,9 +16,7 @@ import contextlib
 import dataclasses
 import logging
 import math
-import os
 import pathlib
-import signal
 import sys
 import time
 
@@ -26,6 +24,7 @@ import numpy as np
 
 from skynet import frames, keys, messages
 from skynet.mcaplog import LogLevel, McapLog
+from skynet.lifecycle import install_shutdown
 from skynet.linkmon import LinkMonitor
 from skynet.mesh import Mesh, MeshError, QoS
 from skynet.messages import Action, Phase
@@ -157,20 +156,7 @@ class Agent:
     # ------------------------------------------------------------ lifecycle
     async def run(self) -> int:
         cfg = self.cfg
-        loop = asyncio.get_running_loop()
-        signals = 0
-
-        def on_signal() -> None:
-            nonlocal signals
-            signals += 1
-            if signals > 1:
-                log.error("second signal: exiting now")
-                os._exit(1)
-            self.stop.set()
-
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            with contextlib.suppress(NotImplementedError):
-                loop.add_signal_handler(sig, on_signal)
+        install_shutdown(self.stop)
         cfg.log.dir.mkdir(parents=True, exist_ok=True)
         self.mcap = McapLog(cfg.log.dir / f"agent-uav{self.id}-{time.strftime('%Y%m%dT%H%M%S')}.mcap")
         try:
@@ -276,6 +262,8 @@ class Agent:
         self.phases.resume_to = None
         self.phases.phase = Phase.HOLD
         self.hold_point = None
+        # the photos before s were taken by our previous run (and wait in the disk queue)
+        self.next_trigger = sum(1 for t in self.plan.uav(self.id).triggers if t.t_s <= self.s)
         self.set_phase(new, f"restarted in the air; resumed {new.value} at s={self.s:.1f} from the mesh")
 
     async def _fetch_plan(self):
@@ -696,7 +684,6 @@ class Agent:
     async def _camera_triggers(self) -> None:
         triggers = self.plan.uav(self.id).triggers
         while self.next_trigger < len(triggers) and triggers[self.next_trigger].t_s <= self.s:
-            trig = triggers[self.next_trigger]
             self.next_trigger += 1
             if not self.capture_enabled:
                 self.event("camera", skipped=self.next_trigger, reason="capture stopped: queue full")

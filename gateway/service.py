@@ -18,13 +18,12 @@ import asyncio
 import contextlib
 import json
 import logging
-import os
 import pathlib
-import signal
 import sys
 import threading
 
 from skynet import keys
+from skynet.lifecycle import install_shutdown
 from skynet.linkmon import LinkMonitor, report_all
 from skynet.mcaplog import LogLevel, McapLog
 from skynet.mesh import Mesh, MeshConfig, Policy
@@ -53,22 +52,6 @@ def node_name(key: str) -> str | None:
     if k.role == "rcu":
         return "rcu"
     return None
-
-
-def _install_signals(stop: asyncio.Event) -> None:
-    loop = asyncio.get_running_loop()
-    count = 0
-
-    def on_signal() -> None:
-        nonlocal count
-        count += 1
-        if count > 1:
-            os._exit(1)  # second signal: no more draining
-        stop.set()
-
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        with contextlib.suppress(NotImplementedError):
-            loop.add_signal_handler(sig, on_signal)
 
 
 class Gateway:
@@ -119,7 +102,7 @@ class Gateway:
 
     async def run(self) -> int:
         cfg = self.cfg
-        _install_signals(self.stop)
+        install_shutdown(self.stop)
         self.out_dir.mkdir(parents=True, exist_ok=True)
         async with contextlib.AsyncExitStack() as stack:
             self.mcap = McapLog(self.out_dir / "gateway.mcap", profile="skynet")
@@ -201,7 +184,7 @@ async def run_linkmon(mesh_cfg: MeshConfig, site: str, me: str, peers: list[str]
     with ``watch_stdin_eof``, stdin closes). ``peers`` None: follow the site's liveliness (uavs, rcu,
     gateway); [] responder only."""
     stop = asyncio.Event()
-    _install_signals(stop)
+    install_shutdown(stop)
     alive: dict[str, set[str]] = {}
 
     def peers_fn() -> list[str]:

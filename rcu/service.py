@@ -62,7 +62,6 @@ import json
 import logging
 import os
 import pathlib
-import signal
 import sqlite3
 import sys
 import threading
@@ -71,6 +70,7 @@ from collections.abc import Callable
 from typing import Any
 
 from skynet import keys, messages
+from skynet.lifecycle import install_shutdown
 from skynet.mcaplog import LogLevel, McapLog
 from skynet.mesh import Mesh, MeshOpenError, QoS
 from skynet.sdnotify import Notifier
@@ -272,20 +272,7 @@ class Rcu:
 
     # ------------------------------------------------------------------ lifecycle
     async def run(self) -> int:
-        loop = asyncio.get_running_loop()
-        signals = 0
-
-        def on_signal() -> None:
-            nonlocal signals
-            signals += 1
-            if signals > 1:
-                log.error("second signal: exiting now")
-                os._exit(1)
-            self.stop.set()
-
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            with contextlib.suppress(NotImplementedError):
-                loop.add_signal_handler(sig, on_signal)
+        install_shutdown(self.stop)
         cfg = self.cfg
         self.store_dir.mkdir(parents=True, exist_ok=True)
         if cfg.mcap:
@@ -295,7 +282,7 @@ class Rcu:
             self.intake = await self._io_call(Intake, self.store_dir)
             self.index = DetectionIndex(self.store_dir / "detections.sqlite")
             self._queue = asyncio.Queue(cfg.detect.queue_max)
-            self.plan_json = loop.create_future()
+            self.plan_json = asyncio.get_running_loop().create_future()
             mesh = await self._open_mesh()
             if mesh is None:
                 return 0  # stopped before the gateway was reachable

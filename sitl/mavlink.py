@@ -30,8 +30,6 @@ import asyncio
 import dataclasses
 import hashlib
 import math
-import os
-import signal
 import sys
 import time
 from typing import Protocol, runtime_checkable
@@ -40,6 +38,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from skynet.frames import enu_to_geodetic, geodetic_to_enu
+from skynet.lifecycle import install_shutdown
 from sitl.sim import GpsGrade
 from sitl.vehicle import CopterMode, Event, MavResult, StatusText, Vehicle
 
@@ -788,14 +787,7 @@ def serve(vehicle: Vehicle, port: int, instance: int = 0, speedup: float = 1.0, 
 
     async def main() -> None:
         ep = Endpoint(vehicle, port, instance, speedup, outs, signing_key=signing_key)
-        loop = asyncio.get_running_loop()
-        def on_signal() -> None:
-            if ep.stop_event.is_set():
-                os._exit(130)  # a second signal forces the exit
-            ep.stop()
-
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            loop.add_signal_handler(sig, on_signal)
+        install_shutdown(on_first=ep.stop, forced_exit_code=130)
 
         def ready(e: Endpoint) -> None:
             print(f"sitl {instance} ready tcp:{e.host}:{e.port}", flush=True)

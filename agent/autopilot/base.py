@@ -12,10 +12,14 @@ MAVLink reports it). The agent converts to the site ENU frame with
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import dataclasses
 import enum
 from collections.abc import AsyncIterator
-from typing import Protocol
+from typing import Generic, Protocol, TypeVar
+
+T = TypeVar("T")
 
 
 class LinkState(enum.Enum):
@@ -67,6 +71,30 @@ class PhotoCaptured:
     quat_wxyz: tuple[float, float, float, float]
     file_url: str
     ok: bool
+
+
+class LatestFanout(Generic[T]):
+    """Hands each new item to every subscriber, keeping only the newest one a
+    slow subscriber has not read yet (telemetry: a stale state is worthless)."""
+
+    def __init__(self) -> None:
+        self._subs: list[asyncio.Queue[T]] = []
+
+    def publish(self, item: T) -> None:
+        for q in self._subs:
+            if q.full():
+                with contextlib.suppress(asyncio.QueueEmpty):
+                    q.get_nowait()
+            q.put_nowait(item)
+
+    async def subscribe(self) -> AsyncIterator[T]:
+        q: asyncio.Queue[T] = asyncio.Queue(maxsize=1)
+        self._subs.append(q)
+        try:
+            while True:
+                yield await q.get()
+        finally:
+            self._subs.remove(q)
 
 
 class AutopilotError(Exception):

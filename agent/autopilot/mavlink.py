@@ -52,7 +52,7 @@ from collections.abc import AsyncIterator
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from .base import (CommandRefused, CommandTimeout, LinkState, NotConnected, PhotoCaptured,
+from .base import (CommandRefused, CommandTimeout, LatestFanout, LinkState, NotConnected, PhotoCaptured,
                    VehicleState)
 
 log = logging.getLogger(__name__)
@@ -186,7 +186,7 @@ class MavlinkAutopilot:
         self._connected = asyncio.Event()
         self._state_cond = asyncio.Condition()
         self._photo_q: asyncio.Queue[PhotoCaptured] = asyncio.Queue(maxsize=1024)
-        self._tele_subs: list[asyncio.Queue[VehicleState]] = []
+        self._tele: LatestFanout[VehicleState] = LatestFanout()
         self._commanded_mode: int | None = None
         self._t0 = time.monotonic()
         self._fields = dict(lat_deg=math.nan, lon_deg=math.nan, alt_m=math.nan, rel_alt_m=math.nan,
@@ -439,20 +439,10 @@ class MavlinkAutopilot:
 
     def _publish_state(self) -> None:
         self.state = VehicleState(t_mono_ns=time.monotonic_ns(), **self._fields)
-        for q in self._tele_subs:
-            if q.full():
-                with contextlib.suppress(asyncio.QueueEmpty):
-                    q.get_nowait()
-            q.put_nowait(self.state)
+        self._tele.publish(self.state)
 
-    async def telemetry(self) -> AsyncIterator[VehicleState]:
-        q: asyncio.Queue[VehicleState] = asyncio.Queue(maxsize=1)
-        self._tele_subs.append(q)
-        try:
-            while True:
-                yield await q.get()
-        finally:
-            self._tele_subs.remove(q)
+    def telemetry(self) -> AsyncIterator[VehicleState]:
+        return self._tele.subscribe()
 
     async def photos(self) -> AsyncIterator[PhotoCaptured]:
         while True:

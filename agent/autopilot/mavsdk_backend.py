@@ -66,7 +66,7 @@ import time
 from collections.abc import AsyncIterator, Awaitable, Callable
 from typing import Any
 
-from .base import (CommandRefused, CommandTimeout, LinkState, NotConnected, PhotoCaptured,
+from .base import (CommandRefused, CommandTimeout, LatestFanout, LinkState, NotConnected, PhotoCaptured,
                    VehicleState)
 from .mavlink import MODE_NAMES
 
@@ -184,7 +184,7 @@ class MavsdkAutopilot:
         self._tasks: list[asyncio.Task] = []
         self._inflight: set[asyncio.Future] = set()  # MAVSDK requests whose thread has not returned
         self._tick = asyncio.Event()  # replaced on every publish; waiters hold the old one
-        self._tele_subs: list[asyncio.Queue[VehicleState]] = []
+        self._tele: LatestFanout[VehicleState] = LatestFanout()
         self._photo_q: asyncio.Queue[PhotoCaptured] = asyncio.Queue(maxsize=1024)
         self._photo_seen: list[tuple[int, int]] = []
         self._camera_ids: list[int] = []
@@ -441,21 +441,11 @@ class MavsdkAutopilot:
 
     def _publish_state(self) -> None:
         self.state = VehicleState(t_mono_ns=time.monotonic_ns(), **self._fields)
-        for q in self._tele_subs:
-            if q.full():
-                with contextlib.suppress(asyncio.QueueEmpty):
-                    q.get_nowait()
-            q.put_nowait(self.state)
+        self._tele.publish(self.state)
         self._tick_only()
 
-    async def telemetry(self) -> AsyncIterator[VehicleState]:
-        q: asyncio.Queue[VehicleState] = asyncio.Queue(maxsize=1)
-        self._tele_subs.append(q)
-        try:
-            while True:
-                yield await q.get()
-        finally:
-            self._tele_subs.remove(q)
+    def telemetry(self) -> AsyncIterator[VehicleState]:
+        return self._tele.subscribe()
 
     async def photos(self) -> AsyncIterator[PhotoCaptured]:
         while True:
