@@ -220,14 +220,15 @@ async def run(a: argparse.Namespace) -> dict:
                 "detect": {"enabled": False}}))
             start("rcu", B.skynet("rcu", "--config", str(tmp / "rcu.toml"))).wait_line("rcu ready", 60)
             q0 = {u: status[u].photo_queue for u in bulk}
-            await until(lambda: any(status[u].photo_queue < q0[u] for u in bulk), 60, "forwarding started")
+            if bulk:
+                await until(lambda: any(status[u].photo_queue < q0[u] for u in bulk), 60, "forwarding started")
             s = Sampler(pids)
             b0 = time.time_ns()
             phases_b = {u: m.phase.value for u, m in status.items()}
-            t_max = time.monotonic() + a.max_bulk_s
+            t_max = time.monotonic() + (a.max_bulk_s if bulk else a.window)  # no bulk: a control window
             while time.monotonic() < t_max:
                 s.sample()
-                if all(status[u].photo_queue <= max(0, q0[u] - a.backlog) for u in bulk):
+                if bulk and all(status[u].photo_queue <= max(0, q0[u] - a.backlog) for u in bulk):
                     break  # the backlog is through (the agents' own photos may remain)
                 if any(m.phase in (P.LAND, P.DONE) for m in status.values()):
                     break
@@ -256,7 +257,8 @@ def main() -> int:
                     help="position/attitude telemetry the agents ask their SITL for (0: the backend's own "
                          "request, 10 Hz in effect; see bench/_procs/agent_rates.py)")
     ap.add_argument("--backlog", type=int, default=120, help="4.5 MB photos queued in each bulk agent")
-    ap.add_argument("--bulk-uavs", default="1", help="agents with a backlog, comma separated")
+    ap.add_argument("--bulk-uavs", default="1",
+                    help="agents with a backlog, comma separated ('': none, window B is a control with the RCU up)")
     ap.add_argument("--window", type=float, default=8.0, help="window A length (s)")
     ap.add_argument("--max-bulk-s", type=float, default=30.0, help="window B at most (s)")
     ap.add_argument("--keep", action="store_true", help="keep the run directory (logs, MCAPs, store)")
@@ -267,8 +269,9 @@ def main() -> int:
     r = asyncio.run(run(a))
     bulk = [int(x) for x in a.bulk_uavs.split(",") if x]
     tel = f"telemetry requested at {a.telemetry_hz:g} Hz" if a.telemetry_hz > 0 else "backend's own telemetry rates"
+    where = ("uav" + ",uav".join(map(str, bulk))) if bulk else "no agent (control run)"
     print(f"3 agents flying bridge-ch6 in real time, state_rate_hz {a.hz:g} ({tel}); backlog {a.backlog} x "
-          f"{r['photo_mb']:.2f} MB photos in uav{',uav'.join(map(str, bulk))}")
+          f"{r['photo_mb']:.2f} MB photos in {where}")
     print(f"wall time {time.monotonic() - t0:.0f} s; load average before {load0:.2f}, after "
           f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs (shared machine: noisy numbers)")
     for w in ("A", "B"):
@@ -283,7 +286,7 @@ def main() -> int:
     print(hdr)
     print("-" * len(hdr))
     base: dict = {}
-    for w, label in (("A", "flying"), ("B", "flying + bulk")):
+    for w, label in (("A", "flying"), ("B", "flying + bulk" if bulk else "flying, RCU up")):
         lo, hi = r[w + "_ns"]
         for u, c in sorted(r[w].items()):
             for path in ("direct", "gateway"):
