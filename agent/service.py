@@ -555,7 +555,10 @@ class Agent:
                     others = self.fresh(now)
                     self.s = min([self.s, *[n.state.progress_s for n in others.values()]])
                 self._publish_status()
-        self.health = "; ".join(v.reasons) if v.reasons else "ok"
+        # the failsafe verdict must not hide a stopped camera (queue or disk full)
+        notes = [*v.reasons, *(["photo queue full: capture stopped"]
+                              if self.cfg.photos.capture and not self.capture_enabled else [])]
+        self.health = "; ".join(notes) if notes else "ok"
 
     async def _tick(self, now: float, dt: float) -> None:
         self._check_failsafes(now)
