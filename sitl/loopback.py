@@ -228,7 +228,9 @@ class LoopbackRun:
     an agent in another network namespace, ``listen_host`` of the gateway
     and the other agents (127.0.0.1); ``gcs_direct``: this launcher's
     session is a peer dialling every agent too (it sees them while the
-    gateway is down; plain mesh only); ``on_tick(run)`` called every
+    gateway is down; plain mesh only); ``full_mesh``: every agent dials
+    every other one (default: each dials those started before it, the rest
+    is gossip); ``on_tick(run)`` called every
     0.25 s while waiting. ``watch_dead`` (default True) ends a wait when a
     child exited; fault tests that kill children set it to False.
     """
@@ -236,7 +238,7 @@ class LoopbackRun:
     def __init__(self, args: argparse.Namespace, out: pathlib.Path, *, agent_extra: dict | None = None,
                  env: dict[str, dict[str, str]] | None = None, prefix: dict[str, list[str]] | None = None,
                  endpoints: dict[int, tuple[str, str]] | None = None, listen_host: str = "127.0.0.1",
-                 gcs_direct: bool = False, on_tick=None) -> None:
+                 gcs_direct: bool = False, full_mesh: bool = False, on_tick=None) -> None:
         from rcu.planning.mission import load_mission
         from skynet import frames
 
@@ -260,6 +262,7 @@ class LoopbackRun:
         self.endpoints = endpoints or {}
         self.listen_host = listen_host
         self.gcs_direct = gcs_direct
+        self.full_mesh = full_mesh
         self.agent_eps: dict[int, str] = {}
         self.on_tick = on_tick
         self.watch_dead = True
@@ -375,7 +378,10 @@ class LoopbackRun:
                 url = f"tcp:127.0.0.1:{sitl_ports[k]}"
             # an agent in another namespace listens / dials on its own host addresses
             listen_host, connect_host = self.endpoints.get(uid, (self.listen_host, "127.0.0.1"))
-            others = [self._ep(connect_host, p) for j, p in enumerate(agent_ports) if j < k]
+            # agent k dials the agents started before it (with ``full_mesh`` every other one),
+            # each at its own listen address if it has one (another namespace)
+            others = [self._ep(self.endpoints[ids[j]][0] if ids[j] in self.endpoints else connect_host, p)
+                      for j, p in enumerate(agent_ports) if j < k or (self.full_mesh and j > k)]
             listen = [self._ep(listen_host, agent_ports[k])]
             self.agent_eps[uid] = self._ep("127.0.0.1" if listen_host == "0.0.0.0" else listen_host,
                                            agent_ports[k])

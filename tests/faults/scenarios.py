@@ -373,7 +373,7 @@ async def partition(out: pathlib.Path) -> FaultResult:
 
     ns_exec = ["ip", "netns", "exec", NS]
     return await fly("partition of uav3", out, inject, setup=setup, teardown=netns_teardown,
-                     run_kw={"listen_host": "0.0.0.0", "endpoints": {3: (NS_IP, HOST_IP)},
+                     run_kw={"listen_host": "0.0.0.0", "endpoints": {3: (NS_IP, HOST_IP)}, "full_mesh": True,
                              "prefix": {"sitl-uav3": ns_exec, "agent-uav3": ns_exec}})
 
 
@@ -403,21 +403,30 @@ async def agent_restart(out: pathlib.Path) -> FaultResult:
         res.facts["restart_to_resume_s"] = round(time.monotonic() - t_up, 1)
 
     res = await fly("agent SIGKILL + supervisor restart", out, inject)
-    # the vehicle held while its agent was dead: the restarted agent's first
-    # state is where the dead agent's last one was
+    # the vehicle held while its agent was dead: in uav1's log, uav2's last
+    # state before the gap (the dead agent's) and its first after (the
+    # restarted agent's, read from the autopilot) are at the same place
     import numpy as np
 
     from rcu.report import iter_mcap
     from skynet import messages
 
-    files = sorted((out / "logs").glob("agent-uav2-*.mcap"))
-    res.facts["agent_mcaps"] = len(files)
-    if len(files) >= 2:
-        def states(f):
-            return [messages.UavState.decode(d) for tp, _s, _t, d in iter_mcap(f) if tp.endswith("/uav/2/state")]
-        last, first = states(files[0])[-1], states(files[1])[0]
+    res.facts["agent_mcaps"] = len(list((out / "logs").glob("agent-uav2-*.mcap")))
+    rx = []
+    for f in sorted((out / "logs").glob("agent-uav1-*.mcap")):
+        for tp, _s, t, d in iter_mcap(f):
+            if tp.endswith("/uav/2/state"):
+                with contextlib.suppress(messages.WireError):
+                    rx.append((t, messages.UavState.decode(d)))
+    rx.sort(key=lambda x: x[0])
+    gaps = [(b[0] - a[0], a[1], b[1]) for a, b in zip(rx, rx[1:])]
+    if gaps:
+        gap_ns, before, after = max(gaps, key=lambda g: g[0])
+        res.facts["agent_gap_s"] = round(gap_ns / 1e9, 1)
         res.facts["drift_while_dead_m"] = round(float(np.linalg.norm(
-            np.subtract(last.pos_enu_m, first.pos_enu_m))), 3)
+            np.subtract(before.pos_enu_m, after.pos_enu_m))), 3)
+        res.facts["speed_before_mps"] = round(float(np.linalg.norm(before.vel_enu_mps)), 2)
+        res.facts["speed_when_back_mps"] = round(float(np.linalg.norm(after.vel_enu_mps)), 2)
     return res
 
 
