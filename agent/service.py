@@ -317,7 +317,7 @@ class Agent:
             self.pos_enu = self.enu_of(st)
             self.vel_enu = frames.ned_to_enu(st.vel_ned_mps)
             now = mono_s()
-            if now - last < period:
+            if now - last < 0.8 * period:  # telemetry jitter must not halve the rate
                 continue
             last = now
             msg = messages.UavState(

@@ -331,10 +331,12 @@ class MavlinkAutopilot:
     def _request_streams(self) -> None:
         ts, tc = self.target_system, self.target_component
         with contextlib.suppress(NotConnected):
+            # the old group request first (older firmware), then the per-message
+            # intervals, which then override its rates
+            self._send(self._mav.request_data_stream_encode(ts, tc, mavlink.MAV_DATA_STREAM_ALL, 10, 1))
             for msg_id, hz in self.rates_hz.items():
                 self._send(self._mav.command_long_encode(ts, tc, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
                                                          msg_id, 1e6 / hz, 0, 0, 0, 0, 0))
-            self._send(self._mav.request_data_stream_encode(ts, tc, mavlink.MAV_DATA_STREAM_ALL, 10, 1))
 
     # --------------------------------------------------------------- receive
     def _feed(self, data: bytes) -> None:
