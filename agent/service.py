@@ -96,6 +96,7 @@ class Agent:
         self.origin: frames.Origin | None = None
         self._routes = None
         self.rejoin_since = 0.0
+        self._guiding = False
         self.s_hist: collections.deque[tuple[float, float]] = collections.deque(maxlen=40)
 
     # ------------------------------------------------------------------ utils
@@ -248,8 +249,31 @@ class Agent:
         self.phases.phase = Phase.TAKEOFF  # airborne; HOLD needs a phase to interrupt
         self.set_phase(Phase.HOLD, "restarted in the air: holding until the mesh is heard")
 
+    async def _guided_again(self) -> None:
+        try:
+            with contextlib.suppress(AutopilotError):
+                await self.ap.set_mode("GUIDED")
+        finally:
+            self._guiding = False
+
+    def _progress_out(self) -> float:
+        # before take-off, and a restarted agent until it rejoins, has no progress: -1
+        # ("unknown"), so that the others do not adopt its s = 0 (they read >= 0 only)
+        unknown = self.hold_cause == "rejoin" or self.phases.phase is Phase.PREFLIGHT
+        return -1.0 if unknown else float(self.s)
+
     def _rejoin_tick(self, now: float) -> None:
-        others = {m: n for m, n in self.fresh(now).items() if n.status is not None}
+        st = self.ap.state
+        if st is not None and st.mode == "BRAKE":
+            # our own companion-link failsafe braked the vehicle while we were dead
+            if not self._guiding:
+                self._guiding = True
+                asyncio.ensure_future(self._guided_again())
+            return
+        if now - self.rejoin_since < 1.5:
+            return  # the failsafe may report BRAKE just after we reconnected
+        others = {m: n for m, n in self.fresh(now).items()
+                  if n.status is not None and n.state.progress_s >= 0.0}
         expected = [m for m in self.members if m != self.id]
         if len(others) < len(expected) and now - self.rejoin_since < 10.0:
             return  # give every member a chance to be heard
@@ -325,7 +349,7 @@ class Agent:
                 lat_deg=st.lat_deg, lon_deg=st.lon_deg, alt_m=st.alt_m,
                 vel_enu_mps=tuple(float(x) for x in self.vel_enu), att_rpy_rad=st.att_rpy_rad,
                 mode=st.mode, armed=st.armed, battery_pct=max(st.battery_pct, -1.0),
-                battery_v=st.battery_v, progress_s=self.s, mono_ns=time.monotonic_ns())
+                battery_v=st.battery_v, progress_s=self._progress_out(), mono_ns=time.monotonic_ns())
             data = msg.encode()
             pub.put(data)
             if self.mcap is not None:
@@ -553,7 +577,8 @@ class Agent:
                 log.info("failsafe cleared: resuming %s", tr.new.value)
                 if tr.new is Phase.FORMATION:  # everyone held: rejoin the slowest progress
                     others = self.fresh(now)
-                    self.s = min([self.s, *[n.state.progress_s for n in others.values()]])
+                    self.s = min([self.s, *[n.state.progress_s for n in others.values()
+                                            if n.state.progress_s >= 0.0]])
                 self._publish_status()
         # the failsafe verdict must not hide a stopped camera (queue or disk full)
         notes = [*v.reasons, *(["photo queue full: capture stopped"]
@@ -652,7 +677,7 @@ class Agent:
 
     async def _formation_tick(self, now: float, dt: float) -> None:
         fresh = self.fresh(now)
-        others_s = [n.state.progress_s for n in fresh.values()]
+        others_s = [n.state.progress_s for n in fresh.values() if n.state.progress_s >= 0.0]
         # e_n (5.16) at equal times: the position was measured at the telemetry's
         # time, so compare it with the reference of that moment, not of now
         t_meas = self.vstate.t_mono_ns / 1e9
@@ -660,8 +685,11 @@ class Agent:
         s_meas = float(np.interp(t_meas, [h[0] for h in hist], [h[1] for h in hist])) if hist else self.s
         err_vec = np.asarray(self.plan.reference(self.id, s_meas)[0]) - self.pos_enu
         self.err_m = float(np.linalg.norm(err_vec))
-        self.s, self.rate = keeper.advance(self.s, others_s, self.err_m, dt * self.cfg.flight.time_scale,
-                                           self.plan.duration_s, self.cfg.keeper, self.rate)
+        if any(n.state.progress_s < 0.0 for n in fresh.values()):
+            self.rate = 0.0  # a member is rejoining (progress unknown): wait for it where we are
+        else:
+            self.s, self.rate = keeper.advance(self.s, others_s, self.err_m, dt * self.cfg.flight.time_scale,
+                                               self.plan.duration_s, self.cfg.keeper, self.rate)
         hist.append((now, self.s))
         ref_pos, _ = self.plan.reference(self.id, self.s)
         _, ref_vel = self.plan.reference(self.id, self.s + self.cfg.keeper.vel_lead_s * self.rate)

@@ -373,7 +373,7 @@ async def partition(out: pathlib.Path) -> FaultResult:
 
     ns_exec = ["ip", "netns", "exec", NS]
     return await fly("partition of uav3", out, inject, setup=setup, teardown=netns_teardown,
-                     run_kw={"listen_host": "0.0.0.0", "endpoints": {3: (NS_IP, HOST_IP)}, "full_mesh": True,
+                     run_kw={"listen_host": "0.0.0.0", "endpoints": {3: (NS_IP, HOST_IP)},
                              "prefix": {"sitl-uav3": ns_exec, "agent-uav3": ns_exec}})
 
 
@@ -433,11 +433,11 @@ async def agent_restart(out: pathlib.Path) -> FaultResult:
 # --------------------------------------------------------------------------- 5. disk full
 
 
-QUEUE_TMPFS = "160k"  # room for two photos (~60 kB each)
+QUEUE_TMPFS = "120k"  # room for two photos (53-57 kB each in 4 kB pages), not three
 
 
 async def disk_full(out: pathlib.Path) -> FaultResult:
-    """uav2's photo queue on a 160 kB tmpfs while the RCU is down: the queue
+    """uav2's photo queue on a 120 kB tmpfs while the RCU is down: the queue
     fills, capture stops with a status, the agent flies on; the RCU comes
     back and everything queued arrives."""
     state = {}
@@ -492,8 +492,9 @@ async def disk_full(out: pathlib.Path) -> FaultResult:
 
 
 ROGUE = r"""
-import os, random, sys, time
+import os, random, signal, sys, time
 import zenoh
+signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
 site, rate, dur, eps = sys.argv[1], float(sys.argv[2]), float(sys.argv[3]), sys.argv[4:]
 conf = zenoh.Config()
 conf.insert_json5("mode", '"peer"')
@@ -505,22 +506,24 @@ rnd = random.Random(7)
 big = os.urandom(64 * 1024)
 print("rogue ready", flush=True)
 n, t0 = 0, time.monotonic()
-while time.monotonic() - t0 < dur:
-    for _ in range(100):
-        k = n % 100
-        if k == 0:
-            payload = big                                   # oversized
-        elif k < 50:
-            payload = os.urandom(rnd.randrange(1, 200))     # random bytes
-        else:
-            payload = b"\x93\x01" + os.urandom(rnd.randrange(0, 60))  # msgpack-looking
-        pubs[n % 3].put(payload)
-        n += 1
-    lag = n / rate - (time.monotonic() - t0)
-    if lag > 0:
-        time.sleep(lag)
-print(f"rogue sent {n} in {time.monotonic() - t0:.1f} s", flush=True)
-s.close()
+try:
+  while time.monotonic() - t0 < dur:
+      for _ in range(100):
+          k = n % 100
+          if k == 0:
+              payload = big                                   # oversized
+          elif k < 50:
+              payload = os.urandom(rnd.randrange(1, 200))     # random bytes
+          else:
+              payload = b"\x93\x01" + os.urandom(rnd.randrange(0, 60))  # msgpack-looking
+          pubs[n % 3].put(payload)
+          n += 1
+      lag = n / rate - (time.monotonic() - t0)
+      if lag > 0:
+          time.sleep(lag)
+finally:
+  dt = time.monotonic() - t0
+  print(f"rogue sent {n} in {dt:.1f} s: {n / dt:.0f} Hz", flush=True)
 """
 
 
@@ -598,9 +601,9 @@ def ensure_faketime() -> str | None:
         env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
         cmd = ["apt-get", "install", "-y", "-qq", "faketime"]
         try:
-            if subprocess.run(cmd, env=env, capture_output=True, timeout=120).returncode != 0:
-                subprocess.run(["apt-get", "update", "-qq"], env=env, capture_output=True, timeout=120)
-                subprocess.run(cmd, env=env, capture_output=True, timeout=120)
+            if subprocess.run(cmd, env=env, capture_output=True, timeout=90).returncode != 0:
+                subprocess.run(["apt-get", "update", "-qq"], env=env, capture_output=True, timeout=90)
+                subprocess.run(cmd, env=env, capture_output=True, timeout=90)
         except (subprocess.SubprocessError, OSError):
             pass
     return faketime_works()
