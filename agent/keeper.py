@@ -90,7 +90,7 @@ def progress_rate(err_m: float, p: KeeperParams) -> float:
 
 
 def advance(s_self: float, s_fresh_others, err_m: float, dt_s: float, duration_s: float,
-            p: KeeperParams, rate_prev: float | None = None) -> tuple[float, float]:
+            p: KeeperParams, rate_prev: float | None = None, wait: bool = False) -> tuple[float, float]:
     """Advance own progress by one tick; returns (new s, rate). Clamped to [0, duration].
 
     ``s`` is first capped at min(fresh others' s) + lead_max_s (consensus),
@@ -98,11 +98,12 @@ def advance(s_self: float, s_fresh_others, err_m: float, dt_s: float, duration_s
     ``rate_slew_per_s``·dt: the reference then accelerates and brakes within
     what the autopilot can follow (at 3 m/s plan speed, 0.25/s is 0.75 m/s²,
     below ArduCopter's WPNAV_ACCEL), so a member slowing down for a lagging
-    one never stops the reference dead under a vehicle still doing 3 m/s."""
+    one never stops the reference dead under a vehicle still doing 3 m/s.
+    ``wait`` brakes the reference to a stop (slewed too)."""
     others = [float(x) for x in s_fresh_others]
     if others:
         s_self = min(s_self, min(others) + p.lead_max_s)
-    rate = progress_rate(err_m, p)
+    rate = 0.0 if wait else progress_rate(err_m, p)  # wait: a member is rejoining
     if rate_prev is not None:
         step = p.rate_slew_per_s * dt_s
         rate = float(np.clip(rate, rate_prev - step, rate_prev + step))

@@ -685,11 +685,10 @@ class Agent:
         s_meas = float(np.interp(t_meas, [h[0] for h in hist], [h[1] for h in hist])) if hist else self.s
         err_vec = np.asarray(self.plan.reference(self.id, s_meas)[0]) - self.pos_enu
         self.err_m = float(np.linalg.norm(err_vec))
-        if any(n.state.progress_s < 0.0 for n in fresh.values()):
-            self.rate = 0.0  # a member is rejoining (progress unknown): wait for it where we are
-        else:
-            self.s, self.rate = keeper.advance(self.s, others_s, self.err_m, dt * self.cfg.flight.time_scale,
-                                               self.plan.duration_s, self.cfg.keeper, self.rate)
+        # a member rejoining (progress unknown, < 0): brake the reference and wait for it
+        rejoining = any(n.state.progress_s < 0.0 for n in fresh.values())
+        self.s, self.rate = keeper.advance(self.s, others_s, self.err_m, dt * self.cfg.flight.time_scale,
+                                           self.plan.duration_s, self.cfg.keeper, self.rate, wait=rejoining)
         hist.append((now, self.s))
         ref_pos, _ = self.plan.reference(self.id, self.s)
         _, ref_vel = self.plan.reference(self.id, self.s + self.cfg.keeper.vel_lead_s * self.rate)

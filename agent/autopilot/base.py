@@ -35,8 +35,10 @@ class LinkState(enum.Enum):
 class VehicleState:
     """One telemetry snapshot of the vehicle.
 
-    ``t_mono_ns`` is the agent's monotonic clock when the newest message
-    arrived. ``position_ok`` is true once the autopilot's estimator reports
+    ``t_mono_ns`` is the agent's monotonic clock when the position in it
+    arrived (a state refreshed by, say, an EKF report keeps the time of its
+    position: formation keeping compares positions with the reference of
+    the moment they were measured). ``position_ok`` is true once the autopilot's estimator reports
     a usable position (ArduPilot: EKF using GPS). ``home`` is the home
     position (lat deg, lon deg, alt m AMSL) or None until known.
     """

@@ -194,6 +194,7 @@ class MavlinkAutopilot:
                             custom_mode=-1, armed=False, battery_pct=-1.0, battery_v=0.0,
                             position_ok=False, home=None, last_text="")
         self._have_gpos = False
+        self._pos_t_mono_ns = 0
         self._ekf_ok = False
         self._origin_ok = False
         self._text_gps = False
@@ -394,6 +395,7 @@ class MavlinkAutopilot:
             return False
         if t == "GLOBAL_POSITION_INT":
             self._have_gpos = True
+            self._pos_t_mono_ns = time.monotonic_ns()
             self._fields.update(lat_deg=msg.lat / 1e7, lon_deg=msg.lon / 1e7, alt_m=msg.alt / 1e3,
                                 rel_alt_m=msg.relative_alt / 1e3,
                                 vel_ned_mps=(msg.vx / 100.0, msg.vy / 100.0, msg.vz / 100.0))
@@ -440,7 +442,7 @@ class MavlinkAutopilot:
         return t == "GLOBAL_POSITION_INT" or t == "EKF_STATUS_REPORT"
 
     def _publish_state(self) -> None:
-        self.state = VehicleState(t_mono_ns=time.monotonic_ns(), **self._fields)
+        self.state = VehicleState(t_mono_ns=self._pos_t_mono_ns or time.monotonic_ns(), **self._fields)
         self._tele.publish(self.state)
 
     def telemetry(self) -> AsyncIterator[VehicleState]:
