@@ -272,6 +272,7 @@ class LoopbackRun:
         self.statuses: dict = {}
         self.status_t: dict[int, float] = {}  # monotonic receive time of each UAV's newest status
         self.detections = 0
+        self.defect_pos: list[tuple[float, float, float]] = []
         self.summary: dict = {"completed": False, "uavs": len(ids)}
         self.mesh = None
         self._stack = contextlib.AsyncExitStack()
@@ -433,6 +434,10 @@ class LoopbackRun:
                 with contextlib.suppress(messages.WireError):
                     d = messages.Detection.decode(s.payload)
                     self.detections += len(d.defects)
+                    for df in d.defects:  # one defect seen in overlapping photos counts once
+                        p = df.pos_enu_m
+                        if all(sum((a - b) ** 2 for a, b in zip(p, q)) > 0.2 ** 2 for q in self.defect_pos):
+                            self.defect_pos.append(p)
 
     async def takeoff(self) -> None:
         """Command every UAV to take off (retried); RuntimeError if one refuses."""
@@ -459,8 +464,11 @@ class LoopbackRun:
             counts[m.phase.value] = counts.get(m.phase.value, 0) + 1
         queued = sum(m.photo_queue for m in self.statuses.values())
         phases = ", ".join(f"{k} {v}" for k, v in sorted(counts.items()))
-        return (f"t={self.elapsed():5.0f}s  {phases or 'waiting'}  | photos queued {queued}"
-                f"  | defects found {self.detections}")
+        captured = sum(m.photos_captured for m in self.statuses.values())
+        acked = sum(m.photos_acked for m in self.statuses.values())
+        return (f"t={self.elapsed():5.0f}s  {phases or 'waiting'}  | photos captured {captured}, "
+                f"received {acked}, queued {queued}  | defects found {len(self.defect_pos)}"
+                f" ({self.detections} detections)")
 
     def done(self) -> bool:
         """Every UAV reports DONE with an empty photo queue."""
