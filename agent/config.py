@@ -80,6 +80,7 @@ class AutopilotConfig:
     signing_key_file: pathlib.Path | None = None
     vehicle_failsafe: VehicleFailsafe = VehicleFailsafe.BRAKE
     gcs_timeout_s: float = 5.0
+    guided_timeout_s: float = 1.0   # GUID_TIMEOUT set at start: how long a velocity target outlives us
 
     def __post_init__(self) -> None:
         if not 5.0 <= self.target_rate_hz <= 50.0:

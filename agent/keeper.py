@@ -63,6 +63,7 @@ class KeeperParams:
     max_pos_corr_m: float = 1.5
     max_vel_corr_mps: float = 1.0
     rate_slew_per_s: float = 0.25   # how fast the progress rate may change (1/s)
+    brake_slew_per_s: float = 0.6   # ... when braking to wait (HOLD, a member rejoining): 1.8 m/s² at 3 m/s
     vel_lead_s: float = 0.5         # velocity feed-forward taken this far ahead on the plan (s)
 
     def __post_init__(self) -> None:
@@ -99,13 +100,15 @@ def advance(s_self: float, s_fresh_others, err_m: float, dt_s: float, duration_s
     what the autopilot can follow (at 3 m/s plan speed, 0.25/s is 0.75 m/s²,
     below ArduCopter's WPNAV_ACCEL), so a member slowing down for a lagging
     one never stops the reference dead under a vehicle still doing 3 m/s.
-    ``wait`` brakes the reference to a stop (slewed too)."""
+    ``wait`` brakes the reference to a stop, at ``brake_slew_per_s``: as hard
+    as a vehicle that lost its agent stops (GUID_TIMEOUT, then WPNAV_ACCEL), so
+    the members behind it do not close in on it."""
     others = [float(x) for x in s_fresh_others]
     if others:
         s_self = min(s_self, min(others) + p.lead_max_s)
     rate = 0.0 if wait else progress_rate(err_m, p)  # wait: a member is rejoining
     if rate_prev is not None:
-        step = p.rate_slew_per_s * dt_s
+        step = (p.brake_slew_per_s if wait else p.rate_slew_per_s) * dt_s
         rate = float(np.clip(rate, rate_prev - step, rate_prev + step))
     return float(min(max(s_self + rate * dt_s, 0.0), duration_s)), rate
 

@@ -118,7 +118,7 @@ class Agent:
             log.warning("%s", exc)
             return
         if tr is not None:
-            if tr.new is not Phase.FORMATION:
+            if tr.new not in (Phase.FORMATION, Phase.HOLD):
                 self.rate = 0.0  # whatever comes next starts the reference from rest
             log.info("phase %s -> %s (%s)", tr.old.value, tr.new.value, reason)
             self.event("phase", old=tr.old.value, new=tr.new.value, reason=reason, s=self.s)
@@ -220,6 +220,11 @@ class Agent:
             with contextlib.suppress(AutopilotError):
                 await self.ap.set_param("FS_GCS_ENABLE", _FS_GCS[cfg.autopilot.vehicle_failsafe])
                 await self.ap.set_param("FS_GCS_TIMEOUT", cfg.autopilot.gcs_timeout_s)
+        if hasattr(self.ap, "set_param"):
+            # a velocity target outlives a dead agent by GUID_TIMEOUT: at 3 m/s the
+            # default 3 s is 9 m of coasting; we stream targets at 20 Hz
+            with contextlib.suppress(AutopilotError):
+                await self.ap.set_param("GUID_TIMEOUT", cfg.autopilot.guided_timeout_s)
         st = await self._first_fix(15.0)
         if st is not None and st.armed and st.rel_alt_m > 1.0:
             await self._rejoin(st)
@@ -599,6 +604,12 @@ class Agent:
         elif ph is Phase.HOLD:
             if self.hold_cause == "rejoin":
                 self._rejoin_tick(now)
+            elif self.phases.resume_to is Phase.FORMATION:
+                # brake along the path, every member alike: the shape is kept while
+                # stopping (a hold point here would stop each vehicle dead, and they
+                # would overshoot by metres in different places)
+                await self._formation_tick(now, dt, braking=True)
+                return
             if self.hold_point is None:
                 self.hold_point = self.pos_enu.copy()
             await self.send_target(self.hold_point, np.zeros(3), None)
@@ -675,7 +686,7 @@ class Agent:
                 and (fresh[m].status.at_slot or fresh[m].status.phase is Phase.FORMATION) for m in others):
             self._start_formation("all members at their slots")
 
-    async def _formation_tick(self, now: float, dt: float) -> None:
+    async def _formation_tick(self, now: float, dt: float, braking: bool = False) -> None:
         fresh = self.fresh(now)
         others_s = [n.state.progress_s for n in fresh.values() if n.state.progress_s >= 0.0]
         # e_n (5.16) at equal times: the position was measured at the telemetry's
@@ -688,7 +699,8 @@ class Agent:
         # a member rejoining (progress unknown, < 0): brake the reference and wait for it
         rejoining = any(n.state.progress_s < 0.0 for n in fresh.values())
         self.s, self.rate = keeper.advance(self.s, others_s, self.err_m, dt * self.cfg.flight.time_scale,
-                                           self.plan.duration_s, self.cfg.keeper, self.rate, wait=rejoining)
+                                           self.plan.duration_s, self.cfg.keeper, self.rate,
+                                           wait=rejoining or braking)
         hist.append((now, self.s))
         ref_pos, _ = self.plan.reference(self.id, self.s)
         _, ref_vel = self.plan.reference(self.id, self.s + self.cfg.keeper.vel_lead_s * self.rate)
@@ -699,7 +711,7 @@ class Agent:
                    err_enu_m=[float(x) for x in cmd.err_enu_m], ref_enu_m=[float(x) for x in ref_pos],
                    pos_enu_m=[float(x) for x in self.pos_enu])
         await self._camera_triggers()
-        if self.s >= self.plan.duration_s and self.err_m < 1.0:
+        if not braking and self.s >= self.plan.duration_s and self.err_m < 1.0:
             self.set_phase(Phase.LAND, "end of the formation path")
 
     def _yaw_at(self, s: float) -> float | None:
