@@ -224,9 +224,11 @@ async def test_kill_restart_garbage_and_rcu_late(spawn, free_ports, tmp_path, pl
         fleet.agents[2].kill()
         await watch.until(lambda s: s[1].phase is messages.Phase.HOLD and s[3].phase is messages.Phase.HOLD,
                           30, "the others hold")
+        # the others brake along the path (keeper brake slew), then their progress stops
+        await asyncio.sleep(3.0 / SPEEDUP + 1.0)
         held_at = {u: watch.status[u].progress_s for u in (1, 3)}
-        await asyncio.sleep(2.0)
-        assert all(abs(watch.status[u].progress_s - held_at[u]) < 0.2 for u in (1, 3)), "progress frozen in HOLD"
+        await asyncio.sleep(1.5)
+        assert all(abs(watch.status[u].progress_s - held_at[u]) < 0.1 for u in (1, 3)), "progress frozen in HOLD"
         fleet.start_agent(2)
         await watch.until(lambda s: all(m.phase in (messages.Phase.FORMATION, messages.Phase.LAND,
                                                     messages.Phase.DONE) for m in s.values()), 60, "resumed")
