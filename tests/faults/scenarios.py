@@ -359,9 +359,12 @@ async def partition(out: pathlib.Path) -> FaultResult:
         t_cut = time.monotonic()
         res.detected_after_s = await until(
             run, lambda st: _phase(st, 1) == "hold" and _phase(st, 2) == "hold", 30, "uav1 and uav2 hold")
+        # the holders brake along the path first (keeper brake slew: under 1 s of wall time
+        # at --speedup 2), then their progress stays put
+        await asyncio.sleep(1.5)
         progress = {u: run.statuses[u].progress_s for u in (1, 2)}
-        await asyncio.sleep(max(0.0, 5.0 - (time.monotonic() - t_cut)))
-        res.facts["frozen_progress"] = all(abs(run.statuses[u].progress_s - progress[u]) < 0.2 for u in (1, 2))
+        await asyncio.sleep(max(1.5, 5.0 - (time.monotonic() - t_cut)))
+        res.facts["frozen_progress"] = all(abs(run.statuses[u].progress_s - progress[u]) < 0.1 for u in (1, 2))
         _ip("link", "set", VETH_HOST, "up")
         t_heal = time.monotonic()
         res.recovered_after_s = await until(
