@@ -361,12 +361,15 @@ class Agent:
                 self.mcap.raw(keys.uav_state(self.site, self.id), data, msg.t_ns)
                 self.mcap.location_fix(f"/uav{self.id}/fix", msg.t_ns, st.lat_deg, st.lon_deg, st.alt_m)
 
-    async def _state_sub(self) -> None:
-        async with self.mesh.subscribe(keys.uav_state_all(self.site), QoS.STATE) as sub:
+    async def _member_msgs(self, key: str, qos: QoS, cls):
+        """The other members' messages of one kind, checked: malformed ones are
+        counted in bad_input, ones whose key, uav_id and sender disagree in
+        forged; every accepted one is logged raw."""
+        async with self.mesh.subscribe(key, qos) as sub:
             async for s in sub:
                 try:
                     k = keys.parse(s.key)
-                    msg = messages.UavState.decode(s.payload)
+                    msg = cls.decode(s.payload)
                 except (messages.WireError, keys.KeyError_):
                     self.bad_input += 1
                     continue
@@ -377,29 +380,19 @@ class Agent:
                     continue
                 if self.mcap is not None:
                     self.mcap.raw(s.key, s.payload, s.t_ns)
-                n = self.neighbours.setdefault(msg.uav_id, Neighbour())
-                if n.state is not None and msg.seq <= n.state.seq and msg.t_ns <= n.state.t_ns:
-                    continue  # replayed or reordered
-                n.state, n.seen_s = msg, mono_s()
+                yield msg
+
+    async def _state_sub(self) -> None:
+        async for msg in self._member_msgs(keys.uav_state_all(self.site), QoS.STATE, messages.UavState):
+            n = self.neighbours.setdefault(msg.uav_id, Neighbour())
+            if n.state is not None and msg.seq <= n.state.seq and msg.t_ns <= n.state.t_ns:
+                continue  # replayed or reordered
+            n.state, n.seen_s = msg, mono_s()
 
     async def _status_sub(self) -> None:
-        async with self.mesh.subscribe(keys.uav_status_all(self.site), QoS.CONTROL) as sub:
-            async for s in sub:
-                try:
-                    k = keys.parse(s.key)
-                    msg = messages.UavStatus.decode(s.payload)
-                except (messages.WireError, keys.KeyError_):
-                    self.bad_input += 1
-                    continue
-                if k.uav_id != msg.uav_id:
-                    self.forged += 1
-                    continue
-                if msg.uav_id == self.id:
-                    continue
-                if self.mcap is not None:
-                    self.mcap.raw(s.key, s.payload, s.t_ns)
-                n = self.neighbours.setdefault(msg.uav_id, Neighbour())
-                n.status, n.status_seen_s = msg, mono_s()
+        async for msg in self._member_msgs(keys.uav_status_all(self.site), QoS.CONTROL, messages.UavStatus):
+            n = self.neighbours.setdefault(msg.uav_id, Neighbour())
+            n.status, n.status_seen_s = msg, mono_s()
 
     async def _alive_sub(self) -> None:
         async for ev in self.mesh.liveliness(keys.alive_all(self.site, "uav")):

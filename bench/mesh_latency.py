@@ -35,19 +35,9 @@ import timeit
 from collections.abc import Callable
 from pathlib import Path
 
+from skynet.ports import free_ports
+
 HERE = Path(__file__).resolve()
-
-
-def free_ports(n: int) -> list[int]:
-    socks = []
-    for _ in range(n):
-        s = socket.socket()
-        s.bind(("127.0.0.1", 0))
-        socks.append(s)
-    ports = [s.getsockname()[1] for s in socks]
-    for s in socks:
-        s.close()
-    return ports
 
 
 def make_state(uid: int, seq: int):

@@ -15,7 +15,6 @@ import asyncio
 import os
 import queue
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -25,22 +24,10 @@ from pathlib import Path
 
 import pytest
 
+from skynet.ports import free_ports as get_free_ports
+
 TESTS = Path(__file__).resolve().parent
 PROCS = TESTS / "_procs"
-
-
-def get_free_ports(n: int = 1) -> list[int]:
-    """``n`` distinct TCP ports free on 127.0.0.1 (held together while chosen)."""
-    socks = []
-    try:
-        for _ in range(n):
-            s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-            s.bind(("127.0.0.1", 0))
-            socks.append(s)
-        return [s.getsockname()[1] for s in socks]
-    finally:
-        for s in socks:
-            s.close()
 
 
 class Proc:

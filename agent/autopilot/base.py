@@ -16,10 +16,15 @@ import asyncio
 import contextlib
 import dataclasses
 import enum
-from collections.abc import AsyncIterator
+import logging
+import time
+from collections.abc import AsyncIterator, Awaitable, Callable
 from typing import Generic, Protocol, TypeVar
 
 T = TypeVar("T")
+
+
+log = logging.getLogger(__name__)
 
 
 class LinkState(enum.Enum):
@@ -97,6 +102,66 @@ class LatestFanout(Generic[T]):
                 yield await q.get()
         finally:
             self._subs.remove(q)
+
+
+class BackendBase:
+    """What both backends share: the telemetry fan-out, the photo events and
+    waiting for a vehicle state. A backend sets ``state``, ``texts``,
+    ``_tele`` (LatestFanout) and ``_photo_q`` and says how to wait for the
+    next telemetry update (:meth:`_next_update`)."""
+
+    state: VehicleState | None
+    texts: list[str]
+    _tele: LatestFanout[VehicleState]
+    _photo_q: asyncio.Queue[PhotoCaptured]
+
+    def telemetry(self) -> AsyncIterator[VehicleState]:
+        return self._tele.subscribe()
+
+    async def photos(self) -> AsyncIterator[PhotoCaptured]:
+        while True:
+            yield await self._photo_q.get()
+
+    def _next_update(self) -> Awaitable[object]:
+        raise NotImplementedError
+
+    async def _wait_state(self, pred: Callable[[VehicleState], bool], timeout_s: float,
+                          what: str) -> VehicleState:
+        """The first state satisfying pred, or TimeoutError naming what and the last STATUSTEXT."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            st = self.state
+            if st is not None and pred(st):
+                return st
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise TimeoutError(f"{what} not reached within {timeout_s:.0f} s"
+                                   + (f" (last text: {self.texts[-1]})" if self.texts else ""))
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self._next_update(), min(left, 0.25))
+
+    async def wait_ready(self, timeout_s: float = 120.0) -> VehicleState:
+        return await self._wait_state(lambda s: s.position_ok and s.home is not None, timeout_s,
+                                      "position estimate and home")
+
+    async def _arm_retrying(self, timeout_s: float, attempt: Callable[[], Awaitable[bool]],
+                            command: int, fallback_text: Callable[[], str]) -> None:
+        """Run attempt() (True once armed as wanted) until timeout_s, retrying
+        refusals each second; then raise the last refusal, or a
+        TEMPORARILY_REJECTED naming what went wrong."""
+        deadline = time.monotonic() + timeout_s
+        last: Exception | None = None
+        while time.monotonic() < deadline:
+            try:
+                if await attempt():
+                    return
+            except (CommandRefused, CommandTimeout, TimeoutError, NotConnected) as exc:
+                last = exc
+                log.info("arming not yet possible: %s", exc)
+                await asyncio.sleep(1.0)
+        if isinstance(last, CommandRefused):
+            raise last
+        raise CommandRefused(command, 1, str(last) if last else fallback_text())
 
 
 class AutopilotError(Exception):

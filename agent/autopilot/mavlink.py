@@ -48,11 +48,10 @@ import hashlib
 import math
 import time
 import types
-from collections.abc import AsyncIterator
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from .base import (CommandRefused, CommandTimeout, LatestFanout, LinkState, NotConnected, PhotoCaptured,
+from .base import (BackendBase, CommandRefused, CommandTimeout, LatestFanout, LinkState, NotConnected, PhotoCaptured,
                    VehicleState)
 
 log = logging.getLogger(__name__)
@@ -151,7 +150,7 @@ class _UdpProtocol(asyncio.DatagramProtocol):
         self.on_lost()
 
 
-class MavlinkAutopilot:
+class MavlinkAutopilot(BackendBase):
     """An ArduCopter reached over MAVLink 2 (see module docstring)."""
 
     def __init__(self, *, source_system: int = 255, source_component: int = 191,
@@ -445,26 +444,9 @@ class MavlinkAutopilot:
         self.state = VehicleState(t_mono_ns=self._pos_t_mono_ns or time.monotonic_ns(), **self._fields)
         self._tele.publish(self.state)
 
-    def telemetry(self) -> AsyncIterator[VehicleState]:
-        return self._tele.subscribe()
-
-    async def photos(self) -> AsyncIterator[PhotoCaptured]:
-        while True:
-            yield await self._photo_q.get()
-
-    async def _wait_state(self, pred, timeout_s: float, what: str) -> VehicleState:
-        deadline = time.monotonic() + timeout_s
-        while True:
-            st = self.state
-            if st is not None and pred(st):
-                return st
-            left = deadline - time.monotonic()
-            if left <= 0:
-                raise TimeoutError(f"{what} not reached within {timeout_s:.0f} s"
-                                   + (f" (last text: {self.texts[-1]})" if self.texts else ""))
-            self._hb_event.clear()
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(self._hb_event.wait(), min(left, 0.25))
+    def _next_update(self):
+        self._hb_event.clear()
+        return self._hb_event.wait()
 
     # -------------------------------------------------------------- commands
     async def command(self, cmd: int, *params: float, timeout_s: float | None = None,
@@ -507,31 +489,18 @@ class MavlinkAutopilot:
             raise CommandRefused(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_RESULT_FAILED,
                                  f"mode still {self.state.mode if self.state else '?'} after asking {name}") from None
 
-    async def wait_ready(self, timeout_s: float = 120.0) -> VehicleState:
-        return await self._wait_state(lambda s: s.position_ok and s.home is not None, timeout_s,
-                                      "position estimate and home")
-
     async def arm(self, timeout_s: float = 60.0) -> None:
+        async def attempt() -> bool:
+            await self.wait_ready(max(0.1, deadline - time.monotonic()))
+            if self.state.custom_mode != COPTER_MODES["GUIDED"]:
+                await self.set_mode("GUIDED")
+            if not self.state.armed:
+                await self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+                await self._wait_state(lambda s: s.armed, 3.0, "armed")
+            return self.state.custom_mode == COPTER_MODES["GUIDED"] and self.state.armed
+
         deadline = time.monotonic() + timeout_s
-        last: Exception | None = None
-        while time.monotonic() < deadline:
-            try:
-                await self.wait_ready(max(0.1, deadline - time.monotonic()))
-                if self.state.custom_mode != COPTER_MODES["GUIDED"]:
-                    await self.set_mode("GUIDED")
-                if not self.state.armed:
-                    await self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-                    await self._wait_state(lambda s: s.armed, 3.0, "armed")
-                if self.state.custom_mode == COPTER_MODES["GUIDED"] and self.state.armed:
-                    return
-            except (CommandRefused, CommandTimeout, TimeoutError, NotConnected) as exc:
-                last = exc
-                log.info("arming not yet possible: %s", exc)
-                await asyncio.sleep(1.0)
-        if isinstance(last, CommandRefused):
-            raise last
-        raise CommandRefused(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mavlink.MAV_RESULT_TEMPORARILY_REJECTED,
-                             str(last) if last else self._prearm_text())
+        await self._arm_retrying(timeout_s, attempt, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, self._prearm_text)
 
     async def takeoff(self, rel_alt_m: float) -> None:
         try:

@@ -66,7 +66,7 @@ import time
 from collections.abc import AsyncIterator, Awaitable, Callable
 from typing import Any
 
-from .base import (CommandRefused, CommandTimeout, LatestFanout, LinkState, NotConnected, PhotoCaptured,
+from .base import (BackendBase, CommandRefused, CommandTimeout, LatestFanout, LinkState, NotConnected, PhotoCaptured,
                    VehicleState)
 from .mavlink import MODE_NAMES
 
@@ -152,7 +152,7 @@ def _route_mavsdk_log() -> None:
     log_subscribe(on_log)
 
 
-class MavsdkAutopilot:
+class MavsdkAutopilot(BackendBase):
     """A vehicle reached through MAVSDK 4.x (see module docstring).
 
     ``system_id``/``component_id`` are ours (255/191, as the pymavlink backend, so that
@@ -444,25 +444,8 @@ class MavsdkAutopilot:
         self._tele.publish(self.state)
         self._tick_only()
 
-    def telemetry(self) -> AsyncIterator[VehicleState]:
-        return self._tele.subscribe()
-
-    async def photos(self) -> AsyncIterator[PhotoCaptured]:
-        while True:
-            yield await self._photo_q.get()
-
-    async def _wait_state(self, pred: Callable[[VehicleState], bool], timeout_s: float, what: str) -> VehicleState:
-        deadline = time.monotonic() + timeout_s
-        while True:
-            st = self.state
-            if st is not None and pred(st):
-                return st
-            left = deadline - time.monotonic()
-            if left <= 0:
-                raise TimeoutError(f"{what} not reached within {timeout_s:.0f} s"
-                                   + (f" (last text: {self.texts[-1]})" if self.texts else ""))
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(self._tick.wait(), min(left, 0.5))
+    def _next_update(self):
+        return self._tick.wait()
 
     # -------------------------------------------------------------- commands
     def _require_link(self) -> None:
@@ -502,32 +485,21 @@ class MavsdkAutopilot:
             text = name + (f"; {self.texts[-1]}" if self.texts else "")
             raise MavsdkCommandRefused(command, _MAV_RESULT.get(name, 4), text, name) from exc
 
-    async def wait_ready(self, timeout_s: float = 120.0) -> VehicleState:
-        return await self._wait_state(lambda s: s.position_ok and s.home is not None, timeout_s,
-                                      "position estimate and home")
-
     async def arm(self, timeout_s: float = 60.0, *, require_ready: bool = True) -> None:
         """Arm (in the vehicle's current mode; :meth:`takeoff` switches to GUIDED),
         retrying refusals until the limit, then raising the last one. With
         ``require_ready=False`` it asks without first waiting for a position estimate
         (the vehicle's PreArm checks then answer)."""
+        async def attempt() -> bool:
+            if require_ready:
+                await self.wait_ready(max(0.1, deadline - time.monotonic()))
+            if self.state is None or not self.state.armed:
+                await self._call(CMD_ARM, lambda: self._action.arm())
+                await self._wait_state(lambda s: s.armed, 3.0, "armed")
+            return True
+
         deadline = time.monotonic() + timeout_s
-        last: Exception | None = None
-        while time.monotonic() < deadline:
-            try:
-                if require_ready:
-                    await self.wait_ready(max(0.1, deadline - time.monotonic()))
-                if self.state is None or not self.state.armed:
-                    await self._call(CMD_ARM, lambda: self._action.arm())
-                    await self._wait_state(lambda s: s.armed, 3.0, "armed")
-                return
-            except (CommandRefused, CommandTimeout, TimeoutError, NotConnected) as exc:
-                last = exc
-                log.info("arming not yet possible: %s", exc)
-                await asyncio.sleep(1.0)
-        if isinstance(last, CommandRefused):
-            raise last
-        raise CommandRefused(CMD_ARM, 1, str(last) if last else (self.texts[-1] if self.texts else ""))
+        await self._arm_retrying(timeout_s, attempt, CMD_ARM, lambda: self.texts[-1] if self.texts else "")
 
     async def takeoff(self, rel_alt_m: float) -> None:
         await self._call(CMD_TAKEOFF, lambda: self._action.set_takeoff_altitude(float(rel_alt_m)))

@@ -13,27 +13,16 @@ import math
 import os
 import pathlib
 import queue
-import socket
 import subprocess
 import sys
 import threading
 import time
 
+from skynet.ports import free_ports  # noqa: F401  (B.free_ports in the benchmarks)
+
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 MISSION = ROOT / "deploy" / "missions" / "bridge-ch6.toml"
 CACHE = pathlib.Path(os.environ.get("SKYNET_BENCH_CACHE", "/tmp/skynet-bench-cache"))
-
-
-def free_ports(n: int) -> list[int]:
-    socks = []
-    for _ in range(n):
-        s = socket.socket()
-        s.bind(("127.0.0.1", 0))
-        socks.append(s)
-    ports = [s.getsockname()[1] for s in socks]
-    for s in socks:
-        s.close()
-    return ports
 
 
 def pct(xs, q: float) -> float:
