@@ -80,9 +80,13 @@ Straight routes can have a cyclic precedence (a head-on swap at one altitude:
 each start lies on the other's route). Then the rule still keeps everyone
 apart but may stop for good; :func:`precedence_is_acyclic` lets the planner
 reject such routes, and :func:`layered_routes` builds routes that avoid it:
-UAV layers h_i ascending in slot altitude (then id), spaced D apart and D
-above the highest slot; route = (T.xy, h_i) -> (G.xy, h_i) -> G. Horizontal
-legs are then >= D from every other layer, start and slot, and the only
+UAV layers h_i ascending in slot altitude (then id), spaced D + arrive_tol
+(+ 1 mm) apart and that far above the highest slot; route = (T.xy, h_i) ->
+(G.xy, h_i) -> G. Horizontal legs are then > D from every other layer, start
+and slot, also from a UAV that has arrived anywhere within arrive_tol of its
+slot (spacing them only D apart left, with slots stacked in z, an arrived
+UAV sitting arrive_tol above its slot on a lower layer's route: a deadlock
+hypothesis found), and the only
 precedences left are "lower slot first" and "lower layer leaves first", both
 along the layer order, hence acyclic.
 
@@ -108,6 +112,7 @@ from collections.abc import Sequence
 import numpy as np
 
 _EPS = 1e-12
+_LAYER_SLACK_M = 1e-3  # layers D + 1 mm apart (see layered_routes)
 
 
 class InitCheckError(ValueError):
@@ -293,8 +298,8 @@ def layered_routes(takeoff_enu_m: np.ndarray, slot_enu_m: np.ndarray,
 
     UAV i climbs (autopilot takeoff) vertically from its take-off point T_i to
     (T_i.xy, h_i); its route is then (T_i.xy, h_i) -> (G_i.xy, h_i) -> G_i.
-    Layers ascend with the slot altitude (ties by id), D apart, the lowest D
-    above the highest slot and take-off, which makes the precedence acyclic
+    Layers ascend with the slot altitude (ties by id), D + arrive_tol apart,
+    the lowest that far above the highest slot and take-off, which makes the precedence acyclic
     (see the module docstring). The climb is conflict-free by itself because
     take-offs must be >= D apart horizontally and nobody is in the air yet.
     """
@@ -309,10 +314,14 @@ def layered_routes(takeoff_enu_m: np.ndarray, slot_enu_m: np.ndarray,
         i, j = np.unravel_index(np.argmin(hxy), hxy.shape)
         raise InitCheckError(f"take-offs {i} and {j} are {hxy[i, j]:.2f} m apart horizontally, need {d:.2f}")
     order = sorted(range(n), key=lambda i: (g[i, 2], i))
-    base = max(g[:, 2].max(), t[:, 2].max()) + d
+    # more than D: a UAV counts as arrived anywhere within arrive_tol of its
+    # slot (short of it, i.e. above it, when it descends), and at exactly D a
+    # slot under the lowest layer would be "on" that route or not by rounding
+    step = d + params.arrive_tol_m + _LAYER_SLACK_M
+    base = max(g[:, 2].max(), t[:, 2].max()) + step
     h = np.empty(n)
     for layer, i in enumerate(order):
-        h[i] = base + layer * d
+        h[i] = base + layer * step
     routes = [np.array([[t[i, 0], t[i, 1], h[i]], [g[i, 0], g[i, 1], h[i]], g[i]]) for i in range(n)]
     return routes, h
 

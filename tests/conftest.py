@@ -24,7 +24,17 @@ from pathlib import Path
 
 import pytest
 
+from hypothesis import settings as hypothesis_settings
+
 from skynet.ports import free_ports as get_free_ports
+
+# Property tests: CI runs a fixed (derandomized) example set, so that a run is
+# reproducible and a red CI names a real regression; counterexamples found
+# while exploring are pinned with @example. HYPOTHESIS_PROFILE=explore draws
+# new examples on every run (do that when touching the math).
+hypothesis_settings.register_profile("ci", derandomize=True)
+hypothesis_settings.register_profile("explore", derandomize=False)
+hypothesis_settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 TESTS = Path(__file__).resolve().parent
 PROCS = TESTS / "_procs"

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import event, given, settings, strategies as st
+from hypothesis import event, example, given, settings, strategies as st
 
 from agent.initcheck import (  # noqa: I001
     _EPS, InitCheckError, InitParams, Reason, decide, decide_all, layered_routes, polyline_dist_matrix,
@@ -228,12 +228,16 @@ def assert_pairwise_apart(x):
     assert d.min() >= D
 
 
-# Derandomized: a CI run found a liveness counterexample (6 UAVs, slots in a 2x3 grid
-# at z = 5 and 8, take-offs spread over 25 m: two UAVs never arrive; safety held).
-# It is an open bug of the decision rule, reported in the closing note; until it is
-# fixed the example set is fixed so that CI stays reproducible.
-@settings(max_examples=100, deadline=None, derandomize=True)
+STACKED_SLOTS_CASE = (  # found by hypothesis: slots stacked in z; an arrived UAV sat within
+    # arrive_tol above its slot, on the lowest layer's route, when layers were only D apart
+    R([[0, 33, 0], [12, 15, 0], [24, 24, 0], [3, 24, 0], [21, 9, 0], [24.66, 3, 0.]]),
+    R([[0, 0, 5], [0, 6, 5], [0, 6, 8], [0, 3, 5], [0, 0, 8], [0, 3, 8.]]),
+    np.full(6, 3.0))
+
+
+@settings(max_examples=100, deadline=None)
 @given(transfers())
+@example(STACKED_SLOTS_CASE)
 def test_random_layered_transfers_are_safe_and_live(case):
     takeoff, slots, speed = case
     assert_pairwise_apart(slots)
