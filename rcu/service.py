@@ -126,7 +126,8 @@ async def _in_daemon_thread(fn: Callable[..., Any], *args: Any) -> Any:
 class DetectionIndex:
     """``detections.sqlite`` in the store: one row per detected photo with
     its defects (JSON list of {kind, bbox_px, pos_enu_m, size_m, score,
-    partial}). Used from the detection thread only (and at start)."""
+    partial, view_cos}; rows written before view_cos was kept read as 1.0,
+    a head-on view). Used from the detection thread only (and at start)."""
 
     def __init__(self, path: pathlib.Path) -> None:
         self.path = path
@@ -145,7 +146,7 @@ class DetectionIndex:
     def add(self, photo_id: str, uav_id: int, photo_seq: int, found: list[Any], error: str = "") -> None:
         rows = [{"kind": f.defect.kind, "bbox_px": list(f.defect.bbox_px),
                  "pos_enu_m": list(f.defect.pos_enu_m), "size_m": f.defect.size_m,
-                 "score": f.defect.score, "partial": f.partial} for f in found]
+                 "score": f.defect.score, "partial": f.partial, "view_cos": f.view_cos} for f in found]
         with self._lock:
             self._db.execute("INSERT OR REPLACE INTO detection VALUES (?, ?, ?, ?, ?, ?, ?)",
                              (photo_id, uav_id, photo_seq, time.time_ns(), len(rows), json.dumps(rows), error))
@@ -161,7 +162,8 @@ class DetectionIndex:
             for d in json.loads(text):
                 out.append(Found(pid, messages.Defect(
                     kind=d["kind"], bbox_px=tuple(d["bbox_px"]), pos_enu_m=tuple(d["pos_enu_m"]),
-                    size_m=float(d["size_m"]), score=float(d["score"])), bool(d["partial"])))
+                    size_m=float(d["size_m"]), score=float(d["score"])), bool(d["partial"]),
+                    float(d.get("view_cos", 1.0))))
         return out
 
     def close(self) -> None:

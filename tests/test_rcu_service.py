@@ -268,3 +268,25 @@ async def test_rcu_waits_for_the_gateway_and_serves_a_plan_file(spawn, free_port
     sock_path.unlink()
     sock_path.parent.rmdir()
     assert (tmp_path / "store" / "plan.json").read_bytes() == plan_file.read_bytes()
+
+
+def test_detection_index_keeps_every_field_across_a_reopen(tmp_path) -> None:
+    # a restarted RCU merges views from the index: an oblique view must stay
+    # down-weighted (view_cos), a partial one partial
+    from rcu.detect import Found
+    from rcu.service import DetectionIndex
+
+    found = [Found("uav1-7", messages.Defect(kind="crack", bbox_px=(1, 2, 30, 40), pos_enu_m=(1.0, 2.0, 3.0),
+                                             size_m=0.25, score=0.9), False, 0.42),
+             Found("uav1-7", messages.Defect(kind="spall", bbox_px=(5, 6, 7, 8), pos_enu_m=(4.0, 5.0, 6.0),
+                                             size_m=0.1, score=0.6), True, 0.97)]
+    idx = DetectionIndex(tmp_path / "detections.sqlite")
+    idx.add("uav1-7", 1, 7, found)
+    idx.close()
+    again = DetectionIndex(tmp_path / "detections.sqlite")
+    try:
+        assert again.found() == found
+        assert again.done() == {"uav1-7"}
+        assert [f.weight for f in again.found()] == pytest.approx([f.weight for f in found])
+    finally:
+        again.close()
