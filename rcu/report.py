@@ -6,6 +6,9 @@ Layout read (written by ``skynet loopback``; every piece is optional)::
     RUN_DIR/plan/mission.toml            the mission (else RUN_DIR/rcu/mission.toml, the RCU's
                                          copy, or RUN_DIR/config/rcu.toml's mission_file)
     RUN_DIR/logs/agent-uavN-*.mcap       per agent (a restarted agent writes another file)
+    RUN_DIR/logs/sitl-uavN.mcap          the built-in SITL's ground truth (/sitl/truth, sitl/truth.py):
+                                         when every flown UAV has one, separation, clearance and the
+                                         flown paths come from it instead of the agents' own states
     RUN_DIR/logs/gateway*.mcap           LinkReports on skynet/{site}/link/report/{a}/{b}
     RUN_DIR/logs/rcu*.mcap               photo requests (camera poses) and replies
     RUN_DIR/rcu/                         the RCU store: index.sqlite (photos), detections.sqlite
@@ -26,6 +29,7 @@ import html
 import json
 import math
 import pathlib
+import re
 from typing import Any
 
 import numpy as np
@@ -93,6 +97,8 @@ class Run:
     truth: tuple[Any, ...] | None = None
     mcap_files: list[str] = dataclasses.field(default_factory=list)
     missing: list[str] = dataclasses.field(default_factory=list)
+    # the simulation's true states (t_ns, site ENU m) by UAV, from logs/sitl-uavN.mcap
+    sim_truth: dict[int, list[tuple[int, tuple[float, float, float]]]] = dataclasses.field(default_factory=dict)
 
     @property
     def r_q_m(self) -> float | None:
@@ -100,13 +106,25 @@ class Run:
             return float(self.mission.formation.uav_radius)
         return None
 
+    @property
+    def track_source(self) -> str | None:
+        """Where :meth:`tracks` come from: "simulation truth" when every UAV
+        with an agent log has a SITL truth log, else "agents' own states"."""
+        if self.sim_truth and set(self.sim_truth) >= {u for u, a in self.agents.items() if a.own_states}:
+            return "simulation truth"
+        return "agents' own states" if any(a.own_states for a in self.agents.values()) else None
+
     def tracks(self) -> dict[int, Track]:
-        out = {}
-        for uid, a in sorted(self.agents.items()):
-            if a.own_states:
-                rows = sorted(a.own_states.values())
-                out[uid] = Track(np.array([r[0] for r in rows], np.int64), np.array([r[1] for r in rows], float))
-        return out
+        """Each UAV's positions over time: the simulation's truth when there
+        is one for every UAV (an agent starved of CPU publishes stale states
+        stamped late, which would show the formation closer than it flew),
+        else the states each agent published."""
+        if self.track_source == "simulation truth":
+            rows_of = {uid: sorted(rows) for uid, rows in self.sim_truth.items() if rows}
+        else:
+            rows_of = {uid: sorted(a.own_states.values()) for uid, a in self.agents.items() if a.own_states}
+        return {uid: Track(np.array([r[0] for r in rows], np.int64), np.array([r[1] for r in rows], float))
+                for uid, rows in sorted(rows_of.items())}
 
     def t0_ns(self) -> int | None:
         """The earliest time in the agents' logs (the report's time zero)."""
@@ -154,10 +172,9 @@ class _suppress:
 
 
 def _uid_of(name: str) -> int | None:
-    # agent-uav12-20261212T....mcap
-    rest = name[len("agent-uav"):]
-    digits = "".join(c for c in rest.split("-")[0] if c.isdigit())
-    return int(digits) if digits else None
+    # agent-uav12-20261212T....mcap, sitl-uav12.mcap
+    m = re.match(r"[a-z]+-uav(\d+)", name)
+    return int(m.group(1)) if m else None
 
 
 def load_run(run_dir: str | pathlib.Path, mission_file: str | pathlib.Path | None = None) -> Run:
@@ -211,6 +228,9 @@ def load_run(run_dir: str | pathlib.Path, mission_file: str | pathlib.Path | Non
         _read_agent(f, uid, a, site_hint)
     if not agent_files:
         run.missing.append("logs/agent-uav*.mcap: no agent logs (no flown paths, formation error, phases)")
+    sitl_files = sorted(logs.glob("sitl-uav*.mcap")) if logs.is_dir() else []
+    if sitl_files:
+        _read_sim_truth(run, sitl_files)
     gw = sorted(logs.glob("gateway*.mcap")) if logs.is_dir() else []
     for f in gw:
         for topic, _schema, _t, data in iter_mcap(f):
@@ -235,7 +255,7 @@ def load_run(run_dir: str | pathlib.Path, mission_file: str | pathlib.Path | Non
                         acked.add(ack.photo_id)
     if not rcu_logs:
         run.missing.append("logs/rcu.mcap: no RCU log (camera poses for the coverage plot)")
-    run.mcap_files = [str(f.relative_to(rd)) for f in [*agent_files, *gw, *rcu_logs]]
+    run.mcap_files = [str(f.relative_to(rd)) for f in [*agent_files, *gw, *rcu_logs, *sitl_files]]
     # the store
     store = rd / "rcu"
     run.photos_received = _store_count(store, run)
@@ -262,6 +282,31 @@ def load_run(run_dir: str | pathlib.Path, mission_file: str | pathlib.Path | Non
     else:
         run.missing.append("world/ground_truth.json: no ground truth (recall and precision unknown)")
     return run
+
+
+def _read_sim_truth(run: Run, files: list[pathlib.Path]) -> None:
+    """/sitl/truth of each logs/sitl-uavN.mcap, converted to the site's ENU frame."""
+    from skynet import frames
+
+    if run.mission is None:
+        run.missing.append("logs/sitl-uav*.mcap: no mission, so no site origin to place the truth in")
+        return
+    origin = frames.Origin.from_seq(run.mission.site.origin)
+    for f in files:
+        uid = _uid_of(f.name)
+        if uid is None:
+            continue
+        rows: list[tuple[int, tuple[float, float, float]]] = []
+        for topic, _schema, t, data in iter_mcap(f):
+            if topic != "/sitl/truth":
+                continue
+            with _suppress():
+                ev = json.loads(data)
+                rows.append((t, (float(ev["lat_deg"]), float(ev["lon_deg"]), float(ev["alt_m"]))))
+        if rows:
+            geo = np.array([r[1] for r in rows], float)
+            enu = np.atleast_2d(frames.geodetic_to_enu(geo[:, 0], geo[:, 1], geo[:, 2], origin))
+            run.sim_truth[uid] = [(t, tuple(float(x) for x in p)) for (t, _), p in zip(rows, enu)]
 
 
 def _store_count(store: pathlib.Path, run: Run) -> int | None:
@@ -380,8 +425,10 @@ def summarise(run_dir: str | pathlib.Path, run: Run | None = None) -> dict[str, 
     * ``formation_rms_m``, ``formation_max_m``: RMS and maximum of the
       agents' formation error (``/agent/keeper`` err_m, in FORMATION);
     * ``min_separation_m``: smallest distance between two UAVs, from their
-      own UavStates interpolated onto a 10 Hz grid; ``separation_ok`` is
-      min_separation >= 2 r_Q;
+      tracks (:meth:`Run.tracks`: the SITL's truth, else their own
+      UavStates) interpolated onto a 10 Hz grid; ``separation_ok`` is
+      min_separation >= 2 r_Q; ``separation_source`` names the tracks used
+      (also for the clearance);
     * ``min_obstacle_clearance_m``: smallest hull-to-obstacle distance
       (states vs the mission's cylinders, minus r_Q); ``clearance_ok`` >= 0;
     * ``photos_captured`` (distinct photo ids of ``/agent/photo`` events),
@@ -412,6 +459,7 @@ def summarise(run_dir: str | pathlib.Path, run: Run | None = None) -> dict[str, 
     out["r_q_m"] = r_q
     out["separation_ok"] = (out["min_separation_m"] >= 2 * r_q
                             if out["min_separation_m"] is not None and r_q is not None else None)
+    out["separation_source"] = run.track_source
     tracks = run.tracks()
     if tracks and run.mission is not None and run.mission.obstacles:
         allpos = np.concatenate([tr.pos_enu_m for tr in tracks.values()])

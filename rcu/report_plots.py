@@ -146,6 +146,7 @@ def plot_separation(run: Run, out: pathlib.Path) -> tuple[str | None, str | None
         ax.axhline(2 * run.r_q_m, color="r", ls="--", label=f"2 r_Q = {2 * run.r_q_m:.2f} m")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("distance (m)")
+    ax.set_title(f"inter-UAV distance, from the {run.track_source}", fontsize=10)
     ax.set_yscale("log")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)

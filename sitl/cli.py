@@ -66,6 +66,10 @@ def register(subparsers) -> None:
                    help="MAVLink 2 signing: a 32-byte raw key file, mode 0600 or stricter. Outgoing packets are "
                         "signed and incoming ones that are unsigned or badly signed are ignored, as ArduPilot "
                         "does (RADIO_STATUS excepted); see docs/signing.md. SETUP_SIGNING also installs a key")
+    p.add_argument("--truth-log", default=None, metavar="PATH.mcap",
+                   help="write the simulated vehicle's true state (20 Hz of sim time, wall-clock stamped) to an "
+                        "MCAP file, topic /sitl/truth (see sitl/truth.py); the loopback's report takes its "
+                        "separation and clearance from it")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="set an ArduCopter parameter at boot, e.g. FS_GCS_ENABLE=1 (repeatable)")
     cam = _camera_module()
@@ -162,9 +166,19 @@ def _sitl(args: argparse.Namespace) -> int:
             print(f"skynet sitl: --signing-key-file: {exc}", file=sys.stderr)
             return 2
     port = args.port if args.port is not None else 5760 + 10 * args.instance
+    truth = None
+    if args.truth_log is not None:
+        from sitl.truth import TruthLog
+        from skynet.mcaplog import McapLogError
+
+        try:
+            truth = TruthLog(args.truth_log)
+        except McapLogError as exc:
+            print(f"skynet sitl: --truth-log: {exc}", file=sys.stderr)
+            return 2
     try:
         return serve(vehicle, port=port, instance=args.instance, speedup=args.speedup, outs=args.out,
-                     signing_key=key)
+                     signing_key=key, truth=truth)
     except EndpointError as exc:
         print(f"skynet sitl: {exc}", file=sys.stderr)
         return 1

@@ -363,7 +363,8 @@ class LoopbackRun:
                 argv = ["sitl", "-I", str(uid - 1), "--port", str(sitl_ports[k]), "--speedup", str(args.speedup),
                         f"--home={lat:.9f},{lon:.9f},{alt:.3f},0", "--seed", str(args.seed + uid),
                         "--camera-mission", str(pathlib.Path(args.mission).resolve()),
-                        "--camera-dir", str(out / "photos" / f"uav{uid}"), "--world-seed", str(args.seed)]
+                        "--camera-dir", str(out / "photos" / f"uav{uid}"), "--world-seed", str(args.seed),
+                        "--truth-log", str(out / "logs" / f"sitl-uav{uid}.mcap")]
                 await self._start(f"sitl-uav{uid}", argv, "sitl")
                 url = f"tcp:127.0.0.1:{sitl_ports[k]}"
             # an agent in another namespace listens / dials on its own host addresses

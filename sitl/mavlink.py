@@ -393,8 +393,10 @@ class Endpoint:
     """Serves one vehicle; :meth:`run` until :meth:`stop`."""
 
     def __init__(self, vehicle: Vehicle, port: int, instance: int = 0, speedup: float = 1.0,
-                 outs: list[str] | None = None, host: str = "127.0.0.1", signing_key: bytes | None = None):
+                 outs: list[str] | None = None, host: str = "127.0.0.1", signing_key: bytes | None = None,
+                 truth=None):
         self.v = vehicle
+        self.truth = truth  # sitl.truth.TruthLog or None
         self.signing = Signing(signing_key)
         self._next_link_id = 1  # ArduPilot: link_id = channel number; 0 is its (exempt) USB channel
         self.port = port
@@ -755,6 +757,8 @@ class Endpoint:
                 self._drain_outbox()
                 self._captures()
                 self._send_due()
+                if self.truth is not None:
+                    self.truth.sample(v)
             await asyncio.sleep(TICK_WALL_S)
 
     async def run(self, ready=None) -> None:
@@ -782,11 +786,12 @@ class Endpoint:
 
 
 def serve(vehicle: Vehicle, port: int, instance: int = 0, speedup: float = 1.0, outs: list[str] | None = None,
-          signing_key: bytes | None = None) -> int:
-    """Run the endpoint until SIGTERM/SIGINT; prints the ready line. Returns the exit code."""
+          signing_key: bytes | None = None, truth=None) -> int:
+    """Run the endpoint until SIGTERM/SIGINT; prints the ready line. Returns the exit code.
+    ``truth`` (sitl.truth.TruthLog) is sampled as the simulation runs and closed at the end."""
 
     async def main() -> None:
-        ep = Endpoint(vehicle, port, instance, speedup, outs, signing_key=signing_key)
+        ep = Endpoint(vehicle, port, instance, speedup, outs, signing_key=signing_key, truth=truth)
         install_shutdown(on_first=ep.stop, forced_exit_code=130)
 
         def ready(e: Endpoint) -> None:
@@ -794,6 +799,10 @@ def serve(vehicle: Vehicle, port: int, instance: int = 0, speedup: float = 1.0, 
 
         await ep.run(ready)
 
-    asyncio.run(main())
+    try:
+        asyncio.run(main())
+    finally:
+        if truth is not None:
+            truth.close()
     sys.stdout.flush()
     return 0

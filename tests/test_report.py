@@ -150,6 +150,37 @@ def test_summarise_numbers_match_what_was_written(run_dir: pathlib.Path) -> None
          "logs/gateway.mcap", "logs/rcu.mcap"])
 
 
+def test_separation_comes_from_the_simulation_truth_when_every_uav_has_one(run_dir, tmp_path) -> None:
+    # the agents' states show uav2 1.4 m from uav1 at k = 10 (as a stale state
+    # stamped late would); the SITLs' truth says they flew 3 m apart throughout
+    from rcu.report import load_run, summarise
+    from skynet import frames
+
+    rd = tmp_path / "run"
+    shutil.copytree(run_dir, rd)
+    assert summarise(rd)["separation_source"] == "agents' own states"
+    run = load_run(rd)
+    origin = frames.Origin.from_seq(run.mission.site.origin)
+    own = {u: sorted(a.own_states.values()) for u, a in run.agents.items()}
+
+    def write_truth(uid: int, shift_m: float) -> None:
+        with McapLog(rd / "logs" / f"sitl-uav{uid}.mcap") as log:
+            for t, p in own[1]:
+                pos = np.add(p, [shift_m, 0.0, 0.0])
+                lat, lon, alt = frames.enu_to_geodetic(pos, origin)
+                log.event("/sitl/truth", {"t_sim_s": 0.0, "pos_enu_m": pos.tolist(), "lat_deg": float(lat),
+                                          "lon_deg": float(lon), "alt_m": float(alt)}, t)
+
+    write_truth(1, 0.0)
+    s = summarise(rd)  # one truth log of two: not a consistent picture, the agents' states stay
+    assert s["separation_source"] == "agents' own states" and s["min_separation_m"] == pytest.approx(1.4, abs=1e-3)
+    write_truth(2, 3.0)
+    s = summarise(rd)
+    assert s["separation_source"] == "simulation truth"
+    assert s["min_separation_m"] == pytest.approx(3.0, abs=1e-3)
+    assert {"logs/sitl-uav1.mcap", "logs/sitl-uav2.mcap"} <= set(s["mcap_files"])
+
+
 def test_obstacle_clearance_geometry() -> None:
     from rcu.report import obstacle_clearance
     from rcu.planning.mission import Obstacle

@@ -539,3 +539,33 @@ def test_streamed_position_velocity_target_is_tracked_closely():
     run_for(v, 10)
     # like ArduCopter, the goal keeps moving at the last velocity until the timeout (3 s at 3 m/s)
     assert abs(v.sim.vel_enu_mps[0]) < 0.1 and abs(v.sim.pos_enu_m[0] - (x_last + 9.0)) < 1.0
+
+
+def test_truth_log_records_the_simulated_flight(sitl_factory, tmp_path):
+    # the loopback's separation figures come from this log, not from the agents
+    import json
+
+    import numpy as np
+
+    from skynet.frames import Origin, geodetic_to_enu
+    from skynet.mcaplog import read_messages
+
+    path = tmp_path / "logs" / "sitl-uav4.mcap"
+    s = sitl_factory("--home", "51.5,-0.1,30,90", "--truth-log", str(path))
+    conn = s.connect()
+    request_streams(conn)
+    airborne(conn, 6.0)
+    wall_end = time.time_ns()
+    conn.close()
+    assert s.close() == 0
+    rows = [(t, json.loads(d)) for topic, _s, t, d in read_messages(path) if topic == "/sitl/truth"]
+    assert rows, "no /sitl/truth in the log"
+    t_sim = np.array([r["t_sim_s"] for _t, r in rows])
+    t_wall = np.array([t for t, _r in rows], float)
+    assert (np.diff(t_sim) > 0).all() and (np.diff(t_wall) >= 0).all()
+    assert np.median(np.diff(t_sim)) == pytest.approx(0.05, abs=0.011)   # 20 Hz of sim time
+    assert t_wall[-1] <= wall_end + 20e9                                  # stamped with the wall clock
+    top = max(rows, key=lambda r: r[1]["pos_enu_m"][2])[1]
+    assert top["pos_enu_m"][2] == pytest.approx(6.0, abs=0.5) and top["armed"] and top["mode"] == "GUIDED"
+    enu = geodetic_to_enu(top["lat_deg"], top["lon_deg"], top["alt_m"], Origin(51.5, -0.1, 30.0))
+    np.testing.assert_allclose(enu, top["pos_enu_m"], atol=0.01)          # geodetic and local agree

@@ -99,8 +99,9 @@ def photo_accounting(out: pathlib.Path) -> dict:
 
 
 def separation(out: pathlib.Path, observer: int | None = None) -> float | None:
-    """Minimum pairwise UAV distance. Without ``observer``: rcu.report's
-    (each UAV's own states at their own t_ns). With ``observer``: from that
+    """Minimum pairwise UAV distance. rcu.report's when it has the SITLs'
+    truth, or without ``observer`` (each UAV's own states at their own
+    t_ns). Else, with ``observer``: from that
     agent's MCAP only, every state (its own and the others' received) at the
     observer's receive time, so a sender whose wall clock jumps cannot skew it."""
     import numpy as np
@@ -108,8 +109,9 @@ def separation(out: pathlib.Path, observer: int | None = None) -> float | None:
     from rcu.report import iter_mcap, summarise
     from skynet import keys, messages
 
-    if observer is None:
-        return summarise(out).get("min_separation_m")
+    summary = summarise(out)
+    if observer is None or summary.get("separation_source") == "simulation truth":
+        return summary.get("min_separation_m")
     tracks: dict[int, list[tuple[float, np.ndarray]]] = {}
     for f in sorted((out / "logs").glob(f"agent-uav{observer}-*.mcap")):
         for topic, _schema, t, data in iter_mcap(f):

@@ -1,0 +1,60 @@
+"""Ground truth of a simulated vehicle, to MCAP.
+
+The loopback's safety figures (separation between UAVs, clearance to the
+structure) should not depend on what the agents saw: an agent starved of CPU
+for half a second publishes a stale state, and a report built from the
+agents' own states then sees the formation "collide" where the vehicles
+flew apart. ``skynet sitl --truth-log PATH`` writes the simulation's state
+instead, on topic ``/sitl/truth`` (schema ``skynet.Event``, JSON):
+
+    {"t_sim_s", "pos_enu_m" (about home), "vel_enu_mps", "att_rpy_rad",
+     "lat_deg", "lon_deg", "alt_m", "armed", "mode"}
+
+at ``rate_hz`` of simulated time, each stamped with the wall clock
+(time.time_ns) at the moment the simulation computed it, the clock every
+process of a loopback run shares; and a foxglove.LocationFix on ``/sitl/fix``.
+"""
+
+from __future__ import annotations
+
+import pathlib
+import time
+
+import numpy as np
+
+from skynet.frames import enu_to_geodetic
+from skynet.mcaplog import McapLog
+
+TOPIC = "/sitl/truth"
+
+
+class TruthLog:
+    """Samples a :class:`sitl.vehicle.Vehicle` every 1/rate_hz s of sim time."""
+
+    def __init__(self, path: str | pathlib.Path, rate_hz: float = 20.0) -> None:
+        if rate_hz <= 0:
+            raise ValueError("truth log rate must be positive")
+        self.period_s = 1.0 / rate_hz
+        self._next_s = -1.0
+        self.log = McapLog(path, profile="skynet-sitl")
+
+    def sample(self, v) -> None:
+        """Log the vehicle's state if a period of sim time has passed since the last one."""
+        if v.t_s < self._next_s:
+            return
+        self._next_s = v.t_s + self.period_s
+        sim = v.sim
+        pos = sim.pos_enu_m
+        lat, lon, _ = enu_to_geodetic(np.asarray(pos), v.home)
+        alt = v.home.alt_m + float(pos[2])
+        t_ns = time.time_ns()
+        self.log.event(TOPIC, {
+            "t_sim_s": round(float(v.t_s), 4), "pos_enu_m": [float(x) for x in pos],
+            "vel_enu_mps": [float(x) for x in sim.vel_enu_mps],
+            "att_rpy_rad": [float(x) for x in sim.att_rpy_rad],
+            "lat_deg": float(lat), "lon_deg": float(lon), "alt_m": alt,
+            "armed": bool(v.armed), "mode": v.mode.name}, t_ns)
+        self.log.location_fix("/sitl/fix", t_ns, float(lat), float(lon), alt)
+
+    def close(self) -> None:
+        self.log.close()
