@@ -40,6 +40,7 @@ from .mission import AIRBORNE, PhaseError, PhaseMachine
 log = logging.getLogger("agent")
 
 _FS_GCS = {VehicleFailsafe.BRAKE: 7, VehicleFailsafe.LAND: 5, VehicleFailsafe.RTL: 1}
+STALL_REPORT_S = 0.25  # a control tick this late is logged as /agent/stall
 
 
 def mono_s() -> float:
@@ -78,6 +79,7 @@ class Agent:
         self.seq = 0
         self.bad_input = 0
         self.forged = 0
+        self.stalls = 0  # control ticks late by more than STALL_REPORT_S
         self.capture_enabled = cfg.photos.capture
         self.health = "starting"
         self.next_trigger = 0
@@ -527,6 +529,12 @@ class Agent:
             await asyncio.sleep(period)
             now = mono_s()
             dt, last = now - last, now
+            if dt > period + STALL_REPORT_S:
+                # the event loop did not run (CPU starvation, a blocking call): the
+                # vehicle flew on its last target meanwhile; logged so that a
+                # report's odd track can be traced
+                self.stalls += 1
+                self.event("stall", late_s=round(dt - period, 3), phase=self.phases.phase.value)
             if self.vstate is None or self.plan is None:
                 continue
             try:

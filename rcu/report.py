@@ -77,6 +77,7 @@ class AgentLog:
     own_states: dict[tuple[int, int], tuple[int, tuple[float, float, float]]] = dataclasses.field(
         default_factory=dict)
     mesh_latency_ms: list[float] = dataclasses.field(default_factory=list)             # others' states
+    stalls: list[float] = dataclasses.field(default_factory=list)                      # late_s of /agent/stall
 
 
 @dataclasses.dataclass(slots=True)
@@ -144,6 +145,8 @@ def _read_agent(path: pathlib.Path, uid: int, a: AgentLog, site_hint: list[str])
                 a.keeper.append((t, float(ev.get("err_m", math.nan)), float(ev.get("s", math.nan))))
             elif topic == "/agent/phase":
                 a.phases.append((t, str(ev.get("old", "")), str(ev.get("new", "")), str(ev.get("reason", ""))))
+            elif topic == "/agent/stall":
+                a.stalls.append(float(ev.get("late_s", math.nan)))
             elif topic == "/agent/photo" and "photo_id" in ev:
                 a.photos.setdefault(str(ev["photo_id"]), t)
             elif topic == "/agent/photo_ack" and "photo_id" in ev:
@@ -444,6 +447,8 @@ def summarise(run_dir: str | pathlib.Path, run: Run | None = None) -> dict[str, 
     * ``rcu_latency_ms`` {p50, p99} and ``rcu_latency_source``: the link
       monitor's UAV-RCU delay (RTT/2) when the gateway logged LinkReports
       with the RCU, else the agents' photo ack latency (send to ack);
+    * ``agent_stalls`` {count, worst_s}: control ticks the agents ran late
+      by more than agent.service.STALL_REPORT_S (event loop starved);
     * ``mcap_files``: the MCAP files read (relative to RUN_DIR).
     """
     run = run or load_run(run_dir)
@@ -492,6 +497,8 @@ def summarise(run_dir: str | pathlib.Path, run: Run | None = None) -> dict[str, 
         acks = [1e3 * v for a in run.agents.values() for v in a.acks.values()]
         out["rcu_latency_ms"] = _pct(acks)
         out["rcu_latency_source"] = "photo ack latency (send to durable-store ack)" if acks else None
+    stalls = [x for a in run.agents.values() for x in a.stalls]
+    out["agent_stalls"] = {"count": len(stalls), "worst_s": round(max(stalls), 3) if stalls else 0.0}
     out["mcap_files"] = list(run.mcap_files)
     return out
 
@@ -559,7 +566,7 @@ def _uav_table(run: Run) -> str:
         return ""
     rows = ["<h2>Per UAV</h2><table><tr><th>UAV</th><th>log files</th><th>own states</th>"
             "<th>keeper samples</th><th>RMS error (m)</th><th>photos captured</th><th>photos acked</th>"
-            "<th>ack latency p50 (ms)</th><th>last phase</th></tr>"]
+            "<th>ack latency p50 (ms)</th><th>stalls (worst, s)</th><th>last phase</th></tr>"]
     for uid, a in sorted(run.agents.items()):
         err = np.array([k[1] for k in a.keeper], float)
         rms = f"{math.sqrt(float(np.nanmean(err ** 2))):.3f}" if err.size else "—"
@@ -567,7 +574,9 @@ def _uav_table(run: Run) -> str:
         last = max(a.phases)[2] if a.phases else "—"
         rows.append(f"<tr><td>uav{uid}</td><td>{len(a.files)}</td><td>{len(a.own_states)}</td>"
                     f"<td>{len(a.keeper)}</td><td>{rms}</td><td>{len(a.photos)}</td><td>{len(a.acks)}</td>"
-                    f"<td>{lat['p50'] if lat else '—'}</td><td>{html.escape(last)}</td></tr>")
+                    f"<td>{lat['p50'] if lat else '—'}</td>"
+                    f"<td>{len(a.stalls)}{f' ({max(a.stalls):.2f})' if a.stalls else ''}</td>"
+                    f"<td>{html.escape(last)}</td></tr>")
     return "".join(rows) + "</table>"
 
 

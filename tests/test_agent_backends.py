@@ -24,6 +24,7 @@ import time
 import numpy as np
 import pytest
 
+from rcu.report import iter_mcap
 from skynet import frames, keys, messages
 from skynet.mesh import Mesh, MeshConfig, Mode, QoS
 
@@ -79,8 +80,6 @@ async def status_until(mesh, site, pred, timeout_s, what) -> messages.UavStatus:
 
 
 def read_log(logdir: pathlib.Path, site: str, uid: int):
-    from rcu.report import iter_mcap
-
     pos, phases = [], []
     (f,) = sorted(logdir.glob(f"agent-uav{uid}-*.mcap"))
     for topic, _schema, _t, data in iter_mcap(f):
@@ -121,11 +120,21 @@ async def test_one_agent_one_sitl(backend, spawn, free_ports, tmp_path, plan):
         reply = messages.CommandReply.decode(await mesh.request(keys.uav_cmd(plan.site, uid), cmd.encode(),
                                                                 timeout=60))
         assert reply.accepted, reply.message
+        if backend == "pymavlink":
+            # the agent's process frozen for 0.5 s during the climb (the autopilot flies
+            # the take-off on its own): logged as a stall once it runs again
+            agent.popen.send_signal(signal.SIGSTOP)
+            await asyncio.sleep(0.5)
+            agent.popen.send_signal(signal.SIGCONT)
         await status_until(mesh, plan.site, lambda s: s.phase is messages.Phase.DONE, 100, "DONE")
     flight_s = time.monotonic() - t0
     agent.signal(signal.SIGTERM)
     assert agent.popen.wait(30) == 0, agent.stderr
     pos, phases = read_log(tmp_path / "logs", plan.site, uid)
+    if backend == "pymavlink":
+        (f,) = sorted((tmp_path / "logs").glob(f"agent-uav{uid}-*.mcap"))
+        stalls = [json.loads(d)["late_s"] for topic, _s, _t, d in iter_mcap(f) if topic == "/agent/stall"]
+        assert stalls and max(stalls) >= 0.35, stalls
     assert phases[:4] == ["takeoff", "initialise", "formation", "land"], phases
     assert phases[-1] == "done", phases
     near = {name: float(np.min(np.linalg.norm(pos - p, axis=1))) for name, p in checkpoints(plan).items()}

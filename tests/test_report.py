@@ -89,6 +89,8 @@ def run_dir(tmp_path_factory) -> pathlib.Path:
             log.event("/agent/photo_ack", {"photo_id": f"bridge-ch6/{uid}/1", "duplicate": False,
                                            "latency_s": 0.05}, T0 + 3 * 10**8)
             log.log(LogLevel.INFO, "agent", "hello", T0)
+            if uid == 2:
+                log.event("/agent/stall", {"late_s": 0.57, "phase": "formation"}, T0 + 10**9)
     # uav1's agent restarted at k = 10: a second file, its seq counting from 0 again
     with McapLog(rd / "logs" / "agent-uav1-20261212T000100.mcap") as log:
         for k in range(10, n):
@@ -144,6 +146,7 @@ def test_summarise_numbers_match_what_was_written(run_dir: pathlib.Path) -> None
     assert s["mesh_latency_ms"] == {"p50": pytest.approx(5.0), "p99": pytest.approx(5.0)}
     assert s["rcu_latency_ms"]["p50"] == pytest.approx(35.0)
     assert "link monitor" in s["rcu_latency_source"]
+    assert s["agent_stalls"] == {"count": 1, "worst_s": 0.57}
     assert sorted(s["mcap_files"]) == sorted(
         ["logs/agent-uav1-20261212T000000.mcap", "logs/agent-uav1-20261212T000100.mcap",
          "logs/agent-uav2-20261212T000000.mcap",
