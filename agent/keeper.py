@@ -16,7 +16,12 @@ time per second, the product of two factors:
   for the state messages' latency (a member reading the others' ``s`` one
   tick late is not held back), and is tight enough that members in single
   file (an alignment IWP) stay on the same plan time: 0.15 s is 0.45 m at
-  3 m/s.
+  3 m/s. A member's ``s`` is taken as it is *now* (:func:`progress_now`):
+  the value it last published, advanced by the time since at the shared
+  rate. A member that went silent for half a second (its agent starved of
+  CPU) flies on meanwhile, on its last target, and must not stop the
+  others' reference dead under vehicles doing 3 m/s; one that really lags
+  says so with fresh messages whose ``s`` grows slowly.
 
 So when one UAV lags, its ``s`` lags, and the others slow down rather than
 stretch the shape. There is no leader: each member runs the same rule on
@@ -111,6 +116,13 @@ def advance(s_self: float, s_fresh_others, err_m: float, dt_s: float, duration_s
         step = (p.brake_slew_per_s if wait else p.rate_slew_per_s) * dt_s
         rate = float(np.clip(rate, rate_prev - step, rate_prev + step))
     return float(min(max(s_self + rate * dt_s, 0.0), duration_s)), rate
+
+
+def progress_now(s_heard: float, age_s: float, rate: float) -> float:
+    """A member's progress now (plan s), from the ``s_heard`` it published
+    ``age_s`` (plan seconds) ago, presumed to advance at ``rate`` meanwhile.
+    Bounded in time by the caller: only fresh members (failsafe stale_s) count."""
+    return float(s_heard) + max(float(age_s), 0.0) * max(float(rate), 0.0)
 
 
 def rejoin_progress(s_fresh_others, fallback_s: float = 0.0) -> float:

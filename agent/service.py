@@ -689,7 +689,9 @@ class Agent:
 
     async def _formation_tick(self, now: float, dt: float, braking: bool = False) -> None:
         fresh = self.fresh(now)
-        others_s = [n.state.progress_s for n in fresh.values() if n.state.progress_s >= 0.0]
+        ts = self.cfg.flight.time_scale
+        others_s = [keeper.progress_now(n.state.progress_s, (now - n.seen_s) * ts, self.rate)
+                    for n in fresh.values() if n.state.progress_s >= 0.0]
         # e_n (5.16) at equal times: the position was measured at the telemetry's
         # time, so compare it with the reference of that moment, not of now
         t_meas = self.vstate.t_mono_ns / 1e9

@@ -96,3 +96,20 @@ def test_rate_slews_smoothly():
     assert r == pytest.approx(1.0 - P.rate_slew_per_s * 0.1)
     _s, r = keeper.advance(5.0, [5.0], 0.0, 0.1, 100.0, P, rate_prev=0.0)
     assert r == pytest.approx(P.rate_slew_per_s * 0.1)
+
+
+def test_a_member_silent_for_a_moment_does_not_stop_the_reference():
+    # uav2 last heard 0.5 s ago at s = 9.8 (its agent stalled; its vehicle flies on): at the
+    # shared rate 1 it is at 10.3 now, so a member at 10.06 is not ahead of it
+    heard, age, own = 9.8, 0.5, 10.06
+    now = keeper.progress_now(heard, age, 1.0)
+    assert now == pytest.approx(10.3)
+    s, _ = keeper.advance(own, [now], 0.0, 0.05, 100.0, P, rate_prev=1.0)
+    assert s == pytest.approx(own + 0.05)
+    # without the age the reference would have been held at 9.8 + lead_max_s
+    s_frozen, _ = keeper.advance(own, [heard], 0.0, 0.05, 100.0, P, rate_prev=1.0)
+    assert s_frozen < own
+    # a member that really lags publishes fresh, slowly growing s: the cap holds
+    s_lag, _ = keeper.advance(own, [keeper.progress_now(8.0, 0.05, 1.0)], 0.0, 0.05, 100.0, P, rate_prev=1.0)
+    assert s_lag <= 8.05 + P.lead_max_s + 0.05 + 1e-9
+    assert keeper.progress_now(5.0, -1.0, 1.0) == 5.0 and keeper.progress_now(5.0, 1.0, 0.0) == 5.0

@@ -624,7 +624,7 @@ async def clock_jump(out: pathlib.Path) -> FaultResult:
     out.mkdir(parents=True, exist_ok=True)
     rc.write_text("+0\n")
     env = {"agent-uav2": {"LD_PRELOAD": str(FAKETIME_LIB), "FAKETIME_TIMESTAMP_FILE": str(rc),
-                          "FAKETIME_NO_CACHE": "1", "FAKETIME_DONT_FAKE_MONOTONIC": "1"}}
+                          "FAKETIME_CACHE_DURATION": "1", "FAKETIME_DONT_FAKE_MONOTONIC": "1"}}
 
     async def inject(run, res, t_to):
         await until(run, _in_formation(1.0), 120, "formation under way")
@@ -647,6 +647,19 @@ async def clock_jump(out: pathlib.Path) -> FaultResult:
 
     s = summarise(out)
     res.facts["formation_rms_m"] = s.get("formation_rms_m")
+    res.facts["agent_stalls"] = s.get("agent_stalls")
+    # the jump took effect: uav2's states, as uav1 logged them, carry sender times
+    # up to 5 s ahead of their arrival
+    from rcu.report import iter_mcap
+    from skynet import messages
+
+    ahead = []
+    for f in sorted((out / "logs").glob("agent-uav1-*.mcap")):
+        for topic, _schema, t, data in iter_mcap(f):
+            if topic.endswith("/uav/2/state"):
+                with contextlib.suppress(messages.WireError):
+                    ahead.append((messages.UavState.decode(data).t_ns - t) / 1e9)
+    res.facts["uav2_clock_ahead_max_s"] = round(max(ahead), 2) if ahead else None
     return res
 
 

@@ -81,6 +81,8 @@ async def test_garbage_and_flood(fault, tmp_path):
 
 async def test_wall_clock_jumps(fault, tmp_path):
     res = await fault("clock", tmp_path)
+    assert res.facts["uav2_clock_ahead_max_s"] > 4.0, res.facts  # the jump happened
+    assert res.facts["formation_rms_m"] < 0.5, res.facts          # the formation flew as without it
     assert res.facts["holding_after_+5s"] == [] and res.facts["holding_after_-5s"] == [], res.facts
     for uid, ph in res.phases.items():
         assert "hold" not in ph, (uid, ph)
