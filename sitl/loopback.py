@@ -43,6 +43,7 @@ import time
 
 from skynet.ports import free_ports
 
+SIM_NICE = -5  # scheduling priority of the SITL processes (root only; see Launcher.start)
 DEFAULT_MISSION = pathlib.Path(__file__).resolve().parents[1] / "deploy" / "missions" / "bridge-ch6.toml"
 
 
@@ -135,6 +136,13 @@ class Launcher:
         popen = subprocess.Popen([*(prefix or []), sys.executable, "-m", "skynet", *argv], stdout=subprocess.PIPE,
                                  stderr=err, stdin=subprocess.DEVNULL, env=full_env, text=True, bufsize=1)
         err.close()
+        if argv[:1] == ["sitl"]:
+            # the simulated world must not slow down when the machine is busy: a
+            # starved SITL lets its sim time fall behind the others' (physics does
+            # not pause), which shows up as formation error and lost separation
+            # that no real flight would have. Needs root (else it runs at 0).
+            with contextlib.suppress(OSError):
+                os.setpriority(os.PRIO_PROCESS, popen.pid, SIM_NICE)
         if old is None:
             child = Child(name, popen, [], list(argv), ready, timeout, list(prefix or []), dict(env or {}))
             self.children.append(child)
