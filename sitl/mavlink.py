@@ -44,7 +44,11 @@ from sitl.vehicle import CopterMode, Event, MavResult, StatusText, Vehicle
 
 M = mavlink2
 TICK_WALL_S = 0.005            # pacer period (wall clock)
-MAX_BACKLOG_SIM_S = 0.25       # if the CPU cannot keep up, simulated time slows instead of piling up
+# Starved of CPU for up to this much wall time, the simulation catches up (a burst of steps,
+# ~50 us each): the world does not pause for one vehicle while the others' go on, which in
+# a loopback run would show up as formation error and lost separation no flight has. Beyond
+# it (a machine that cannot keep up at all) simulated time falls behind instead of piling up.
+MAX_BACKLOG_WALL_S = 1.0
 WRITE_BUFFER_LIMIT = 1 << 20   # a client that does not read loses telemetry, not the vehicle
 
 
@@ -740,11 +744,12 @@ class Endpoint:
         dt = v.sim.dt_s
         wall0 = time.monotonic()
         sim0 = v.t_s
+        max_backlog_sim_s = MAX_BACKLOG_WALL_S * self.speedup
         while not self.stop_event.is_set():
             target = sim0 + (time.monotonic() - wall0) * self.speedup
-            if target - v.t_s > MAX_BACKLOG_SIM_S:
-                # starved of CPU: let simulated time fall behind rather than burst
-                sim0 = v.t_s + MAX_BACKLOG_SIM_S
+            if target - v.t_s > max_backlog_sim_s:
+                # starved for longer than we catch up: let simulated time fall behind
+                sim0 = v.t_s + max_backlog_sim_s
                 wall0 = time.monotonic()
                 target = sim0
             n = int((target - v.t_s) / dt)
@@ -758,7 +763,10 @@ class Endpoint:
                 self._captures()
                 self._send_due()
                 if self.truth is not None:
-                    self.truth.sample(v)
+                    # stamped with the wall time this sim time stands for (after a
+                    # starved moment the steps run in a burst, not at their times)
+                    mono_of_sim = wall0 + (v.t_s - sim0) / self.speedup
+                    self.truth.sample(v, time.time_ns() - int((time.monotonic() - mono_of_sim) * 1e9))
             await asyncio.sleep(TICK_WALL_S)
 
     async def run(self, ready=None) -> None:

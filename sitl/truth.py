@@ -11,8 +11,10 @@ instead, on topic ``/sitl/truth`` (schema ``skynet.Event``, JSON):
      "lat_deg", "lon_deg", "alt_m", "armed", "mode"}
 
 at ``rate_hz`` of simulated time, each stamped with the wall clock
-(time.time_ns) at the moment the simulation computed it, the clock every
-process of a loopback run shares; and a foxglove.LocationFix on ``/sitl/fix``.
+(time.time_ns, the clock every process of a loopback run shares) at which
+the pacer meant that simulated moment to happen: after a moment starved
+of CPU the simulation catches up in a burst, and its states keep their
+times; and a foxglove.LocationFix on ``/sitl/fix``.
 """
 
 from __future__ import annotations
@@ -38,8 +40,9 @@ class TruthLog:
         self._next_s = -1.0
         self.log = McapLog(path, profile="skynet-sitl")
 
-    def sample(self, v) -> None:
-        """Log the vehicle's state if a period of sim time has passed since the last one."""
+    def sample(self, v, t_ns: int | None = None) -> None:
+        """Log the vehicle's state if a period of sim time has passed since the
+        last one, stamped ``t_ns`` (UTC ns; default now)."""
         if v.t_s < self._next_s:
             return
         self._next_s = v.t_s + self.period_s
@@ -47,7 +50,7 @@ class TruthLog:
         pos = sim.pos_enu_m
         lat, lon, _ = enu_to_geodetic(np.asarray(pos), v.home)
         alt = v.home.alt_m + float(pos[2])
-        t_ns = time.time_ns()
+        t_ns = time.time_ns() if t_ns is None else int(t_ns)
         self.log.event(TOPIC, {
             "t_sim_s": round(float(v.t_s), 4), "pos_enu_m": [float(x) for x in pos],
             "vel_enu_mps": [float(x) for x in sim.vel_enu_mps],
