@@ -79,7 +79,6 @@ class Agent:
         self.seq = 0
         self.bad_input = 0
         self.forged = 0
-        self.stalls = 0  # control ticks late by more than STALL_REPORT_S
         self.capture_enabled = cfg.photos.capture
         self.health = "starting"
         self.next_trigger = 0
@@ -533,7 +532,6 @@ class Agent:
                 # the event loop did not run (CPU starvation, a blocking call): the
                 # vehicle flew on its last target meanwhile; logged so that a
                 # report's odd track can be traced
-                self.stalls += 1
                 self.event("stall", late_s=round(dt - period, 3), phase=self.phases.phase.value)
             if self.vstate is None or self.plan is None:
                 continue
