@@ -79,6 +79,7 @@ class Agent:
         self.seq = 0
         self.bad_input = 0
         self.forged = 0
+        self._member_subs: list = []  # skynet.mesh.Subscription (their .rejected count as bad input)
         self.capture_enabled = cfg.photos.capture
         self.health = "starting"
         self.next_trigger = 0
@@ -104,6 +105,10 @@ class Agent:
     def _next_seq(self) -> int:
         self.seq += 1
         return self.seq
+
+    def drops(self) -> int:
+        """Mesh input dropped: malformed (refused before or at decoding) and forged."""
+        return self.bad_input + self.forged + sum(sub.rejected for sub in self._member_subs)
 
     def _hdr(self) -> dict:
         return dict(sender=f"uav{self.id}", seq=self._next_seq(), t_ns=time.time_ns())
@@ -364,9 +369,13 @@ class Agent:
 
     async def _member_msgs(self, key: str, qos: QoS, cls):
         """The other members' messages of one kind, checked: malformed ones are
-        counted in bad_input, ones whose key, uav_id and sender disagree in
-        forged; every accepted one is logged raw."""
-        async with self.mesh.subscribe(key, qos) as sub:
+        refused unread (Message.plausible) or counted in bad_input, ones whose
+        key, uav_id and sender disagree in forged (see drops()); every accepted
+        one is logged raw."""
+        # plausible(): garbage is refused on Zenoh's thread, so that a flood on a
+        # member's key cannot displace its real state pending there (newest only)
+        async with self.mesh.subscribe(key, qos, prefilter=cls.plausible) as sub:
+            self._member_subs.append(sub)
             async for s in sub:
                 try:
                     k = keys.parse(s.key)
@@ -413,7 +422,7 @@ class Agent:
         msg = messages.UavStatus(
             **self._hdr(), uav_id=self.id, phase=self.phases.phase, formation_err_m=float(self.err_m),
             c_i=self.c_i, health=self.health[:256], photo_queue=len(q) if q else 0,
-            photo_queue_bytes=q.bytes if q else 0, drops=self.bad_input + self.forged,
+            photo_queue_bytes=q.bytes if q else 0, drops=self.drops(),
             capture_enabled=self.capture_enabled, mission_id=self.plan.mission_id if self.plan else "",
             at_slot=self.at_slot, progress_s=float(self.s), photos_captured=self.photos_captured,
             photos_acked=self.forwarder.acked if self.forwarder else 0)

@@ -369,15 +369,18 @@ class Subscription:
     buffer is drained. Use as ``async with`` (or ``with``) to close on exit."""
 
     def __init__(self, loop: asyncio.AbstractEventLoop, keyexpr: str, policy: Policy,
-                 maxsize: int, liveliness: bool = False) -> None:
+                 maxsize: int, liveliness: bool = False,
+                 prefilter: Callable[[bytes], bool] | None = None) -> None:
         if maxsize < 1:
             raise ValueError(f"maxsize {maxsize} must be at least 1")
         self.keyexpr = keyexpr
         self.policy = policy
         self.maxsize = maxsize
+        self.prefilter = prefilter
         self.received = 0
         self.delivered = 0
         self.dropped = 0
+        self.rejected = 0  # payloads the prefilter refused (never buffered)
         self._loop = loop
         self._liveliness = liveliness
         self._lock = threading.Lock()
@@ -398,7 +401,15 @@ class Subscription:
         else:
             if zs.kind != zenoh.SampleKind.PUT:
                 return  # deletes carry no message in SkyNet
-            item = Sample(key, zs.payload.to_bytes(), t_ns)
+            payload = zs.payload.to_bytes()
+            if self.prefilter is not None and not self.prefilter(payload):
+                # a flood of garbage on a key must not displace the real message
+                # pending there (LATEST keeps one per key); counted, not buffered
+                with self._lock:
+                    self.received += 1
+                    self.rejected += 1
+                return
+            item = Sample(key, payload, t_ns)
         with self._lock:
             if self._closed:
                 return
@@ -751,13 +762,17 @@ class Mesh:
 
     # -- subscribe
     def subscribe(self, keyexpr: str, qos_or_policy: QoS | Policy = QoS.CONTROL, *,
-                  maxsize: int = 1024, remote_only: bool = False) -> Subscription:
+                  maxsize: int = 1024, remote_only: bool = False,
+                  prefilter: Callable[[bytes], bool] | None = None) -> Subscription:
         """Subscribe to ``keyexpr``; see the module docstring for the policies.
-        ``remote_only`` skips this session's own publications."""
+        ``remote_only`` skips this session's own publications. ``prefilter``
+        (payload -> bool, run on Zenoh's thread: keep it to a cheap look such as
+        :meth:`skynet.messages.Message.plausible`) refuses payloads before they
+        are buffered, counted in ``Subscription.rejected``."""
         self._check()
         policy = (qos_or_policy if isinstance(qos_or_policy, Policy)
                   else _ZENOH_QOS[qos_or_policy].policy)
-        sub = Subscription(self._loop, keyexpr, policy, maxsize)
+        sub = Subscription(self._loop, keyexpr, policy, maxsize, prefilter=prefilter)
         sub._zsub = self._s.declare_subscriber(
             keyexpr, zenoh.handlers.Callback(sub._on_sample, indirect=_INDIRECT),
             allowed_origin=zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY)

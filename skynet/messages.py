@@ -87,6 +87,9 @@ Vec3 = tuple[float, float, float]
 MAX_ID = 255
 
 
+_KIND_TAGS: dict[str, bytes] = {}  # Message.plausible's per-kind tag
+
+
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
 class Message:
     """Common header. Subclasses set KIND and may set LIMIT."""
@@ -109,6 +112,17 @@ class Message:
         if len(data) > self.LIMIT:
             raise SizeError(self.KIND, f"encoded size {len(data)} exceeds {self.LIMIT} bytes")
         return data
+
+    @classmethod
+    def plausible(cls, data: bytes) -> bool:
+        """A cheap look (no decoding, about a microsecond): within LIMIT and
+        carrying this kind's tag where :meth:`encode` writes it. For a hot
+        path that must not let a flood of garbage displace real messages
+        before :meth:`decode` checks them; never a substitute for decode."""
+        tag = _KIND_TAGS.get(cls.KIND)
+        if tag is None:
+            tag = _KIND_TAGS[cls.KIND] = b"\xa1k" + msgpack.packb(cls.KIND)
+        return len(data) <= cls.LIMIT and tag in data[:40]
 
     @classmethod
     def decode(cls, data: bytes | bytearray | memoryview) -> Self:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 import hashlib
 import json
+import random
 import signal
 import time
 
@@ -91,6 +92,29 @@ async def test_state_policy_keeps_newest_per_key_and_counts_drops() -> None:
         assert sub.dropped > 0
         assert mesh.stats().dropped >= sub.dropped
         assert remote.received == 0  # our own publications are local
+
+
+async def test_prefilter_keeps_a_flood_of_garbage_from_displacing_the_real_state() -> None:
+    from skynet import messages
+
+    real = messages.UavState(sender="uav3", seq=7, t_ns=time.time_ns(), uav_id=3, pos_enu_m=(1.0, 2.0, 3.0),
+                             lat_deg=0.0, lon_deg=0.0, alt_m=0.0, vel_enu_mps=(0.0, 0.0, 0.0),
+                             att_rpy_rad=(0.0, 0.0, 0.0), mode="GUIDED", armed=True, battery_pct=50.0,
+                             battery_v=16.0).encode()
+    rnd = random.Random(3)
+    garbage = [bytes(rnd.randrange(256) for _ in range(rnd.randrange(1, 200))) for _ in range(100)]
+    garbage += [b"\x93\x01" + bytes(40), real[:-1] + b"\xff" * 70_000]
+    async with Mesh.open(local_cfg()) as mesh:
+        plain = mesh.subscribe("t/uav/*/state", QoS.STATE)
+        checked = mesh.subscribe("t/uav/*/state", QoS.STATE, prefilter=messages.UavState.plausible)
+        # no await: the real state arrives first, then the flood, before anyone reads
+        mesh.put("t/uav/3/state", real, QoS.STATE)
+        for g in garbage:
+            mesh.put("t/uav/3/state", g, QoS.STATE)
+        assert (await checked.recv(10)).payload == real
+        assert checked.rejected == len(garbage) and checked.received == len(garbage) + 1
+        assert (await plain.recv(10)).payload == garbage[-1]   # without it, the newest garbage won
+        assert plain.rejected == 0
 
 
 async def test_queue_policy_bounded_counts_drops() -> None:
