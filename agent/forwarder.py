@@ -26,6 +26,7 @@ import re
 import time
 
 from skynet import keys, messages
+from skynet.fsio import TMP_SUFFIX, atomic_write, fsync_dir
 
 log = logging.getLogger(__name__)
 
@@ -43,14 +44,6 @@ class Entry:
     size: int
 
 
-def _fsync_dir(path: pathlib.Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 class PhotoQueue:
     """An on-disk FIFO of encoded Photo messages, bounded in bytes."""
 
@@ -58,7 +51,7 @@ class PhotoQueue:
         self.dir = pathlib.Path(directory)
         self.dir.mkdir(parents=True, exist_ok=True)
         self.budget_bytes = int(budget_bytes)
-        for tmp in self.dir.glob("*.tmp"):  # a write interrupted by a crash: never acknowledged
+        for tmp in self.dir.glob(f"*{TMP_SUFFIX}"):  # a write interrupted by a crash: never acknowledged
             tmp.unlink(missing_ok=True)
         self._entries: dict[int, Entry] = {}
         for p in self.dir.iterdir():
@@ -85,16 +78,9 @@ class PhotoQueue:
                             f"> budget {self.budget_bytes}")
         seq = self._next
         final = self.dir / f"{seq:010d}.photo"
-        tmp = final.with_suffix(".tmp")
         try:
-            with open(tmp, "wb") as fh:
-                fh.write(payload)
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.replace(tmp, final)
-            _fsync_dir(self.dir)
-        except OSError as exc:  # ENOSPC, EDQUOT, EIO: keep nothing half-written
-            tmp.unlink(missing_ok=True)
+            atomic_write(final, payload)
+        except OSError as exc:  # ENOSPC, EDQUOT, EIO: atomic_write keeps nothing half-written
             raise QueueFull(f"photo queue {self.dir}: cannot write ({exc.strerror})") from exc
         self._next += 1
         e = Entry(seq, final, len(payload))
@@ -112,7 +98,7 @@ class PhotoQueue:
         """Remove an acknowledged photo."""
         self._entries.pop(e.seq, None)
         e.path.unlink(missing_ok=True)
-        _fsync_dir(self.dir)
+        fsync_dir(self.dir)
         self.changed.set()
 
 

@@ -302,7 +302,7 @@ class Agent:
         self.set_phase(new, f"restarted in the air; resumed {new.value} at s={self.s:.1f} from the mesh")
 
     async def _fetch_plan(self):
-        from rcu.planning.plan import Plan
+        from skynet.plan import Plan
 
         if self.cfg.plan_file is not None:
             return Plan.from_json(pathlib.Path(self.cfg.plan_file).read_text())

@@ -54,11 +54,11 @@ import benchlib as B  # noqa: E402
 
 
 def load_plan():
-    from rcu.planning.plan import Plan
+    from skynet.plan import Plan
 
     p = B.CACHE / "plan-bridge-ch6.json"
     if not p.exists():
-        from rcu.planning.mission import load_mission
+        from skynet.mission import load_mission
         from rcu.planning.pipeline import plan_mission
 
         B.CACHE.mkdir(parents=True, exist_ok=True)

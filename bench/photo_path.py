@@ -305,7 +305,7 @@ def detect_in_process(jpeg: bytes, meta: dict, reps: int) -> tuple[float, float,
     from PIL import Image
 
     from rcu import detect as D
-    from rcu.planning.mission import load_mission
+    from skynet.mission import load_mission
     from skynet.site import Site
 
     site = Site.from_mission(load_mission(B.MISSION))

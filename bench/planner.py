@@ -30,7 +30,7 @@ import numpy as np  # noqa: E402
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from rcu.planning.mission import load_mission  # noqa: E402
+from skynet.mission import load_mission  # noqa: E402
 from rcu.planning.optimisers import optimise  # noqa: E402
 from rcu.planning.pipeline import build_cost, initial_population, plan_mission  # noqa: E402
 from rcu.planning import iwp as iwp_mod  # noqa: E402

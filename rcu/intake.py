@@ -32,6 +32,7 @@ from collections.abc import Iterator, Sequence
 from typing import Any
 
 from skynet import messages
+from skynet.fsio import atomic_write, fsync_dir
 
 SCHEMA_VERSION = 1
 
@@ -126,14 +127,6 @@ class VerifyReport:
         return not (self.missing or self.corrupt)
 
 
-def _fsync_dir(path: pathlib.Path) -> None:
-    fd = os.open(path, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 class PhotoStore:
     """Content-addressed photo store with an SQLite index in ``root``."""
 
@@ -145,7 +138,7 @@ class PhotoStore:
             new_root = not self.root.exists()
             self.objects.mkdir(parents=True, exist_ok=True)
             if new_root:
-                _fsync_dir(self.root.parent)
+                fsync_dir(self.root.parent)
             self._db = sqlite3.connect(str(self.root / "index.sqlite"), check_same_thread=False,
                                        isolation_level=None, timeout=30.0)
             self._db.execute("PRAGMA journal_mode=WAL")
@@ -172,15 +165,9 @@ class PhotoStore:
             if not d.exists():
                 d.mkdir(exist_ok=True)
                 created.append(d)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
-        with open(tmp, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-        _fsync_dir(path.parent)
+        atomic_write(path, data)
         for d in reversed(created):               # make the new directories' entries durable too
-            _fsync_dir(d.parent)
+            fsync_dir(d.parent)
         return path
 
     # ---- writing --------------------------------------------------------

@@ -60,7 +60,6 @@ import dataclasses
 import hashlib
 import json
 import logging
-import os
 import pathlib
 import sqlite3
 import sys
@@ -70,6 +69,7 @@ from collections.abc import Callable
 from typing import Any
 
 from skynet import keys, messages
+from skynet.fsio import atomic_write
 from skynet.lifecycle import install_shutdown
 from skynet.mcaplog import LogLevel, McapLog
 from skynet.mesh import Mesh, MeshOpenError, QoS
@@ -84,16 +84,6 @@ SENDER = "rcu"
 
 class RcuError(RuntimeError):
     """The daemon cannot start (no mission and no plan, unreadable plan file...)."""
-
-
-def _atomic_write(path: pathlib.Path, data: bytes) -> None:
-    """Write via a temporary file, fsync, rename: a reader never sees half a file."""
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
 
 
 async def _in_daemon_thread(fn: Callable[..., Any], *args: Any) -> Any:
@@ -309,7 +299,7 @@ class Rcu:
     def _prepare_mission(self) -> None:
         """Load the mission (for its id and the site geometry) and copy it to
         the store; without a mission file use the store's copy."""
-        from rcu.planning.mission import load_mission
+        from skynet.mission import load_mission
 
         cfg = self.cfg
         stored = self.store_dir / "mission.toml"
@@ -319,7 +309,7 @@ class Rcu:
         if src is not None:
             self.mission = load_mission(src)
             if pathlib.Path(src).resolve() != stored.resolve():
-                _atomic_write(stored, pathlib.Path(src).read_bytes())
+                atomic_write(stored, pathlib.Path(src).read_bytes())
             if not self.mission_id:
                 self.mission_id = self.mission.id
             from skynet.site import Site
@@ -329,7 +319,7 @@ class Rcu:
             raise RcuError("neither a mission file nor a plan file: give --mission or --plan "
                            "(or mission_file / plan_file in the config)")
         if cfg.plan_file is not None and not self.mission_id:
-            from rcu.planning.plan import Plan
+            from skynet.plan import Plan
 
             self.mission_id = Plan.from_json(pathlib.Path(cfg.plan_file).read_text()).mission_id
         keys.plan(self.site, self.mission_id)  # a mission id that is not a key chunk fails here
@@ -442,7 +432,7 @@ class Rcu:
 
     # ------------------------------------------------------------------ plan
     async def _make_plan(self) -> None:
-        from rcu.planning.plan import Plan
+        from skynet.plan import Plan
 
         cfg = self.cfg
         out = self.store_dir / "plan.json"
@@ -656,7 +646,7 @@ class Rcu:
                "detections": len(found),
                "defects": [{"kind": m.kind, "pos_enu_m": list(m.pos_enu_m), "size_m": m.size_m,
                             "score": m.score, "photo_ids": list(m.photo_ids)} for m in merged]}
-        _atomic_write(self.store_dir / "defects.json", json.dumps(doc, indent=1).encode())
+        atomic_write(self.store_dir / "defects.json", json.dumps(doc, indent=1).encode())
 
     async def _drain(self, detector: asyncio.Task[Any], timeout_s: float) -> None:
         """Let the detection loop finish what is queued, at most ``timeout_s``;

@@ -30,7 +30,6 @@ import dataclasses
 import io
 import json
 import math
-import os
 import pathlib
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
@@ -38,6 +37,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from skynet import frames
+from skynet.fsio import atomic_write
 from skynet.site import camera_rotation_enu, matrix_to_quat_xyzw, pixel_rays
 
 if TYPE_CHECKING:       # sitl.world pulls in scipy; `skynet --help` imports this module
@@ -221,16 +221,6 @@ def _exif(cap: Capture, model: CameraModel, description: str) -> Any:
     return exif
 
 
-def _fsync_write(path: pathlib.Path, data: bytes) -> None:
-    """Write via a temporary file and rename, so a reader never sees half a file."""
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-
-
 class SiteCamera:
     """Renders the world from a vehicle's pose and writes geotagged JPEGs.
 
@@ -369,8 +359,8 @@ class SiteCamera:
         try:
             Image.fromarray(img, "RGB").save(buf, "JPEG", quality=self.jpeg_quality,
                                              exif=_exif(cap, self.model, meta))
-            _fsync_write(path.with_suffix(".json"), meta.encode())
-            _fsync_write(path, buf.getvalue())
+            atomic_write(path.with_suffix(".json"), meta.encode())
+            atomic_write(path, buf.getvalue())
         except OSError as exc:
             raise CameraError(f"cannot write {path}: {exc}") from exc
         return cap
@@ -404,7 +394,7 @@ def camera_from_args(args: "argparse.Namespace", home: frames.Origin, instance: 
     path = getattr(args, "camera_mission", None)
     if not path:
         return None
-    from rcu.planning.mission import load_mission   # the mission format lives with the planner
+    from skynet.mission import load_mission   # the mission format lives with the planner
 
     from .world import World
 

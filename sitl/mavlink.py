@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
-import hashlib
 import math
 import sys
 import time
@@ -37,6 +36,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from skynet.ardupilot import check_signed, packet_timestamp, signing_timestamp_now
 from skynet.frames import enu_to_geodetic, geodetic_to_enu
 from skynet.lifecycle import install_shutdown
 from sitl.sim import GpsGrade
@@ -219,17 +219,8 @@ STREAMABLE = {M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK
               M.MAVLINK_MSG_ID_SYSTEM_TIME, M.MAVLINK_MSG_ID_HOME_POSITION, M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN}
 
 
-# 2015-01-01T00:00:00Z: the epoch of MAVLink 2 signing timestamps (10 us units)
-SIGNING_EPOCH_UNIX_S = 1420070400
 # ArduPilot's accept_unsigned_callback accept list (libraries/GCS_MAVLink/GCS_Signing.cpp)
 UNSIGNED_OK = frozenset({M.MAVLINK_MSG_ID_RADIO_STATUS, M.MAVLINK_MSG_ID_RADIO})
-MAX_SIGNING_STREAMS = 16       # MAVLINK_MAX_SIGNING_STREAMS of the C library
-NEW_STREAM_WINDOW = 6000 * 1000  # a new stream may be at most 60 s (in 10 us) behind our timestamp
-
-
-def signing_timestamp_now() -> int:
-    """The current time as a MAVLink 2 signing timestamp: 10 us units since 2015-01-01 UTC."""
-    return max(0, int((time.time() - SIGNING_EPOCH_UNIX_S) * 100_000))
 
 
 class Signing:
@@ -320,25 +311,11 @@ class Signing:
 
     def _check(self, buf: bytes, sysid: int, compid: int) -> str | None:
         """mavlink_signature_check: the signature first, then the stream's timestamp."""
-        if len(buf) < 13 + 12:
-            return "bad_signature"
-        sig = hashlib.sha256(self.key + buf[:-6]).digest()[:6]
-        if sig != buf[-6:]:
-            return "bad_signature"
-        link_id = buf[-13]
-        tstamp = int.from_bytes(buf[-12:-6], "little")
-        stream = (link_id, sysid, compid)
-        last = self.streams.get(stream)
-        if last is None:
-            if len(self.streams) >= MAX_SIGNING_STREAMS:
-                return "no_streams"
-            if tstamp + NEW_STREAM_WINDOW < max(self.timestamp, signing_timestamp_now()):
-                return "replay"
-        elif tstamp <= last:
-            return "replay"
-        self.streams[stream] = tstamp
-        self.timestamp = max(self.timestamp, tstamp)
-        return None
+        reason = check_signed(self.key, buf, sysid, compid, self.streams,
+                              max(self.timestamp, signing_timestamp_now()))
+        if reason is None:
+            self.timestamp = max(self.timestamp, packet_timestamp(buf))
+        return reason
 
 
 class Link:

@@ -29,38 +29,9 @@ from collections import deque
 
 import numpy as np
 
+from skynet.ardupilot import CopterMode, MavResult, Severity
 from skynet.frames import Origin
 from sitl.sim import Sim, SimConfig
-
-
-class CopterMode(enum.IntEnum):
-    """ArduCopter custom_mode numbers."""
-
-    STABILIZE = 0
-    ALT_HOLD = 2
-    GUIDED = 4
-    LOITER = 5
-    RTL = 6
-    LAND = 9
-    BRAKE = 17
-
-
-class MavResult(enum.IntEnum):
-    ACCEPTED = 0
-    TEMPORARILY_REJECTED = 1
-    DENIED = 2
-    UNSUPPORTED = 3
-    FAILED = 4
-
-
-class Severity(enum.IntEnum):
-    EMERGENCY = 0
-    ALERT = 1
-    CRITICAL = 2
-    ERROR = 3
-    WARNING = 4
-    NOTICE = 5
-    INFO = 6
 
 
 DEFAULT_PARAMS: dict[str, float] = {

@@ -221,7 +221,7 @@ class World:
 
     @classmethod
     def from_mission(cls, mission: Any, seed: int | None = None, spec: DefectSpec | None = None) -> "World":
-        """The world of a mission (duck-typed rcu.planning.mission.Mission):
+        """The world of a mission (duck-typed skynet.mission.Mission):
         geometry from :meth:`Site.from_mission`; defects on the inspection
         surfaces if the mission names them, else on every structure; crack
         widths no thinner than the mission's smallest feature s_f (eq. 4.1)."""

@@ -20,7 +20,7 @@ from collections.abc import Sequence
 #: Modules that contribute subcommands (each has ``register(subparsers)``).
 #: A module that does not exist yet is skipped.
 MODULES: tuple[str, ...] = (
-    "agent.cli", "gateway.cli", "rcu.cli", "rcu.planning.cli", "sitl.cli", "sitl.loopback", "skynet.logcli",
+    "agent.cli", "gateway.cli", "rcu.cli", "rcu.planning.cli", "sitl.cli", "loopback.cli", "skynet.logcli",
     "skynet.certs_cli",
 )
 

@@ -28,6 +28,7 @@ import pathlib
 from collections.abc import Sequence
 from typing import Any
 
+from skynet.fsio import atomic_write
 from skynet import acl, certs, secrets
 
 __all__ = ["SecureConfigError", "render", "secure_config", "tls_section", "examples", "docs_block"]
@@ -113,10 +114,7 @@ def secure_config(role: str, certs_dir: str | os.PathLike[str], mode: str,
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"zenoh-{role}.json5"
-    tmp = path.with_suffix(".json5.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-    return path
+    return atomic_write(path, text)
 
 
 # --------------------------------------------------------------------------- generated files

@@ -338,7 +338,7 @@ class Site:
 
     @classmethod
     def from_mission(cls, mission: Any) -> "Site":
-        """Build from a mission (duck-typed: rcu.planning.mission.Mission).
+        """Build from a mission (duck-typed: skynet.mission.Mission).
 
         Obstacles (``name``, ``center`` [x, y], ``radius``, ``height``)
         become cylinders (ids 0..K-1, in file order); inspection surfaces

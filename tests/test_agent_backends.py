@@ -24,7 +24,7 @@ import time
 import numpy as np
 import pytest
 
-from rcu.report import iter_mcap
+from loopback.report import iter_mcap
 from skynet import frames, keys, messages
 from skynet.mesh import Mesh, MeshConfig, Mode, QoS
 
@@ -37,7 +37,7 @@ pytestmark = pytest.mark.timeout(150)
 
 @pytest.fixture(scope="module")
 def plan():
-    from rcu.planning.mission import load_mission
+    from skynet.mission import load_mission
     from rcu.planning.pipeline import plan_mission
 
     p = plan_mission(load_mission(MISSION))
@@ -55,7 +55,7 @@ def checkpoints(plan) -> dict[str, np.ndarray]:
 
 
 def toml(d: dict) -> str:
-    from sitl.loopback import toml_text
+    from loopback.launcher import toml_text
 
     return toml_text(d)
 

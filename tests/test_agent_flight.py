@@ -30,7 +30,7 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 
 
 def toml(d: dict) -> str:
-    from sitl.loopback import toml_text
+    from loopback.launcher import toml_text
 
     return toml_text(d)
 
@@ -152,7 +152,7 @@ def min_separation(states) -> float:
 
 @pytest.fixture(scope="module")
 def plan():
-    from rcu.planning.mission import load_mission
+    from skynet.mission import load_mission
     from rcu.planning.pipeline import plan_mission
 
     p = plan_mission(load_mission(MISSION))

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from agent.autopilot.base import CommandRefused, CommandTimeout, LinkState, NotConnected
-from agent.autopilot.mavlink import MODE_NAMES
+from skynet.ardupilot import mode_name
 from agent.autopilot.mavsdk_backend import MavsdkAutopilot, MavsdkCommandRefused, to_mavsdk_url
 from skynet import frames
 
@@ -152,7 +152,7 @@ async def test_telemetry_refusal_then_takeoff_target_hold_land(spawn, free_port)
         st = ap.state
         assert st.t_mono_ns >= first.t_mono_ns
         assert abs(st.lon_deg - HOME[1]) < 1e-4 and abs(st.alt_m - HOME[2]) < 1.0 and abs(st.rel_alt_m) < 0.5
-        assert not st.armed and st.mode == MODE_NAMES[st.custom_mode]
+        assert not st.armed and st.mode == mode_name(st.custom_mode)
         assert abs(st.att_rpy_rad[0]) < 0.1 and abs(st.att_rpy_rad[1]) < 0.1
         assert 0.0 < st.battery_pct <= 100.0 and st.battery_v > 10.0
         assert not st.position_ok  # the EKF has no position for 20 simulated seconds

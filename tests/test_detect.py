@@ -50,7 +50,7 @@ def survey(world: World, model: CameraModel, surfaces, standoff_m: float, step_m
 
 @pytest.fixture(scope="module")
 def mission():
-    from rcu.planning.mission import load_mission
+    from skynet.mission import load_mission
 
     return load_mission(MISSION)
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from rcu.planning.assessment import assess, camera_geometry, footprint_m
-from rcu.planning.mission import parse_mission
+from skynet.mission import parse_mission
 
 CAMERA = {"resolution_px": [4000, 3000], "focal_length_mm": 2.92, "sensor_size_mm": [6.17, 4.55],
           "smallest_feature_m": 0.002, "overlap": 0.6}

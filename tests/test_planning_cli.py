@@ -1,4 +1,4 @@
-"""Mission files (rcu/planning/mission.py) and ``skynet plan`` (rcu/planning/cli.py)."""
+"""Mission files (skynet/mission.py) and ``skynet plan`` (rcu/planning/cli.py)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from rcu.planning.mission import MissionError, load_mission
+from skynet.mission import MissionError, load_mission
 from skynet.cli import main
 
 MISSIONS = pathlib.Path(__file__).resolve().parents[1] / "deploy" / "missions"

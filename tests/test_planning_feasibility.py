@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from rcu.planning.feasibility import check
-from rcu.planning.mission import parse_mission
+from skynet.mission import parse_mission
 
 BASE = {
     "site": {"name": "t", "origin": [-33.87, 151.19, 20.0], "bounds_min": [0.0, 0.0, 0.0],

@@ -9,7 +9,7 @@ import pytest
 
 from rcu.planning import plan_mission
 from rcu.planning.iwp import choose_shape, crossed, find_iwps, lateral_half_width
-from rcu.planning.mission import parse_mission
+from skynet.mission import parse_mission
 
 # Two piers leave a 4.4 m gap across the straight start-target line (x = 30): too narrow
 # for the triangle (2 (r_Q + r_F) = 5.47 m), wide enough for a shrunk one.

@@ -9,7 +9,7 @@ import pytest
 
 from rcu.planning import iwp as iwp_mod
 from rcu.planning import load_mission, plan_mission
-from rcu.planning.plan import Plan
+from skynet.plan import Plan
 from skynet import formation as fm
 
 MISSIONS = pathlib.Path(__file__).resolve().parents[1] / "deploy" / "missions"

@@ -38,7 +38,7 @@ def rendered() -> tuple[messages.Photo, tuple[float, float, float]]:
     """A 640x480 photo of one synthetic defect from 3 m, and the defect's ENU position."""
     from PIL import Image
 
-    from rcu.planning.mission import load_mission
+    from skynet.mission import load_mission
     from sitl.camera import CameraModel, SiteCamera
     from sitl.world import World
     from skynet.site import camera_rotation_enu, matrix_to_quat_xyzw
@@ -107,7 +107,7 @@ def _mcap_topics(path: pathlib.Path) -> dict[str, int]:
 
 
 async def test_rcu_daemon_plan_intake_restart_detection(spawn, free_port, tmp_path, rendered) -> None:
-    from rcu.planning.plan import Plan
+    from skynet.plan import Plan
 
     photo, truth_pos = rendered
     router = MeshConfig(mode=Mode.ROUTER, listen=(f"tcp/127.0.0.1:{free_port}",))
@@ -231,9 +231,9 @@ async def test_rcu_waits_for_the_gateway_and_serves_a_plan_file(spawn, free_port
     import asyncio
     import socket
 
-    from rcu.planning.mission import load_mission
+    from skynet.mission import load_mission
     from rcu.planning.pipeline import plan_mission
-    from rcu.planning.plan import Plan
+    from skynet.plan import Plan
 
     plan_file = tmp_path / "given.json"
     plan_file.write_text(plan_mission(load_mission(MISSION), particles=10, iterations=5).to_json())

@@ -52,7 +52,7 @@ def _photo(uid: int, seq: int) -> messages.Photo:
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory) -> pathlib.Path:
     from rcu.detect import Found
-    from rcu.planning.mission import load_mission
+    from skynet.mission import load_mission
     from rcu.planning.pipeline import plan_mission
     from rcu.service import DetectionIndex
 
@@ -128,7 +128,7 @@ def run_dir(tmp_path_factory) -> pathlib.Path:
 
 
 def test_summarise_numbers_match_what_was_written(run_dir: pathlib.Path) -> None:
-    from rcu.report import summarise
+    from loopback.report import summarise
 
     s = summarise(run_dir)
     assert s["formation_rms_m"] == pytest.approx(math.sqrt((0.01 + 0.04 + 0.09) / 3), abs=1e-4)
@@ -156,7 +156,7 @@ def test_summarise_numbers_match_what_was_written(run_dir: pathlib.Path) -> None
 def test_separation_comes_from_the_simulation_truth_when_every_uav_has_one(run_dir, tmp_path) -> None:
     # the agents' states show uav2 1.4 m from uav1 at k = 10 (as a stale state
     # stamped late would); the SITLs' truth says they flew 3 m apart throughout
-    from rcu.report import load_run, summarise
+    from loopback.report import load_run, summarise
     from skynet import frames
 
     rd = tmp_path / "run"
@@ -185,8 +185,8 @@ def test_separation_comes_from_the_simulation_truth_when_every_uav_has_one(run_d
 
 
 def test_obstacle_clearance_geometry() -> None:
-    from rcu.report import obstacle_clearance
-    from rcu.planning.mission import Obstacle
+    from loopback.report import obstacle_clearance
+    from skynet.mission import Obstacle
 
     obs = [Obstacle("p", (0.0, 0.0), 2.0, 10.0)]
     pts = np.array([[5.0, 0.0, 5.0], [0.0, 1.0, 5.0], [3.0, 0.0, 14.0], [0.0, 0.0, 13.0]])
@@ -213,7 +213,7 @@ def test_skynet_report_writes_html_with_existing_pngs(run_dir: pathlib.Path) -> 
 
 
 def test_report_of_an_empty_run_says_what_is_missing(tmp_path: pathlib.Path) -> None:
-    from rcu.report import summarise, write_report
+    from loopback.report import summarise, write_report
 
     (tmp_path / "logs").mkdir()
     index = write_report(tmp_path)

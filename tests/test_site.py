@@ -127,7 +127,7 @@ def test_pixel_rays_and_project_are_inverse():
 
 
 def test_site_from_the_ch6_mission():
-    from rcu.planning.mission import load_mission
+    from skynet.mission import load_mission
 
     m = load_mission(ROOT / "deploy" / "missions" / "bridge-ch6.toml")
     site = Site.from_mission(m)

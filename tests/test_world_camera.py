@@ -62,7 +62,7 @@ def test_ground_truth_json_round_trip(tmp_path):
 
 
 def test_world_from_the_ch6_mission_puts_defects_on_inspection_surfaces():
-    from rcu.planning.mission import load_mission
+    from skynet.mission import load_mission
 
     m = load_mission(MISSION)
     w = World.from_mission(m, seed=1)
@@ -132,7 +132,7 @@ def test_capture_writes_geotagged_jpeg_and_sidecar(tmp_path):
 
 
 def test_camera_from_sitl_arguments_places_the_vehicle_home_in_the_site(tmp_path):
-    from rcu.planning.mission import load_mission
+    from skynet.mission import load_mission
 
     m = load_mission(MISSION)
     origin = frames.Origin.from_seq(m.site.origin)

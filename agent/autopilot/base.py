@@ -21,6 +21,8 @@ import time
 from collections.abc import AsyncIterator, Awaitable, Callable
 from typing import Generic, Protocol, TypeVar
 
+from skynet.ardupilot import result_name
+
 T = TypeVar("T")
 
 
@@ -178,7 +180,7 @@ class CommandRefused(AutopilotError):
         self.command = command
         self.result = result
         self.text = text
-        name = _result_name(result)
+        name = result_name(result)
         extra = f" ({text})" if text else ""
         super().__init__(f"command {command} refused: {name}{extra}")
 
@@ -193,12 +195,6 @@ class CommandTimeout(AutopilotError):
 
 class NotConnected(AutopilotError):
     """The link to the autopilot is down (it reconnects on its own)."""
-
-
-def _result_name(result: int) -> str:
-    names = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
-             5: "IN_PROGRESS", 6: "CANCELLED"}
-    return names.get(result, f"result {result}")
 
 
 class Autopilot(Protocol):

@@ -44,23 +44,19 @@ import asyncio
 import contextlib
 import dataclasses
 import logging
-import hashlib
 import math
 import time
 import types
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from skynet.ardupilot import CopterMode, check_signed, mode_name, packet_timestamp, signing_timestamp_now
+
 from .base import (BackendBase, CommandRefused, CommandTimeout, LatestFanout, LinkState, NotConnected, PhotoCaptured,
                    VehicleState)
 
 log = logging.getLogger(__name__)
 
-#: ArduCopter custom modes (ArduCopter/mode.h).
-COPTER_MODES = {"STABILIZE": 0, "ACRO": 1, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6,
-                "CIRCLE": 7, "LAND": 9, "DRIFT": 11, "SPORT": 13, "POSHOLD": 16, "BRAKE": 17,
-                "SMART_RTL": 21}
-MODE_NAMES = {v: k for k, v in COPTER_MODES.items()}
 
 #: Messages and rates (Hz) requested on every connection.
 DEFAULT_RATES_HZ = {
@@ -109,27 +105,16 @@ def parse_url(url: str) -> tuple[str, str, int]:
         raise ValueError(f"autopilot url {url!r}: expected tcp:HOST:PORT or udpin:HOST:PORT") from None
 
 
-SIGNING_EPOCH_UNIX_S = 1420070400  # MAVLink 2 signing timestamps: 10 us units since 2015-01-01 UTC
-
-
 def check_signature(mav, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
-    """pymavlink's ``MAVLink.check_signature``, in the C library's order: the 48-bit SHA-256
-    signature first, then the (link id, sysid, compid) stream's timestamp must be newer than the
-    last accepted one (a new stream: no more than 60 s behind ours). Only an authentic packet
-    updates the stream state, so forged packets cannot lock out genuine ones."""
+    """pymavlink's ``MAVLink.check_signature`` replaced by the C library's check
+    (skynet.ardupilot.check_signed: signature first, then the stream's
+    timestamp), keeping pymavlink's signing state on ``mav.signing``."""
     sig = mav.signing
-    if len(msgbuf) < 13 or hashlib.sha256(sig.secret_key + bytes(msgbuf[:-6])).digest()[:6] != bytes(msgbuf[-6:]):
+    buf = bytes(msgbuf)
+    if check_signed(sig.secret_key, buf, src_system, src_component, sig.stream_timestamps,
+                    sig.timestamp, max_streams=None) is not None:
         return False
-    tstamp = int.from_bytes(bytes(msgbuf[-12:-6]), "little")
-    stream = (msgbuf[-13], src_system, src_component)
-    last = sig.stream_timestamps.get(stream)
-    if last is None:
-        if tstamp + 6000 * 1000 < sig.timestamp:
-            return False
-    elif tstamp <= last:
-        return False
-    sig.stream_timestamps[stream] = tstamp
-    sig.timestamp = max(sig.timestamp, tstamp)
+    sig.timestamp = max(sig.timestamp, packet_timestamp(buf))
     return True
 
 
@@ -203,8 +188,7 @@ class MavlinkAutopilot(BackendBase):
     def _setup_signing(self, key: bytes) -> None:
         if len(key) != 32:
             raise ValueError("MAVLink signing key must be 32 bytes")
-        # timestamp in 10 us units since 2015-01-01, as the MAVLink 2 signing spec says
-        ts = int((time.time() - SIGNING_EPOCH_UNIX_S) * 1e5)
+        ts = signing_timestamp_now()
         self._mav.check_signature = types.MethodType(check_signature, self._mav)
         self._mav.signing.secret_key = key
         # reject every unsigned packet, but count it (pymavlink only counts with a callback)
@@ -372,7 +356,7 @@ class MavlinkAutopilot(BackendBase):
                 return False
             self.target_component = msg.get_srcComponent()
             armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-            mode = MODE_NAMES.get(msg.custom_mode, f"MODE{msg.custom_mode}")
+            mode = mode_name(msg.custom_mode)
             old = self._fields["custom_mode"]
             if old != msg.custom_mode and old != -1:
                 ev = "commanded" if msg.custom_mode == self._commanded_mode else "external"
@@ -480,7 +464,7 @@ class MavlinkAutopilot(BackendBase):
 
     async def set_mode(self, name: str, timeout_s: float = 3.0) -> None:
         """Set an ArduCopter mode and confirm it from a fresh HEARTBEAT."""
-        num = COPTER_MODES[name]
+        num = CopterMode[name]
         self._commanded_mode = num
         await self.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, num)
         try:
@@ -492,12 +476,12 @@ class MavlinkAutopilot(BackendBase):
     async def arm(self, timeout_s: float = 60.0) -> None:
         async def attempt() -> bool:
             await self.wait_ready(max(0.1, deadline - time.monotonic()))
-            if self.state.custom_mode != COPTER_MODES["GUIDED"]:
+            if self.state.custom_mode != CopterMode.GUIDED:
                 await self.set_mode("GUIDED")
             if not self.state.armed:
                 await self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
                 await self._wait_state(lambda s: s.armed, 3.0, "armed")
-            return self.state.custom_mode == COPTER_MODES["GUIDED"] and self.state.armed
+            return self.state.custom_mode == CopterMode.GUIDED and self.state.armed
 
         deadline = time.monotonic() + timeout_s
         await self._arm_retrying(timeout_s, attempt, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, self._prearm_text)
@@ -507,7 +491,7 @@ class MavlinkAutopilot(BackendBase):
             await self.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, rel_alt_m)
         except CommandRefused:
             # The RC mode channel may have switched the vehicle out of GUIDED under us.
-            if self.state is not None and self.state.custom_mode != COPTER_MODES["GUIDED"] and self.state.armed:
+            if self.state is not None and self.state.custom_mode != CopterMode.GUIDED and self.state.armed:
                 await self.set_mode("GUIDED")
                 await self.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, rel_alt_m)
             else:
@@ -536,19 +520,19 @@ class MavlinkAutopilot(BackendBase):
         st = self.state
         if st is None:
             raise NotConnected("no telemetry yet")
-        if st.custom_mode != COPTER_MODES["GUIDED"]:
+        if st.custom_mode != CopterMode.GUIDED:
             await self.set_mode("GUIDED")
         await self.set_target(st.lat_deg, st.lon_deg, st.rel_alt_m, (0.0, 0.0, 0.0))
 
     async def land(self) -> None:
-        self._commanded_mode = COPTER_MODES["LAND"]
+        self._commanded_mode = CopterMode.LAND
         try:
             await self.command(mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, 0, 0, 0)
         except CommandRefused:
             await self.set_mode("LAND")
 
     async def rtl(self) -> None:
-        self._commanded_mode = COPTER_MODES["RTL"]
+        self._commanded_mode = CopterMode.RTL
         try:
             await self.command(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)
         except CommandRefused:

@@ -68,7 +68,7 @@ from typing import Any
 
 from .base import (BackendBase, CommandRefused, CommandTimeout, LatestFanout, LinkState, NotConnected, PhotoCaptured,
                    VehicleState)
-from .mavlink import MODE_NAMES
+from skynet.ardupilot import MavResult, mode_name
 
 log = logging.getLogger(__name__)
 _mavsdk_log = logging.getLogger("mavsdk")
@@ -83,16 +83,16 @@ CMD_IMAGE_START_CAPTURE = 2000
 CMD_SET_MESSAGE_INTERVAL = 511
 MSG_SET_POSITION_TARGET_GLOBAL_INT = "SET_POSITION_TARGET_GLOBAL_INT"
 
-#: MAVSDK result names -> nearest MAV_RESULT (base._result_name names these).
+#: MAVSDK result names -> nearest MAV_RESULT (skynet.ardupilot.MavResult).
 _MAV_RESULT = {
-    "BUSY": 1, "COMMAND_DENIED": 2, "COMMAND_DENIED_LANDED_STATE_UNKNOWN": 2,
-    "COMMAND_DENIED_NOT_LANDED": 2, "DENIED": 2, "NO_SETPOINT_SET": 2, "PARAMETER_ERROR": 2,
-    "INVALID_ARGUMENT": 2, "WRONG_ARGUMENT": 2, "CAMERA_ID_INVALID": 2, "WRONG_TYPE": 2,
-    "DOES_NOT_EXIST": 2, "VALUE_OUT_OF_RANGE": 2, "PERMISSION_DENIED": 2,
-    "UNSUPPORTED": 3, "PROTOCOL_UNSUPPORTED": 3, "ACTION_UNSUPPORTED": 3, "UNAVAILABLE": 3,
-    "VTOL_TRANSITION_SUPPORT_UNKNOWN": 3, "NO_VTOL_TRANSITION_SUPPORT": 3,
-    "FAILED": 4, "ERROR": 4, "UNKNOWN": 4, "INVALID_MESSAGE": 4, "INVALID_FIELD": 4,
-    "IN_PROGRESS": 5,
+    "BUSY": MavResult.TEMPORARILY_REJECTED, "COMMAND_DENIED": MavResult.DENIED, "COMMAND_DENIED_LANDED_STATE_UNKNOWN": MavResult.DENIED,
+    "COMMAND_DENIED_NOT_LANDED": MavResult.DENIED, "DENIED": MavResult.DENIED, "NO_SETPOINT_SET": MavResult.DENIED, "PARAMETER_ERROR": MavResult.DENIED,
+    "INVALID_ARGUMENT": MavResult.DENIED, "WRONG_ARGUMENT": MavResult.DENIED, "CAMERA_ID_INVALID": MavResult.DENIED, "WRONG_TYPE": MavResult.DENIED,
+    "DOES_NOT_EXIST": MavResult.DENIED, "VALUE_OUT_OF_RANGE": MavResult.DENIED, "PERMISSION_DENIED": MavResult.DENIED,
+    "UNSUPPORTED": MavResult.UNSUPPORTED, "PROTOCOL_UNSUPPORTED": MavResult.UNSUPPORTED, "ACTION_UNSUPPORTED": MavResult.UNSUPPORTED, "UNAVAILABLE": MavResult.UNSUPPORTED,
+    "VTOL_TRANSITION_SUPPORT_UNKNOWN": MavResult.UNSUPPORTED, "NO_VTOL_TRANSITION_SUPPORT": MavResult.UNSUPPORTED,
+    "FAILED": MavResult.FAILED, "ERROR": MavResult.FAILED, "UNKNOWN": MavResult.FAILED, "INVALID_MESSAGE": MavResult.FAILED, "INVALID_FIELD": MavResult.FAILED,
+    "IN_PROGRESS": MavResult.IN_PROGRESS,
 }
 _TIMEOUTS = {"TIMEOUT"}
 _LINK_DOWN = {"NO_SYSTEM", "CONNECTION_ERROR"}
@@ -364,7 +364,7 @@ class MavsdkAutopilot(BackendBase):
         if f.get("type") in (6, 18) or f.get("autopilot") == 8:  # GCS, onboard controller, INVALID
             return False
         cm = int(f.get("custom_mode", -1))
-        name = MODE_NAMES.get(cm, f"MODE{cm}") if self.is_ardupilot else self._fields["mode"]
+        name = mode_name(cm) if self.is_ardupilot else self._fields["mode"]
         changed = cm != self._fields["custom_mode"] or name != self._fields["mode"]
         self._hb_mode = True
         self._fields.update(custom_mode=cm, mode=name,
@@ -483,7 +483,7 @@ class MavsdkAutopilot(BackendBase):
             if name in _LINK_DOWN:
                 raise NotConnected(f"{getattr(exc, 'origin', command)}: {name}") from exc
             text = name + (f"; {self.texts[-1]}" if self.texts else "")
-            raise MavsdkCommandRefused(command, _MAV_RESULT.get(name, 4), text, name) from exc
+            raise MavsdkCommandRefused(command, _MAV_RESULT.get(name, MavResult.FAILED), text, name) from exc
 
     async def arm(self, timeout_s: float = 60.0, *, require_ready: bool = True) -> None:
         """Arm (in the vehicle's current mode; :meth:`takeoff` switches to GUIDED),

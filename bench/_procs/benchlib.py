@@ -33,7 +33,7 @@ def pct(xs, q: float) -> float:
 
 
 def toml_text(d: dict) -> str:
-    from sitl.loopback import toml_text as t
+    from loopback.launcher import toml_text as t
 
     return t(d)
 
@@ -116,7 +116,7 @@ def make_jpeg(size: str, quality: int) -> tuple[bytes, dict]:
     from PIL import Image
 
     from rcu.planning.assessment import camera_geometry
-    from rcu.planning.mission import load_mission
+    from skynet.mission import load_mission
     from skynet.site import camera_rotation_enu, inspection_surfaces, matrix_to_quat_xyzw
     from sitl.camera import CameraModel, SiteCamera
     from sitl.world import World

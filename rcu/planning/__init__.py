@@ -2,9 +2,9 @@
 
 Entry points (imported lazily so ``skynet --help`` stays fast):
 
-* :func:`load_mission` (rcu.planning.mission): TOML -> frozen Mission;
+* :func:`load_mission` (skynet.mission): TOML -> frozen Mission;
 * :func:`plan_mission` (rcu.planning.pipeline): Mission -> Plan;
-* :class:`Plan` (rcu.planning.plan): plan.json with ``to_json``/``from_json``
+* :class:`Plan` (skynet.plan): plan.json with ``to_json``/``from_json``
   and the per-tick lookups ``reference``, ``centroid_reference``, ``offset``.
 """
 

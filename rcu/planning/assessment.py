@@ -35,8 +35,8 @@ import math
 
 import numpy as np
 
-from .mission import Camera, Mission, Obstacle, Surface
-from .plan import Trigger
+from skynet.mission import Camera, Mission, Obstacle, Surface
+from skynet.plan import Trigger
 
 YAW_RATE_RADPS = math.radians(90.0)   # the Solo's (and our SITL's) yaw slew rate
 YAW_LEAD_S = 0.5                      # the agent keeps the previous trigger's yaw this long after it

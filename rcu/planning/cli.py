@@ -63,7 +63,7 @@ def summary(plan) -> dict[str, Any]:
 def run(args: argparse.Namespace) -> int:
     import json
 
-    from .mission import MissionError, load_mission
+    from skynet.mission import MissionError, load_mission
     from .pipeline import plan_mission
 
     try:

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from .mission import Mission
+from skynet.mission import Mission
 
 
 @dataclasses.dataclass(frozen=True, slots=True)

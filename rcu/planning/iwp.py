@@ -23,7 +23,7 @@ import numpy as np
 
 from skynet import formation as fm
 
-from .mission import Mission
+from skynet.mission import Mission
 
 
 @dataclasses.dataclass(frozen=True, slots=True)

@@ -1,4 +1,4 @@
-"""The planning pipeline: mission -> :class:`~rcu.planning.plan.Plan` (pure; no I/O).
+"""The planning pipeline: mission -> :class:`~skynet.plan.Plan` (pure; no I/O).
 
 1. candidate IWPs (6.1-6.3), 2. the swarm cost J = J_F + J_R (5.6-5.15,
 6.4-6.5), 3. the optimiser (θ-PSO by default), 4. the centroid reference
@@ -19,9 +19,9 @@ from skynet import formation as fm
 
 from . import assessment, feasibility, init_assign, iwp as iwp_mod, trajectory
 from .cost import CostModel
-from .mission import Mission
+from skynet.mission import Mission
 from .optimisers import Progress, optimise
-from .plan import Plan, Reconfiguration, UavPlan
+from skynet.plan import Plan, Reconfiguration, UavPlan
 
 
 def build_cost(m: Mission, iwps: list[iwp_mod.Iwp]) -> CostModel:

@@ -7,8 +7,8 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from .mission import Mission
-from .plan import Plan
+from skynet.mission import Mission
+from skynet.plan import Plan
 
 _COLORS = ("tab:red", "tab:green", "tab:blue", "tab:orange", "tab:purple", "tab:brown")
 

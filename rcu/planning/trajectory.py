@@ -20,7 +20,7 @@ import numpy as np
 
 from skynet import formation as fm
 
-from .plan import offset_at
+from skynet.plan import offset_at
 
 
 @dataclasses.dataclass(frozen=True, slots=True, eq=False)

@@ -14,7 +14,7 @@ import numpy as np
 
 from skynet.frames import Origin, enu_to_geodetic
 
-from .plan import Plan
+from skynet.plan import Plan
 
 MAV_CMD_NAV_WAYPOINT = 16
 MAV_CMD_NAV_TAKEOFF = 22

@@ -1,7 +1,7 @@
 """Fault scenarios: each one a short loopback mission with one fault injected.
 
 ``await SCENARIOS[name](run_dir)`` flies the bridge-ch6 mission at speed-up 2
-through :class:`sitl.loopback.LoopbackRun` (real processes), injects the
+through :class:`loopback.launcher.LoopbackRun` (real processes), injects the
 fault and returns a :class:`FaultResult`: when it was injected (s after
 take-off), how long until the system showed it (detected), how long from the
 end of the fault until the system was whole again (recovered), the minimum
@@ -80,7 +80,7 @@ def make_args(out: pathlib.Path, **kw) -> argparse.Namespace:
 def photo_accounting(out: pathlib.Path) -> dict:
     """Captured photo ids (the agents' /agent/photo events) against the RCU store."""
     from rcu.intake import PhotoStore
-    from rcu.report import iter_mcap
+    from loopback.report import iter_mcap
 
     captured: set[str] = set()
     for f in sorted((out / "logs").glob("agent-uav*.mcap")):
@@ -99,14 +99,14 @@ def photo_accounting(out: pathlib.Path) -> dict:
 
 
 def separation(out: pathlib.Path, observer: int | None = None) -> float | None:
-    """Minimum pairwise UAV distance. rcu.report's when it has the SITLs'
+    """Minimum pairwise UAV distance. loopback.report's when it has the SITLs'
     truth, or without ``observer`` (each UAV's own states at their own
     t_ns). Else, with ``observer``: from that
     agent's MCAP only, every state (its own and the others' received) at the
     observer's receive time, so a sender whose wall clock jumps cannot skew it."""
     import numpy as np
 
-    from rcu.report import iter_mcap, summarise
+    from loopback.report import iter_mcap, summarise
     from skynet import keys, messages
 
     summary = summarise(out)
@@ -139,7 +139,7 @@ def separation(out: pathlib.Path, observer: int | None = None) -> float | None:
 
 def agent_phases(out: pathlib.Path) -> dict[int, list[str]]:
     """Each agent's phase sequence (every MCAP of it, in file order)."""
-    from rcu.report import iter_mcap
+    from loopback.report import iter_mcap
 
     phases: dict[int, list[str]] = {}
     for f in sorted((out / "logs").glob("agent-uav*.mcap")):
@@ -151,7 +151,7 @@ def agent_phases(out: pathlib.Path) -> dict[int, list[str]]:
 
 
 def agent_events(out: pathlib.Path, uid: int, topic_name: str) -> list[tuple[int, dict]]:
-    from rcu.report import iter_mcap
+    from loopback.report import iter_mcap
 
     evs = []
     for f in sorted((out / "logs").glob(f"agent-uav{uid}-*.mcap")):
@@ -172,7 +172,7 @@ async def fly(name: str, out: pathlib.Path, inject: Inject, *, observer: int | N
               run_kw: dict | None = None, setup=None, teardown=None) -> FaultResult:
     """Start a loopback run, take off, ``await inject(run, result, t_takeoff)``,
     wait for the mission to complete, stop everything, then account."""
-    from sitl.loopback import LoopbackRun
+    from loopback.launcher import LoopbackRun
 
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -413,7 +413,7 @@ async def agent_restart(out: pathlib.Path) -> FaultResult:
     # restarted agent's, read from the autopilot) are at the same place
     import numpy as np
 
-    from rcu.report import iter_mcap
+    from loopback.report import iter_mcap
     from skynet import messages
 
     res.facts["agent_mcaps"] = len(list((out / "logs").glob("agent-uav2-*.mcap")))
@@ -535,7 +535,7 @@ finally:
 async def flood(out: pathlib.Path) -> FaultResult:
     """A rogue local peer floods uav1..3's state keys with malformed and
     oversized payloads at 10 kHz from take-off to landing."""
-    from rcu.report import summarise
+    from loopback.report import summarise
 
     rogue_log = out / "logs" / "rogue.stdout"
 
@@ -643,14 +643,14 @@ async def clock_jump(out: pathlib.Path) -> FaultResult:
         del t_end
 
     res = await fly("wall clock +5 s / -5 s (uav2)", out, inject, observer=1, run_kw={"env": env})
-    from rcu.report import summarise
+    from loopback.report import summarise
 
     s = summarise(out)
     res.facts["formation_rms_m"] = s.get("formation_rms_m")
     res.facts["agent_stalls"] = s.get("agent_stalls")
     # the jump took effect: uav2's states, as uav1 logged them, carry sender times
     # up to 5 s ahead of their arrival
-    from rcu.report import iter_mcap
+    from loopback.report import iter_mcap
     from skynet import messages
 
     ahead = []

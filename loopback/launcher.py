@@ -236,7 +236,7 @@ class LoopbackRun:
                  env: dict[str, dict[str, str]] | None = None, prefix: dict[str, list[str]] | None = None,
                  endpoints: dict[int, tuple[str, str]] | None = None, listen_host: str = "127.0.0.1",
                  gcs_direct: bool = False, full_mesh: bool = True, on_tick=None) -> None:
-        from rcu.planning.mission import load_mission
+        from skynet.mission import load_mission
         from skynet import frames
 
         self.args, self.out = args, pathlib.Path(out)
@@ -564,7 +564,7 @@ def run(args: argparse.Namespace) -> int:
     except RuntimeError as exc:
         print(f"skynet loopback: {exc}", file=sys.stderr)
         summary = {"completed": False, "error": str(exc)}
-    from rcu.report import summarise, write_report
+    from loopback.report import summarise, write_report
 
     with contextlib.suppress(Exception):
         summary.update(summarise(out))

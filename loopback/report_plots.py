@@ -1,6 +1,6 @@
 """The PNG plots of the mission report (matplotlib, Agg backend).
 
-Each plot function takes the :class:`rcu.report.Run` and the output
+Each plot function takes the :class:`loopback.report.Run` and the output
 directory and returns (PNG file name relative to it, or None; a note for
 the page, e.g. what is missing). :data:`PLOTS` lists them in page order.
 Positions in site ENU (m); times in seconds from the run's first logged

@@ -2,7 +2,7 @@
 
 Layout read (written by ``skynet loopback``; every piece is optional)::
 
-    RUN_DIR/plan/plan.json               the plan (rcu.planning.plan.Plan)
+    RUN_DIR/plan/plan.json               the plan (skynet.plan.Plan)
     RUN_DIR/plan/mission.toml            the mission (else RUN_DIR/rcu/mission.toml, the RCU's
                                          copy, or RUN_DIR/config/rcu.toml's mission_file)
     RUN_DIR/logs/agent-uavN-*.mcap       per agent (a restarted agent writes another file)
@@ -16,7 +16,7 @@ Layout read (written by ``skynet loopback``; every piece is optional)::
 
 :func:`load_run` reads it all into a :class:`Run`; :func:`summarise` turns
 that into the numbers ``skynet loopback --json`` prints; :func:`write_report`
-writes ``RUN_DIR/report/index.html`` with the PNGs of rcu/report_plots.py
+writes ``RUN_DIR/report/index.html`` with the PNGs of loopback/report_plots.py
 beside it. What is missing is listed on the page (``Run.missing``), never
 fatal. Times are UTC ns (MCAP log_time) unless named ``_s``; positions in
 the site's ENU frame (m).
@@ -190,7 +190,7 @@ def load_run(run_dir: str | pathlib.Path, mission_file: str | pathlib.Path | Non
     for p in (rd / "plan" / "plan.json", rd / "rcu" / "plan.json"):
         if p.exists():
             try:
-                from rcu.planning.plan import Plan
+                from skynet.plan import Plan
 
                 run.plan = Plan.from_json(p.read_text())
                 break
@@ -211,7 +211,7 @@ def load_run(run_dir: str | pathlib.Path, mission_file: str | pathlib.Path | Non
     for p in cands:
         if p.exists():
             try:
-                from rcu.planning.mission import load_mission
+                from skynet.mission import load_mission
 
                 run.mission = load_mission(p)
                 break
