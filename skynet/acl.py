@@ -90,7 +90,7 @@ class Grant:
 
 
 def _link(me: str) -> list[Grant]:
-    # skynet/linkmon.py: probes link/probe/<origin>/<target>, echoes
+    # skynet/linkmon/monitor.py: probes link/probe/<origin>/<target>, echoes
     # link/echo/<origin>/<responder>, reports link/report/<me>/<peer>
     return [
         Grant(me, Action.PUBLISH, ("link/probe/{me}/*", "link/echo/*/{me}", "link/report/{me}/*"),

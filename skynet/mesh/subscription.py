@@ -1,0 +1,183 @@
+"""Subscriptions: samples handed from Zenoh's threads to the event loop
+through a bounded LATEST (newest per key) or QUEUE (FIFO) buffer, with an
+optional prefilter run on Zenoh's thread."""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import contextlib
+import dataclasses
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import zenoh
+
+from .errors import MeshClosed
+from .liveliness import LivelinessEvent
+from .qos import Policy
+
+__all__ = ["Sample", "SubStats", "Subscription"]
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class Sample:
+    """A received sample: concrete ``key``, ``payload`` bytes and the local
+    UTC receive time ``t_ns`` (``time.time_ns()`` in the Zenoh callback)."""
+
+    key: str
+    payload: bytes
+    t_ns: int
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class SubStats:
+    keyexpr: str
+    received: int
+    delivered: int
+    dropped: int
+
+
+class Subscription:
+    """An async iterator of :class:`Sample` (or :class:`LivelinessEvent` for
+    liveliness subscriptions). Ends when closed (or the mesh closes) and the
+    buffer is drained. Use as ``async with`` (or ``with``) to close on exit."""
+
+    def __init__(self, loop: asyncio.AbstractEventLoop, keyexpr: str, policy: Policy,
+                 maxsize: int, liveliness: bool = False,
+                 prefilter: Callable[[bytes], bool] | None = None) -> None:
+        if maxsize < 1:
+            raise ValueError(f"maxsize {maxsize} must be at least 1")
+        self.keyexpr = keyexpr
+        self.policy = policy
+        self.maxsize = maxsize
+        self.prefilter = prefilter
+        self.received = 0
+        self.delivered = 0
+        self.dropped = 0
+        self.rejected = 0  # payloads the prefilter refused (never buffered)
+        self._loop = loop
+        self._liveliness = liveliness
+        self._lock = threading.Lock()
+        self._latest: dict[str, Any] = {}
+        self._fifo: collections.deque[Any] = collections.deque()
+        self._wake_pending = False
+        self._event = asyncio.Event()
+        self._closed = False
+        self._zsub: Any = None
+        self._on_close: Callable[[Subscription], None] | None = None
+
+    # -- Zenoh thread side: never blocks on the loop
+    def _on_sample(self, zs: Any) -> None:
+        t_ns = time.time_ns()
+        key = str(zs.key_expr)
+        if self._liveliness:
+            item: Any = LivelinessEvent(key, zs.kind == zenoh.SampleKind.PUT, t_ns)
+        else:
+            if zs.kind != zenoh.SampleKind.PUT:
+                return  # deletes carry no message in SkyNet
+            payload = zs.payload.to_bytes()
+            if self.prefilter is not None and not self.prefilter(payload):
+                # a flood of garbage on a key must not displace the real message
+                # pending there (LATEST keeps one per key); counted, not buffered
+                with self._lock:
+                    self.received += 1
+                    self.rejected += 1
+                return
+            item = Sample(key, payload, t_ns)
+        with self._lock:
+            if self._closed:
+                return
+            self.received += 1
+            if self.policy is Policy.LATEST:
+                if key in self._latest:
+                    self.dropped += 1  # the older pending sample is replaced
+                elif len(self._latest) >= self.maxsize:
+                    self.dropped += 1
+                    return
+                self._latest[key] = item
+            else:
+                if len(self._fifo) >= self.maxsize:
+                    self.dropped += 1
+                    return
+                self._fifo.append(item)
+            if self._wake_pending:
+                return
+            self._wake_pending = True
+        try:
+            self._loop.call_soon_threadsafe(self._wake)
+        except RuntimeError:  # the loop is closed: nobody will read
+            pass
+
+    def _wake(self) -> None:
+        self._event.set()
+
+    def _pop(self) -> Any | None:
+        with self._lock:
+            if self._latest:
+                key = next(iter(self._latest))
+                item = self._latest.pop(key)
+            elif self._fifo:
+                item = self._fifo.popleft()
+            else:
+                self._wake_pending = False
+                self._event.clear()
+                return None
+            self.delivered += 1
+            return item
+
+    # -- loop side
+    def __aiter__(self) -> Subscription:
+        return self
+
+    async def __anext__(self) -> Any:
+        while True:
+            item = self._pop()
+            if item is not None:
+                return item
+            if self._closed:
+                raise StopAsyncIteration
+            await self._event.wait()
+
+    async def recv(self, timeout: float | None = None) -> Any:
+        """The next item; raises TimeoutError after ``timeout`` s, MeshClosed
+        when the subscription is closed and drained."""
+        try:
+            return await asyncio.wait_for(self.__anext__(), timeout)
+        except StopAsyncIteration:
+            raise MeshClosed(f"subscription {self.keyexpr!r} is closed") from None
+
+    def pending(self) -> int:
+        """Number of samples waiting to be read."""
+        with self._lock:
+            return len(self._latest) + len(self._fifo)
+
+    def stats(self) -> SubStats:
+        return SubStats(self.keyexpr, self.received, self.delivered, self.dropped)
+
+    def close(self) -> None:
+        """Undeclare; the iterator ends once the buffer is drained."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+        if self._zsub is not None:
+            with contextlib.suppress(Exception):
+                self._zsub.undeclare()
+        self._event.set()
+        if self._on_close is not None:
+            self._on_close(self)
+
+    def __enter__(self) -> Subscription:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    async def __aenter__(self) -> Subscription:
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        self.close()
