@@ -1,13 +1,16 @@
 """The ``skynet`` command.
 
 Each package registers its own subcommands: every module named in
-:data:`MODULES` has a function ``register(subparsers)`` that adds its parsers there and binds each one to a
-handler with ``parser.set_defaults(func=handler)``. A handler takes the
-parsed ``argparse.Namespace`` and returns the process exit code.
+:data:`MODULES` has a function ``register(subparsers)`` that adds its parsers
+there and binds each one to a handler with
+``parser.set_defaults(func="package.module:function")``. The handler is named
+by a string and imported only when its command runs, so ``skynet --help``
+imports no process package, and a drone installed without the ``[rcu]`` or
+``[sim]`` extra gets a clear error naming the extra for a command that needs
+it. A handler takes the parsed ``argparse.Namespace`` and returns the process
+exit code.
 
 Library code raises; only this module (and the handlers it calls) exits.
-Heavy imports (numpy, zenoh, matplotlib) belong inside handlers so that
-``skynet --help`` stays fast.
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 #: Modules that contribute subcommands (each has ``register(subparsers)``).
 #: A module that does not exist yet is skipped.
@@ -23,6 +26,34 @@ MODULES: tuple[str, ...] = (
     "agent.cli", "gateway.cli", "rcu.cli", "rcu.planning.cli", "sitl.cli", "loopback.cli", "skynet.logcli",
     "skynet.certs_cli",
 )
+
+
+#: Third-party modules of the optional extras, and the extra that installs each.
+EXTRA_OF_MODULE: dict[str, str] = {
+    "scipy": "rcu", "matplotlib": "rcu", "PIL": "rcu", "tqdm": "rcu",
+    "pytest": "dev", "hypothesis": "dev",
+}
+
+
+class MissingExtra(RuntimeError):
+    """A command needs a dependency that this install does not have."""
+
+
+def resolve(handler: str | Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
+    """The handler function of ``"package.module:function"`` (a callable is returned as it is)."""
+    if callable(handler):
+        return handler
+    modname, _, funcname = handler.partition(":")
+    try:
+        mod = importlib.import_module(modname)
+    except ModuleNotFoundError as exc:
+        top = (exc.name or "").split(".")[0]
+        extra = EXTRA_OF_MODULE.get(top)
+        if extra is None:
+            raise
+        raise MissingExtra(f"this command needs {top!r}, which is not installed: "
+                           f"pip install 'skynet[{extra}]'") from exc
+    return getattr(mod, funcname)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -56,7 +87,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 0 if not argv else 2
     try:
-        return int(func(args) or 0)
+        return int(resolve(func)(args) or 0)
+    except MissingExtra as exc:
+        print(f"skynet {argv[0]}: {exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         return 130
 
