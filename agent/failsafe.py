@@ -2,7 +2,7 @@
 battery, leaving the site bounds, a lost autopilot link or a lost RCU.
 
 :func:`evaluate` takes what the agent knows now and returns one
-:class:`Verdict`: the most severe :class:`Action` and the reasons. The
+:class:`Verdict`: the most severe :class:`FailsafeAction` and the reasons. The
 service applies it through the phase machine; the policies come from the
 ``[failsafe]`` config.
 """
@@ -17,7 +17,7 @@ import numpy as np
 from .config import AfterHold, FailsafeConfig
 
 
-class Action(enum.IntEnum):
+class FailsafeAction(enum.IntEnum):
     """Ordered by severity: the highest wins."""
 
     NONE = 0
@@ -27,7 +27,7 @@ class Action(enum.IntEnum):
 
 @dataclasses.dataclass(frozen=True, slots=True)
 class Verdict:
-    action: Action
+    action: FailsafeAction
     reasons: tuple[str, ...]
     lost: tuple[int, ...]        # members lost right now
     dropped: tuple[int, ...]     # members given up on (policy "continue")
@@ -42,7 +42,7 @@ def evaluate(*, now_s: float, members: tuple[int, ...], self_id: int, last_seen_
     ``alive`` its liveliness, ``lost_since_s`` when it was first seen lost
     (the caller keeps it); times in seconds.
     """
-    action, reasons, lost, dropped = Action.NONE, [], [], []
+    action, reasons, lost, dropped = FailsafeAction.NONE, [], [], []
     for m in members:
         if m == self_id:
             continue
@@ -55,16 +55,16 @@ def evaluate(*, now_s: float, members: tuple[int, ...], self_id: int, last_seen_
                 continue
             lost.append(m)
             if now_s - since >= cfg.hold_timeout_s and cfg.after_hold is AfterHold.LAND:
-                action = max(action, Action.LAND)
+                action = max(action, FailsafeAction.LAND)
                 reasons.append(f"uav{m} lost for {now_s - since:.0f} s: land")
             else:
-                action = max(action, Action.HOLD)
+                action = max(action, FailsafeAction.HOLD)
                 reasons.append(f"uav{m} lost: hold")
     if 0 <= battery_pct < cfg.low_battery_pct:
-        action = max(action, Action.LAND)
+        action = max(action, FailsafeAction.LAND)
         reasons.append(f"battery {battery_pct:.0f}% < {cfg.low_battery_pct:.0f}%: land")
     p = np.asarray(pos_enu_m, float)
     if np.all(np.isfinite(p)) and (np.any(p < np.asarray(bounds_min)) or np.any(p > np.asarray(bounds_max))):
-        action = max(action, Action.HOLD)
+        action = max(action, FailsafeAction.HOLD)
         reasons.append("outside the site bounds: hold")
     return Verdict(action, tuple(reasons), tuple(lost), tuple(dropped))

@@ -27,7 +27,7 @@ from skynet.mcaplog import LogLevel, McapLog
 from skynet.lifecycle import install_shutdown
 from skynet.linkmon import LinkMonitor
 from skynet.mesh import Mesh, MeshError, QoS
-from skynet.messages import Action, Phase
+from skynet.messages import CommandAction, Phase
 from skynet.sdnotify import Notifier
 
 from . import failsafe, initcheck, keeper
@@ -380,7 +380,7 @@ class Agent:
                 try:
                     k = keys.parse(s.key)
                     msg = cls.decode(s.payload)
-                except (messages.WireError, keys.KeyError_):
+                except (messages.WireError, keys.KeyExprError):
                     self.bad_input += 1
                     continue
                 if k.uav_id != msg.uav_id or msg.sender != f"uav{msg.uav_id}":
@@ -408,7 +408,7 @@ class Agent:
         async for ev in self.mesh.liveliness(keys.alive_all(self.site, "uav")):
             try:
                 uid = int(keys.parse(ev.key).ident)
-            except (keys.KeyError_, ValueError, TypeError):
+            except (keys.KeyExprError, ValueError, TypeError):
                 continue
             if uid == self.id:
                 continue
@@ -442,7 +442,7 @@ class Agent:
 
     # ------------------------------------------------------------- commands
     async def _on_command(self, key: str, payload: bytes | None) -> bytes:
-        def reply(action: Action, ok: bool, result: int, text: str) -> bytes:
+        def reply(action: CommandAction, ok: bool, result: int, text: str) -> bytes:
             self.event("command", action=action.value, accepted=ok, result=result, message=text)
             return messages.CommandReply(**self._hdr(), uav_id=self.id, action=action, accepted=ok,
                                          result=result, message=text[:512]).encode()
@@ -451,7 +451,7 @@ class Agent:
             cmd = messages.Command.decode(payload or b"")
         except messages.WireError as exc:
             self.bad_input += 1
-            return messages.CommandReply(**self._hdr(), uav_id=self.id, action=Action.HOLD, accepted=False,
+            return messages.CommandReply(**self._hdr(), uav_id=self.id, action=CommandAction.HOLD, accepted=False,
                                          result=-1, message=f"malformed command: {exc}").encode()
         if cmd.uav_id != self.id:
             return reply(cmd.action, False, -1, f"command for uav{cmd.uav_id} sent to uav{self.id}")
@@ -465,12 +465,12 @@ class Agent:
 
     async def _execute(self, cmd: messages.Command) -> str:
         a, ph = cmd.action, self.phases.phase
-        if a is Action.TAKEOFF:
+        if a is CommandAction.TAKEOFF:
             if ph not in (Phase.PREFLIGHT, Phase.DONE):
                 raise PhaseError(f"takeoff refused in phase {ph.value}")
             await self._takeoff(cmd.alt_m or None)
             return f"airborne to {self.takeoff_alt:.1f} m"
-        if a is Action.START:
+        if a is CommandAction.START:
             if ph is Phase.PREFLIGHT:
                 await self._takeoff(cmd.alt_m or None)
                 return "taking off; formation starts when all members are at their slots"
@@ -478,7 +478,7 @@ class Agent:
                 self._start_formation("start command")
                 return "formation started"
             raise PhaseError(f"start refused in phase {ph.value}")
-        if a is Action.HOLD:
+        if a is CommandAction.HOLD:
             if ph not in AIRBORNE:
                 raise PhaseError(f"hold refused in phase {ph.value}")
             await self.ap.hold()
@@ -486,19 +486,19 @@ class Agent:
             self.hold_cause = "command"
             self.set_phase(Phase.HOLD, "hold command")
             return "holding"
-        if a is Action.RESUME:
+        if a is CommandAction.RESUME:
             if ph is not Phase.HOLD:
                 raise PhaseError(f"resume refused in phase {ph.value}")
             self.hold_cause = None
             self.phases.resume(mono_s(), "resume command")
             self.set_phase(self.phases.phase, "resume command")
             return f"resumed {self.phases.phase.value}"
-        if a is Action.LAND:
+        if a is CommandAction.LAND:
             await self.ap.land()
             self.landing_sent = True
             self.set_phase(Phase.LAND, "land command")
             return "landing"
-        if a is Action.ABORT:
+        if a is CommandAction.ABORT:
             await self.ap.land()
             self.landing_sent = True
             self.set_phase(Phase.ABORT, "abort command")
@@ -574,15 +574,15 @@ class Agent:
                 self.dropped_members.add(m)
                 self.event("failsafe", rule="neighbour_lost", uav=m, action="continue without it")
                 log.warning("uav%d lost for good: continuing with %s", m, self.members)
-        if v.action is failsafe.Action.LAND and ph is not Phase.LAND:
+        if v.action is failsafe.FailsafeAction.LAND and ph is not Phase.LAND:
             self.event("failsafe", action="land", reasons=list(v.reasons))
             self.set_phase(Phase.LAND, "; ".join(v.reasons))
-        elif v.action is failsafe.Action.HOLD and ph is not Phase.HOLD:
+        elif v.action is failsafe.FailsafeAction.HOLD and ph is not Phase.HOLD:
             self.event("failsafe", action="hold", reasons=list(v.reasons))
             self.hold_point = self.pos_enu.copy()
             self.hold_cause = "failsafe"
             self.set_phase(Phase.HOLD, "; ".join(v.reasons))
-        elif v.action is failsafe.Action.NONE and ph is Phase.HOLD and self.hold_cause == "failsafe":
+        elif v.action is failsafe.FailsafeAction.NONE and ph is Phase.HOLD and self.hold_cause == "failsafe":
             self.hold_cause = None
             tr = self.phases.resume(now, "failsafe cleared")
             if tr is not None:

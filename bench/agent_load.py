@@ -196,7 +196,7 @@ async def run(a: argparse.Namespace) -> dict:
                      asyncio.create_task(watch(dm))]
             for uid in ids:
                 cmd = messages.Command(sender="bench", seq=uid, t_ns=time.time_ns(), uav_id=uid,
-                                       action=messages.Action.TAKEOFF, mission_id=plan.mission_id)
+                                       action=messages.CommandAction.TAKEOFF, mission_id=plan.mission_id)
                 reply = messages.CommandReply.decode(await dm.request(keys.uav_cmd(site, uid), cmd.encode(),
                                                                      timeout=120.0))
                 if not reply.accepted:

@@ -43,7 +43,7 @@ def node_name(key: str) -> str | None:
     ``alive/rcu/*`` -> ``rcu``); None for the gateway and anything else."""
     try:
         k = keys.parse(key)
-    except keys.KeyError_:
+    except keys.KeyExprError:
         return None
     if k.kind != "alive":
         return None

@@ -442,7 +442,7 @@ class LoopbackRun:
 
         for uid in self.ids:
             cmd = messages.Command(sender="gcs", seq=uid, t_ns=time.time_ns(), uav_id=uid,
-                                   action=messages.Action.TAKEOFF, mission_id=self.mission.id)
+                                   action=messages.CommandAction.TAKEOFF, mission_id=self.mission.id)
             reply = None
             for _attempt in range(3):
                 try:

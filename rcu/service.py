@@ -455,9 +455,9 @@ class Rcu:
                        f"{plan.duration_s:.0f} s of flight")
             data = text.encode()
             if not (out.exists() and out.read_bytes() == data):
-                await asyncio.to_thread(_atomic_write, out, data)
+                await asyncio.to_thread(atomic_write, out, data)
             if self.mission is not None:
-                await asyncio.to_thread(_atomic_write, self.store_dir / "plan.mission.sha256",
+                await asyncio.to_thread(atomic_write, self.store_dir / "plan.mission.sha256",
                                         self._mission_digest().encode())
             fut.set_result(data)
             self._log(LogLevel.INFO, f"plan {self.mission_id}: {how} ({len(data)} bytes)")
@@ -543,7 +543,7 @@ class Rcu:
             raise ValueError(f"bad photo: {exc}") from None
         try:
             k = keys.parse(key)
-        except keys.KeyError_:
+        except keys.KeyExprError:
             return photo
         if k.uav_id is not None and k.uav_id != photo.uav_id:
             raise ValueError(f"bad photo: uav_id {photo.uav_id} does not match the key's uav {k.uav_id}")

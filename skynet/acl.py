@@ -6,7 +6,7 @@ drift apart.
 Subjects are the certificate common names of skynet/certs.py (``uav1`` ..
 ``uavN``, ``gateway``, ``rcu``, ``gcs``), matched on mutually authenticated
 TLS links; the default is deny. Each :class:`Grant` gives a role one
-:class:`Action` on key expressions relative to ``skynet/{site}/``, with
+:class:`Operation` on key expressions relative to ``skynet/{site}/``, with
 ``{n}`` the UAV's number and ``{me}`` the role name. An action expands into
 Zenoh ACL rules on the messages and flows of :data:`ACTION_MESSAGES`, seen
 from the node that enforces them (every SkyNet node does: each enforces on
@@ -40,7 +40,7 @@ from typing import Any
 
 from skynet import keys
 
-__all__ = ["Action", "Grant", "TABLE", "ACTION_MESSAGES", "role_names", "grants_for",
+__all__ = ["Operation", "Grant", "TABLE", "ACTION_MESSAGES", "role_names", "grants_for",
            "access_control", "markdown", "AclError"]
 
 
@@ -48,7 +48,7 @@ class AclError(ValueError):
     """Bad input to the rule generator (site, UAV count, role)."""
 
 
-class Action(enum.Enum):
+class Operation(enum.Enum):
     PUBLISH = "publish"
     SUBSCRIBE = "subscribe"
     QUERY = "query"
@@ -62,15 +62,15 @@ _ALL_MESSAGES = ("put", "delete", "declare_subscriber", "query", "reply", "decla
                  "liveliness_token", "declare_liveliness_subscriber", "liveliness_query")
 
 #: (flow, Zenoh messages) per action, from the enforcing node's point of view.
-ACTION_MESSAGES: dict[Action, tuple[tuple[str, tuple[str, ...]], ...]] = {
-    Action.PUBLISH: (("ingress", ("put", "delete")),),
-    Action.SUBSCRIBE: (("ingress", ("declare_subscriber",)), ("egress", ("put", "delete"))),
-    Action.QUERY: (("ingress", ("query",)), ("egress", ("reply",))),
-    Action.ANSWER: (("ingress", ("declare_queryable", "reply")), ("egress", ("query",))),
-    Action.TOKEN: (("ingress", ("liveliness_token",)),),
-    Action.WATCH: (("ingress", ("declare_liveliness_subscriber", "liveliness_query")),
+ACTION_MESSAGES: dict[Operation, tuple[tuple[str, tuple[str, ...]], ...]] = {
+    Operation.PUBLISH: (("ingress", ("put", "delete")),),
+    Operation.SUBSCRIBE: (("ingress", ("declare_subscriber",)), ("egress", ("put", "delete"))),
+    Operation.QUERY: (("ingress", ("query",)), ("egress", ("reply",))),
+    Operation.ANSWER: (("ingress", ("declare_queryable", "reply")), ("egress", ("query",))),
+    Operation.TOKEN: (("ingress", ("liveliness_token",)),),
+    Operation.WATCH: (("ingress", ("declare_liveliness_subscriber", "liveliness_query")),
                    ("egress", ("liveliness_token",))),
-    Action.RELAY: (("ingress", _ALL_MESSAGES), ("egress", _ALL_MESSAGES)),
+    Operation.RELAY: (("ingress", _ALL_MESSAGES), ("egress", _ALL_MESSAGES)),
 }
 
 #: Declarations any authenticated subject may be sent (egress).
@@ -84,7 +84,7 @@ class Grant:
     ``key_exprs`` (relative to ``skynet/{site}/``); ``why`` for the docs."""
 
     role: str
-    action: Action
+    action: Operation
     key_exprs: tuple[str, ...]
     why: str
 
@@ -93,41 +93,41 @@ def _link(me: str) -> list[Grant]:
     # skynet/linkmon/monitor.py: probes link/probe/<origin>/<target>, echoes
     # link/echo/<origin>/<responder>, reports link/report/<me>/<peer>
     return [
-        Grant(me, Action.PUBLISH, ("link/probe/{me}/*", "link/echo/*/{me}", "link/report/{me}/*"),
+        Grant(me, Operation.PUBLISH, ("link/probe/{me}/*", "link/echo/*/{me}", "link/report/{me}/*"),
               "its own link probes, echoes and reports"),
-        Grant(me, Action.SUBSCRIBE, ("link/probe/*/{me}", "link/echo/{me}/*"),
+        Grant(me, Operation.SUBSCRIBE, ("link/probe/*/{me}", "link/echo/{me}/*"),
               "probes sent to it and echoes of its probes"),
     ]
 
 
 #: THE access table. Anything not granted here is denied.
 TABLE: tuple[Grant, ...] = (
-    Grant("uav{n}", Action.PUBLISH, ("uav/{n}/**",), "its own state and status"),
-    Grant("uav{n}", Action.SUBSCRIBE, ("uav/*/state", "uav/*/status"), "the other UAVs' state and status"),
-    Grant("uav{n}", Action.QUERY, ("plan/**",), "fetch the mission plan"),
-    Grant("uav{n}", Action.QUERY, ("uav/{n}/photo/*",), "deliver its photos to the RCU (query with payload)"),
-    Grant("uav{n}", Action.ANSWER, ("uav/{n}/cmd",), "accept commands for itself"),
-    Grant("uav{n}", Action.TOKEN, ("alive/uav/{n}",), "its liveliness token"),
-    Grant("uav{n}", Action.WATCH, ("alive/**",), "who is alive"),
+    Grant("uav{n}", Operation.PUBLISH, ("uav/{n}/**",), "its own state and status"),
+    Grant("uav{n}", Operation.SUBSCRIBE, ("uav/*/state", "uav/*/status"), "the other UAVs' state and status"),
+    Grant("uav{n}", Operation.QUERY, ("plan/**",), "fetch the mission plan"),
+    Grant("uav{n}", Operation.QUERY, ("uav/{n}/photo/*",), "deliver its photos to the RCU (query with payload)"),
+    Grant("uav{n}", Operation.ANSWER, ("uav/{n}/cmd",), "accept commands for itself"),
+    Grant("uav{n}", Operation.TOKEN, ("alive/uav/{n}",), "its liveliness token"),
+    Grant("uav{n}", Operation.WATCH, ("alive/**",), "who is alive"),
     *_link("uav{n}"),
-    Grant("gateway", Action.RELAY, ("**",), "route the site's traffic (checked where it enters)"),
-    Grant("gateway", Action.TOKEN, ("alive/gateway/*",), "its liveliness token"),
-    Grant("gateway", Action.WATCH, ("alive/**",), "who is alive"),
-    Grant("gateway", Action.SUBSCRIBE, ("link/report/**",), "collect link reports"),
+    Grant("gateway", Operation.RELAY, ("**",), "route the site's traffic (checked where it enters)"),
+    Grant("gateway", Operation.TOKEN, ("alive/gateway/*",), "its liveliness token"),
+    Grant("gateway", Operation.WATCH, ("alive/**",), "who is alive"),
+    Grant("gateway", Operation.SUBSCRIBE, ("link/report/**",), "collect link reports"),
     *_link("gateway"),
-    Grant("rcu", Action.PUBLISH, ("rcu/**",), "detections and other RCU results"),
-    Grant("rcu", Action.SUBSCRIBE, ("**",), "read everything of the site"),
-    Grant("rcu", Action.ANSWER, ("plan/**",), "serve mission plans"),
-    Grant("rcu", Action.ANSWER, ("uav/*/photo/*",), "photo intake"),
-    Grant("rcu", Action.QUERY, ("uav/*/cmd",), "command UAVs"),
-    Grant("rcu", Action.TOKEN, ("alive/rcu/*",), "its liveliness token"),
-    Grant("rcu", Action.WATCH, ("alive/**",), "who is alive"),
+    Grant("rcu", Operation.PUBLISH, ("rcu/**",), "detections and other RCU results"),
+    Grant("rcu", Operation.SUBSCRIBE, ("**",), "read everything of the site"),
+    Grant("rcu", Operation.ANSWER, ("plan/**",), "serve mission plans"),
+    Grant("rcu", Operation.ANSWER, ("uav/*/photo/*",), "photo intake"),
+    Grant("rcu", Operation.QUERY, ("uav/*/cmd",), "command UAVs"),
+    Grant("rcu", Operation.TOKEN, ("alive/rcu/*",), "its liveliness token"),
+    Grant("rcu", Operation.WATCH, ("alive/**",), "who is alive"),
     *_link("rcu"),
-    Grant("gcs", Action.SUBSCRIBE, ("**",), "read everything of the site"),
-    Grant("gcs", Action.QUERY, ("uav/*/cmd",), "command UAVs"),
-    Grant("gcs", Action.QUERY, ("plan/**",), "view mission plans"),
-    Grant("gcs", Action.TOKEN, ("alive/gcs/*",), "its liveliness token"),
-    Grant("gcs", Action.WATCH, ("alive/**",), "who is alive"),
+    Grant("gcs", Operation.SUBSCRIBE, ("**",), "read everything of the site"),
+    Grant("gcs", Operation.QUERY, ("uav/*/cmd",), "command UAVs"),
+    Grant("gcs", Operation.QUERY, ("plan/**",), "view mission plans"),
+    Grant("gcs", Operation.TOKEN, ("alive/gcs/*",), "its liveliness token"),
+    Grant("gcs", Operation.WATCH, ("alive/**",), "who is alive"),
     *_link("gcs"),
 )
 
@@ -148,7 +148,7 @@ def _expand(g: Grant, role: str, site: str) -> tuple[str, ...]:
     return tuple(out)
 
 
-def grants_for(role: str, site: str) -> list[tuple[Action, tuple[str, ...]]]:
+def grants_for(role: str, site: str) -> list[tuple[Operation, tuple[str, ...]]]:
     """(action, absolute key expressions) granted to ``role`` on ``site``."""
     keys.alive(site, "x", 0)  # validates the site as a key chunk
     is_uav = role.startswith("uav") and role[3:].isdigit()

@@ -41,7 +41,7 @@ def _init(args: argparse.Namespace) -> int:
         keys.alive(args.site, "x", 0)
         s = certs.create_site(args.dir, args.site, args.uavs, days=args.days,
                               extra_sans=tuple(args.san), overwrite=args.force)
-    except (certs.CertError, keys.KeyError_, OSError, ValueError) as exc:
+    except (certs.CertError, keys.KeyExprError, OSError, ValueError) as exc:
         print(f"skynet certs init: {exc}", file=sys.stderr)
         return 1
     print(f"site {s.site}: CA {s.ca} (keep {s.dir / 'ca.key'} offline)")

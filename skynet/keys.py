@@ -15,20 +15,20 @@ ROOT = "skynet"
 _CHUNK = re.compile(r"^[A-Za-z0-9_.\-]+$")
 
 
-class KeyError_(ValueError):
+class KeyExprError(ValueError):
     """A key expression that SkyNet does not define."""
 
 
 def _chunk(name: str, what: str) -> str:
     s = str(name)
     if not _CHUNK.match(s):
-        raise KeyError_(f"{what} {s!r} is not a valid key chunk (letters, digits, _ . -)")
+        raise KeyExprError(f"{what} {s!r} is not a valid key chunk (letters, digits, _ . -)")
     return s
 
 
 def _uid(uav_id: int) -> str:
     if not isinstance(uav_id, int) or isinstance(uav_id, bool) or not 1 <= uav_id <= 255:
-        raise KeyError_(f"uav id {uav_id!r} is not an integer in 1..255")
+        raise KeyExprError(f"uav id {uav_id!r} is not an integer in 1..255")
     return str(uav_id)
 
 
@@ -46,7 +46,7 @@ def uav_cmd(site: str, uav_id: int) -> str:
 
 def uav_photo(site: str, uav_id: int, seq: int) -> str:
     if not isinstance(seq, int) or seq < 0:
-        raise KeyError_(f"photo seq {seq!r} is not a non-negative integer")
+        raise KeyExprError(f"photo seq {seq!r} is not a non-negative integer")
     return f"{ROOT}/{_chunk(site, 'site')}/uav/{_uid(uav_id)}/photo/{seq}"
 
 
@@ -114,10 +114,10 @@ class Key:
 
 
 def parse(key: str) -> Key:
-    """Parse a concrete key; raise KeyError_ for anything SkyNet does not define."""
+    """Parse a concrete key; raise KeyExprError for anything SkyNet does not define."""
     parts = str(key).split("/")
     if len(parts) < 3 or parts[0] != ROOT:
-        raise KeyError_(f"{key!r} is not a SkyNet key")
+        raise KeyExprError(f"{key!r} is not a SkyNet key")
     site, kind, rest = parts[1], parts[2], parts[3:]
     try:
         if kind == "uav" and len(rest) >= 2:
@@ -138,4 +138,4 @@ def parse(key: str) -> Key:
             return Key(site, "alive", role=rest[0], ident=rest[1])
     except ValueError:
         pass
-    raise KeyError_(f"{key!r} is not a SkyNet key")
+    raise KeyExprError(f"{key!r} is not a SkyNet key")

@@ -150,7 +150,7 @@ def raw_schema_name(key: str) -> str:
 
     try:
         return _RAW_SCHEMAS.get(keys.parse(key).kind, "skynet.msgpack")
-    except keys.KeyError_:
+    except keys.KeyExprError:
         return "skynet.msgpack"
 
 

@@ -60,7 +60,7 @@ class Phase(enum.Enum):
     ABORT = "abort"
 
 
-class Action(enum.Enum):
+class CommandAction(enum.Enum):
     """Commands an agent accepts on its cmd queryable."""
 
     TAKEOFF = "takeoff"
@@ -307,7 +307,7 @@ class Command(Message):
     KIND: ClassVar[str] = "command"
 
     uav_id: int = _f(lo=1, hi=MAX_ID)
-    action: Action = _f()
+    action: CommandAction = _f()
     alt_m: float = _f(lo=0.0, hi=500.0, default=0.0)
     mission_id: str = _f(maxlen=128, default="")
 
@@ -320,7 +320,7 @@ class CommandReply(Message):
     KIND: ClassVar[str] = "command_reply"
 
     uav_id: int = _f(lo=1, hi=MAX_ID)
-    action: Action = _f()
+    action: CommandAction = _f()
     accepted: bool = _f()
     result: int = _f(lo=-1, hi=255)
     message: str = _f(maxlen=512)

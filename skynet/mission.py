@@ -36,7 +36,7 @@ class MissionError(ConfigError):
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
-class Site:
+class SiteSpec:
     """``[site]``: name, WGS84 origin of the local ENU frame, and the bounds (ENU m)."""
 
     name: str
@@ -146,7 +146,7 @@ class Camera:
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
-class Reconfiguration:
+class ReconfigurationSpec:
     """``[reconfiguration]``: allowed shapes in order of preference, transition length
     (t1->t2 and t3->t4, m of centroid path), hold margin around the passage (m),
     smallest shrink factor, alignment spacing (m, default 2 r_Q + 1), rotation angle
@@ -165,14 +165,14 @@ class Reconfiguration:
 
 @dataclasses.dataclass(frozen=True, slots=True)
 class _File:
-    site: Site
+    site: SiteSpec
     mission: Leg
     formation: FormationSpec
     planner: PlannerSpec
     obstacle: tuple[Obstacle, ...] = ()
     inspection: Inspection | None = None
     camera: Camera | None = None
-    reconfiguration: Reconfiguration = Reconfiguration()
+    reconfiguration: ReconfigurationSpec = ReconfigurationSpec()
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -180,7 +180,7 @@ class Mission:
     """A validated mission (local ENU metres, z up; origin = ``site.origin``).
 
     Fields: ``id`` (``[mission] id`` or the file stem), ``file`` (path or ""),
-    ``site`` (:class:`Site`), ``leg`` (the ``[mission]`` table: start/target of
+    ``site`` (:class:`SiteSpec`), ``leg`` (the ``[mission]`` table: start/target of
     the formation centroid, altitude band, ground speed), ``obstacles``
     (cylinders), ``formation`` (slot offsets ΔT_n, r_Q, d_com, take-off
     positions), ``planner`` (optimiser settings), ``inspection`` and
@@ -190,14 +190,14 @@ class Mission:
 
     id: str
     file: str
-    site: Site
+    site: SiteSpec
     leg: Leg
     obstacles: tuple[Obstacle, ...]
     formation: FormationSpec
     planner: PlannerSpec
     inspection: Inspection | None
     camera: Camera | None
-    reconfiguration: Reconfiguration
+    reconfiguration: ReconfigurationSpec
 
     # numpy views -----------------------------------------------------------------------
     @property

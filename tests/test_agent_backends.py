@@ -116,7 +116,7 @@ async def test_one_agent_one_sitl(backend, spawn, free_ports, tmp_path, plan):
                      connect=(f"tcp/127.0.0.1:{agent_port}",))
     async with Mesh.open(gcs) as mesh:
         cmd = messages.Command(sender="gcs", seq=1, t_ns=time.time_ns(), uav_id=uid,
-                               action=messages.Action.TAKEOFF)
+                               action=messages.CommandAction.TAKEOFF)
         reply = messages.CommandReply.decode(await mesh.request(keys.uav_cmd(plan.site, uid), cmd.encode(),
                                                                 timeout=60))
         assert reply.accepted, reply.message

@@ -168,7 +168,7 @@ async def test_three_agents_crossing_initialisation_then_formation(spawn, free_p
     async with Mesh.open(fleet.gcs()) as mesh:
         watch = Watch(mesh, plan.site)
         for uid in fleet.ids:
-            reply = await command(mesh, plan.site, uid, messages.Action.TAKEOFF)
+            reply = await command(mesh, plan.site, uid, messages.CommandAction.TAKEOFF)
             assert reply.accepted, reply.message
         await watch.until(lambda s: len(s) == 3 and all(m.phase is messages.Phase.DONE for m in s.values()),
                           400, "all landed")
@@ -218,7 +218,7 @@ async def test_kill_restart_garbage_and_rcu_late(spawn, free_ports, tmp_path, pl
 
         g = asyncio.create_task(garbage())
         for uid in fleet.ids:
-            assert (await command(mesh, plan.site, uid, messages.Action.TAKEOFF)).accepted
+            assert (await command(mesh, plan.site, uid, messages.CommandAction.TAKEOFF)).accepted
         await watch.until(lambda s: len(s) == 3 and all(m.phase is messages.Phase.FORMATION for m in s.values())
                           and s[2].progress_s > 3.0, 300, "formation under way")
         fleet.agents[2].kill()

@@ -17,24 +17,24 @@ def ev(now, seen, alive=None, since=None, battery=80.0, pos=(50, 50, 10), cfg=CF
 
 
 def test_all_fresh_is_nominal():
-    assert ev(10.0, {2: 9.9, 3: 9.5}).action is failsafe.Action.NONE
+    assert ev(10.0, {2: 9.9, 3: 9.5}).action is failsafe.FailsafeAction.NONE
 
 
 def test_stale_or_left_neighbour_holds_then_continues_or_lands():
     v = ev(10.0, {2: 9.9, 3: 8.0})
-    assert v.action is failsafe.Action.HOLD and v.lost == (3,)
+    assert v.action is failsafe.FailsafeAction.HOLD and v.lost == (3,)
     v = ev(10.0, {2: 9.9, 3: 9.9}, alive={2: True, 3: False})
-    assert v.action is failsafe.Action.HOLD and v.lost == (3,)
+    assert v.action is failsafe.FailsafeAction.HOLD and v.lost == (3,)
     v = ev(30.0, {2: 29.9}, since={3: 15.0})
-    assert v.action is failsafe.Action.NONE and v.dropped == (3,)
+    assert v.action is failsafe.FailsafeAction.NONE and v.dropped == (3,)
     land = FailsafeConfig(hold_timeout_s=10.0, after_hold=AfterHold.LAND)
-    assert ev(30.0, {2: 29.9}, since={3: 15.0}, cfg=land).action is failsafe.Action.LAND
+    assert ev(30.0, {2: 29.9}, since={3: 15.0}, cfg=land).action is failsafe.FailsafeAction.LAND
 
 
 def test_low_battery_lands_and_bounds_hold():
-    assert ev(1.0, {2: 1.0, 3: 1.0}, battery=10.0).action is failsafe.Action.LAND
-    assert ev(1.0, {2: 1.0, 3: 1.0}, battery=-1.0).action is failsafe.Action.NONE  # unknown
-    assert ev(1.0, {2: 1.0, 3: 1.0}, pos=(50, 101, 10)).action is failsafe.Action.HOLD
+    assert ev(1.0, {2: 1.0, 3: 1.0}, battery=10.0).action is failsafe.FailsafeAction.LAND
+    assert ev(1.0, {2: 1.0, 3: 1.0}, battery=-1.0).action is failsafe.FailsafeAction.NONE  # unknown
+    assert ev(1.0, {2: 1.0, 3: 1.0}, pos=(50, 101, 10)).action is failsafe.FailsafeAction.HOLD
 
 
 def test_phase_machine_hold_resume_and_refusals():

@@ -23,7 +23,8 @@ import pytest
 from PIL import Image
 
 from rcu import detect as D
-from rcu.planning import load_mission, plan_mission
+from rcu.planning import plan_mission
+from skynet.mission import load_mission
 from skynet.site import Site, project
 from sitl.camera import DEMO_RESOLUTION, CameraModel, SiteCamera
 from sitl.world import World

@@ -37,13 +37,13 @@ def test_plan_link_alive():
                                  "skynet/b/uav/x/state", "skynet/b/uav/1/fly", "skynet/b/uav/1/photo/-",
                                  "skynet/b/plan/a/b"])
 def test_parse_rejects(bad):
-    with pytest.raises(keys.KeyError_):
+    with pytest.raises(keys.KeyExprError):
         keys.parse(bad)
 
 
 @pytest.mark.parametrize("s", ["a/b", "*", "", "x$y"])
 def test_builders_reject_bad_chunks(s):
-    with pytest.raises(keys.KeyError_):
+    with pytest.raises(keys.KeyExprError):
         keys.uav_state(s, 1)
-    with pytest.raises(keys.KeyError_):
+    with pytest.raises(keys.KeyExprError):
         keys.uav_state("ok", 256)

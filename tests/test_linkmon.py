@@ -167,7 +167,7 @@ async def test_unanswered_peer_shows_full_loss_and_bad_probes_are_counted(free_p
 
 
 def test_bad_names_rejected() -> None:
-    with pytest.raises(keys.KeyError_):
+    with pytest.raises(keys.KeyExprError):
         LinkMonitor(None, "t", "uav/1")
     with pytest.raises(ValueError):
         LinkMonitor(None, "t", "uav1", rate_hz=0)

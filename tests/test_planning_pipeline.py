@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from rcu.planning import iwp as iwp_mod
-from rcu.planning import load_mission, plan_mission
+from rcu.planning import plan_mission
+from skynet.mission import load_mission
 from skynet.plan import Plan
 from skynet import formation as fm
 

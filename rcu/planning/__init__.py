@@ -1,25 +1,13 @@
 """Mission planning at the RCU (thesis 4.3.1, chapters 5 and 6). Pure numpy/scipy.
 
-Entry points (imported lazily so ``skynet --help`` stays fast):
-
-* :func:`load_mission` (skynet.mission): TOML -> frozen Mission;
-* :func:`plan_mission` (rcu.planning.pipeline): Mission -> Plan;
-* :class:`Plan` (skynet.plan): plan.json with ``to_json``/``from_json``
-  and the per-tick lookups ``reference``, ``centroid_reference``, ``offset``.
+Entry point: :func:`plan_mission` (rcu.planning.pipeline): a
+:class:`skynet.mission.Mission` -> a :class:`skynet.plan.Plan`. The mission
+file schema and the plan's wire format live in the core (skynet.mission,
+skynet.plan), because the agents and the simulator read them too.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from .pipeline import plan_mission
 
-__all__ = ["load_mission", "parse_mission", "Mission", "MissionError", "plan_mission", "Plan"]
-
-_WHERE = {"load_mission": "mission", "parse_mission": "mission", "Mission": "mission",
-          "MissionError": "mission", "plan_mission": "pipeline", "Plan": "plan"}
-
-
-def __getattr__(name: str) -> Any:
-    if name in _WHERE:
-        import importlib
-        return getattr(importlib.import_module(f"{__name__}.{_WHERE[name]}"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__all__ = ["plan_mission"]

@@ -137,7 +137,7 @@ class LinkMonitor:
                              echo=True, t_echo_ns=now, pad=p.pad)
             try:
                 self.mesh.put(_echo_key(self.site, p.origin, self.me), echo.encode(), QoS.STATE)
-            except (MeshError, keys.KeyError_, WireError):
+            except (MeshError, keys.KeyExprError, WireError):
                 self.bad += 1
                 continue
             self.echoes_sent += 1
@@ -173,7 +173,7 @@ class LinkMonitor:
                 if st is None:
                     try:
                         key = _probe_key(self.site, self.me, peer)
-                    except keys.KeyError_:
+                    except keys.KeyExprError:
                         log.warning("not a node name: %r", peer)
                         continue
                     st = self.stats[peer] = LinkStats(self.me, peer, window_s=self.window_s,
