@@ -10,6 +10,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from skynet import acl, certs, keys, secure
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("certs", help="site CA, role certificates and secure Zenoh configs")
@@ -35,8 +37,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _init(args: argparse.Namespace) -> int:
-    from skynet import certs, keys
-
     try:
         keys.alive(args.site, "x", 0)
         s = certs.create_site(args.dir, args.site, args.uavs, days=args.days,
@@ -51,8 +51,6 @@ def _init(args: argparse.Namespace) -> int:
 
 
 def _zenoh_config(args: argparse.Namespace) -> int:
-    from skynet import acl, secure
-
     try:
         path = secure.secure_config(args.role, args.dir, args.mode, args.listen, args.connect,
                                     args.site, args.out)

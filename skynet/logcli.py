@@ -14,7 +14,13 @@ import json
 import pathlib
 import struct
 import sys
+from datetime import UTC, datetime
 from typing import Any
+
+from mcap.exceptions import EndOfFile, InvalidMagic, McapError
+from mcap.reader import make_reader
+from mcap.records import Channel, Footer, Message, Schema
+from mcap.stream_reader import StreamReader
 
 
 class LogReadError(RuntimeError):
@@ -54,8 +60,6 @@ class LogSummary:
 
 def summarize(path: str | pathlib.Path) -> LogSummary:
     """Summarise an MCAP file; raise LogReadError if it is not one."""
-    from mcap.exceptions import McapError
-    from mcap.reader import make_reader
 
     p = pathlib.Path(path)
     try:
@@ -79,9 +83,6 @@ def summarize(path: str | pathlib.Path) -> LogSummary:
 
 
 def _scan(p: pathlib.Path) -> LogSummary:
-    from mcap.exceptions import EndOfFile, InvalidMagic, McapError
-    from mcap.records import Channel, Footer, Message, Schema
-    from mcap.stream_reader import StreamReader
 
     schemas: dict[int, str] = {}
     channels: dict[int, Channel] = {}
@@ -130,7 +131,6 @@ def format_summary(s: LogSummary) -> str:
             lines.append("  ".join("-" * w for w in widths))
     lines.append(f"{len(s.channels)} channels, {s.messages} messages, span {s.span_s:.3f} s")
     if s.messages:
-        from datetime import UTC, datetime
         t0 = datetime.fromtimestamp(s.start_ns / 1e9, UTC).isoformat(timespec="milliseconds")
         t1 = datetime.fromtimestamp(s.end_ns / 1e9, UTC).isoformat(timespec="milliseconds")
         lines.append(f"from {t0} to {t1}")

@@ -35,7 +35,6 @@ the given ``t_ns`` (UTC ns); ``publish_time`` equals it.
 from __future__ import annotations
 
 import base64
-import enum
 import json
 import math
 import os
@@ -47,7 +46,13 @@ import time
 from collections.abc import Iterator, Mapping, Sequence
 from typing import Any
 
+from mcap.exceptions import McapError
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
+
+from skynet import keys
+from skynet.foxglove import FOXGLOVE_SCHEMAS, LogLevel
 
 __all__ = ["McapLog", "LogLevel", "McapLogError", "FOXGLOVE_SCHEMAS"]
 
@@ -55,87 +60,6 @@ __all__ = ["McapLog", "LogLevel", "McapLogError", "FOXGLOVE_SCHEMAS"]
 class McapLogError(RuntimeError):
     """The log cannot be written (file cannot be opened, writer thread failed)."""
 
-
-class LogLevel(enum.IntEnum):
-    """foxglove.LogLevel."""
-
-    UNKNOWN = 0
-    DEBUG = 1
-    INFO = 2
-    WARNING = 3
-    ERROR = 4
-    FATAL = 5
-
-
-# --------------------------------------------------------------------------- schemas
-
-_TIME = {"type": "object", "title": "time",
-         "properties": {"sec": {"type": "integer", "minimum": 0},
-                        "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999}}}
-_VEC3 = {"title": "foxglove.Vector3", "type": "object",
-         "properties": {a: {"type": "number"} for a in "xyz"}, "required": ["x", "y", "z"]}
-_QUAT = {"title": "foxglove.Quaternion", "type": "object",
-         "properties": {a: {"type": "number"} for a in "xyzw"},
-         "required": ["x", "y", "z", "w"]}
-
-
-def _enum(title: str, names: Sequence[str]) -> dict[str, Any]:
-    return {"title": title, "oneOf": [{"title": n, "const": i} for i, n in enumerate(names)]}
-
-
-#: JSON schemas of the Foxglove well-known types we write (field names after
-#: github.com/foxglove/foxglove-sdk schemas/jsonschema; optional fields we do
-#: not write are left out).
-FOXGLOVE_SCHEMAS: dict[str, dict[str, Any]] = {
-    "foxglove.LocationFix": {
-        "title": "foxglove.LocationFix", "type": "object",
-        "properties": {
-            "timestamp": _TIME, "frame_id": {"type": "string"},
-            "latitude": {"type": "number"}, "longitude": {"type": "number"},
-            "altitude": {"type": "number"},
-            "position_covariance": {"type": "array", "items": {"type": "number"},
-                                    "minItems": 9, "maxItems": 9},
-            "position_covariance_type": _enum(
-                "foxglove.PositionCovarianceType",
-                ["UNKNOWN", "APPROXIMATED", "DIAGONAL_KNOWN", "KNOWN"]),
-            "heading": {"type": "number"},
-            "velocity": _VEC3,
-        },
-        "required": ["timestamp", "frame_id", "latitude", "longitude", "altitude",
-                     "position_covariance", "position_covariance_type"],
-    },
-    "foxglove.PosesInFrame": {
-        "title": "foxglove.PosesInFrame", "type": "object",
-        "properties": {
-            "timestamp": _TIME, "frame_id": {"type": "string"},
-            "poses": {"type": "array", "items": {
-                "title": "foxglove.Pose", "type": "object",
-                "properties": {"position": _VEC3, "orientation": _QUAT},
-                "required": ["position", "orientation"]}},
-        },
-        "required": ["timestamp", "frame_id", "poses"],
-    },
-    "foxglove.CompressedImage": {
-        "title": "foxglove.CompressedImage", "type": "object",
-        "properties": {
-            "timestamp": _TIME, "frame_id": {"type": "string"},
-            "data": {"type": "string", "contentEncoding": "base64"},
-            "format": {"type": "string"},
-        },
-        "required": ["timestamp", "frame_id", "data", "format"],
-    },
-    "foxglove.Log": {
-        "title": "foxglove.Log", "type": "object",
-        "properties": {
-            "timestamp": _TIME,
-            "level": _enum("foxglove.LogLevel", [m.name for m in LogLevel]),
-            "message": {"type": "string"}, "name": {"type": "string"},
-            "file": {"type": "string"}, "line": {"type": "integer", "minimum": 0},
-        },
-        "required": ["timestamp", "level", "message", "name", "file", "line"],
-    },
-    "skynet.Event": {"title": "skynet.Event", "type": "object"},
-}
 
 #: schema names of raw mesh payloads, by the key kind of skynet.keys.parse
 _RAW_SCHEMAS = {"state": "skynet.UavState", "status": "skynet.UavStatus",
@@ -146,8 +70,6 @@ _RAW_SCHEMAS = {"state": "skynet.UavState", "status": "skynet.UavStatus",
 
 def raw_schema_name(key: str) -> str:
     """The schema name for a raw payload on mesh ``key``."""
-    from skynet import keys  # light module, imported late to keep this one standalone
-
     try:
         return _RAW_SCHEMAS.get(keys.parse(key).kind, "skynet.msgpack")
     except keys.KeyExprError:
@@ -407,10 +329,6 @@ def read_messages(path: str | os.PathLike) -> Iterator[tuple[str, str, int, byte
     """(topic, schema name, log_time ns, data) of every message in ``path``,
     in file order; a truncated file (killed writer) is read up to its last
     complete chunk."""
-    from mcap.exceptions import McapError
-    from mcap.records import Channel, Message, Schema
-    from mcap.stream_reader import StreamReader
-
     schemas: dict[int, str] = {}
     channels: dict[int, tuple[str, int]] = {}
     with open(path, "rb") as fh:

@@ -22,6 +22,8 @@ from typing import Any
 import numpy as np
 
 from skynet.config import ConfigError, build, read_toml
+from skynet.formation import max_pair_distance, min_pair_distance
+from skynet.frames import Origin
 
 ALGORITHMS = ("theta-pso", "pso", "ga", "tlbo", "de")
 SHAPES = ("shrink", "alignment", "rotation")
@@ -288,7 +290,6 @@ def _validate(m: Mission) -> None:
     if not np.all(lo < hi):
         raise _err(m, "site.bounds_max", f"must exceed bounds_min {tuple(lo)} on every axis")
     try:
-        from skynet.frames import Origin
         Origin.from_seq(m.site.origin)
     except ValueError as exc:
         raise _err(m, "site.origin", str(exc)) from None
@@ -312,7 +313,6 @@ def _validate(m: Mission) -> None:
         raise _err(m, "formation.offsets", "needs at least one UAV")
     if r_q <= 0 or f.comm_range <= 0:
         raise _err(m, "formation", "uav_radius and comm_range must be > 0")
-    from skynet.formation import max_pair_distance, min_pair_distance
     off = m.offsets
     if min_pair_distance(off) < 2 * r_q:
         raise _err(m, "formation.offsets", f"impossible formation: two UAVs closer than 2 r_Q = {2 * r_q} m (6.1)")

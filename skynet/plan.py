@@ -25,6 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from skynet.formation import yaw_rotation
+
 SCHEMA = "skynet.plan/1"
 
 
@@ -157,7 +159,6 @@ class Plan:
 
     def r_of(self, t_s: float) -> np.ndarray:
         """R_OF (3, 3) at ``t_s``: the yaw-only formation attitude (skynet.formation)."""
-        from skynet.formation import yaw_rotation
         return yaw_rotation(self.centroid_reference(t_s)[2])
 
     def offset(self, uav_id: int, t_s) -> np.ndarray:

@@ -8,7 +8,7 @@ Everything is in the site's local ENU frame (metres, z up, ARCHITECTURE.md
   surface is a target; surface coordinates are ``u`` = arc length from the
   +x (east) direction counter-clockwise, ``v`` = height above the base (m).
 * :class:`Polygon` - a planar convex or concave polygon (deck faces, pier
-  faces) with an outward normal. Surface coordinates are metres along the
+  faces) with an outward normal. SurfaceGeometry coordinates are metres along the
   in-plane axes ``axis_u`` (first edge) and ``axis_v = normal x axis_u``
   from the first vertex. :func:`rectangle` builds the common case.
 
@@ -22,9 +22,9 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Iterable, Sequence
-from typing import Any
-
 import numpy as np
+
+from skynet.mission import Inspection, Mission, Obstacle, Surface
 
 _EPS = 1e-9
 
@@ -52,7 +52,7 @@ class Cylinder:
         return 2.0 * math.pi * self.radius_m
 
     def point_at(self, uv_m: np.ndarray) -> np.ndarray:
-        """Surface coordinates (..., 2) in m -> ENU points (..., 3)."""
+        """SurfaceGeometry coordinates (..., 2) in m -> ENU points (..., 3)."""
         uv = np.asarray(uv_m, float)
         th = uv[..., 0] / self.radius_m
         cx, cy = self.center_xy_m
@@ -198,7 +198,7 @@ class Polygon:
         return t, uv
 
 
-Surface = Cylinder | Polygon
+SurfaceGeometry = Cylinder | Polygon
 
 
 def _dot3(a: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -254,7 +254,7 @@ class Hits:
 class Site:
     """The inspected structures: an ordered tuple of surfaces (ids = indices)."""
 
-    surfaces: tuple[Surface, ...]
+    surfaces: tuple[SurfaceGeometry, ...]
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "surfaces", tuple(self.surfaces))
@@ -337,142 +337,34 @@ class Site:
         return np.asarray(du_m)
 
     @classmethod
-    def from_mission(cls, mission: Any) -> "Site":
-        """Build from a mission (duck-typed: skynet.mission.Mission).
-
-        Obstacles (``name``, ``center`` [x, y], ``radius``, ``height``)
-        become cylinders (ids 0..K-1, in file order); inspection surfaces
-        (``polygon``, ``normal``) become polygons after them. See
-        :func:`site_from_parts`."""
-        return site_from_parts(getattr(mission, "obstacles", ()) or (),
-                               getattr(mission, "inspection", None))
+    def from_mission(cls, mission: Mission) -> "Site":
+        """The mission's obstacles as cylinders (ids 0..K-1, in file order),
+        then its inspection surfaces as polygons. See :func:`site_from_parts`."""
+        return site_from_parts(mission.obstacles, mission.inspection)
 
 
-def _get(obj: Any, *names: str, default: Any = None) -> Any:
-    for n in names:
-        if isinstance(obj, dict) and n in obj:
-            return obj[n]
-        if hasattr(obj, n):
-            return getattr(obj, n)
-    return default
+def inspection_surfaces(inspection: Inspection | None) -> tuple[Surface, ...]:
+    """The surfaces of a mission's ``[inspection]``, () without one."""
+    return () if inspection is None else tuple(inspection.surface)
 
 
-def inspection_surfaces(inspection: Any) -> tuple[Any, ...]:
-    """The surface records of a mission's ``[inspection]`` (``surface`` or
-    ``surfaces``), () without one."""
-    if inspection is None:
-        return ()
-    return tuple(_get(inspection, "surface", "surfaces", default=()) or ())
-
-
-def site_from_parts(obstacles: Iterable[Any], inspection: Any = None) -> Site:
-    """Cylinders from obstacle records (attribute or dict access:
-    name, center/center_xy_m, radius/radius_m, height/height_m, base/base_z_m)
-    and polygons from ``inspection.surface`` records with ``polygon``
-    (K x 3 ENU m, outward ``normal``) or ``corner``/``edge_u``/``edge_v``.
-    Mission files write these as ``[[obstacle]]`` and ``[[inspection.surface]]``."""
-    surfaces: list[Surface] = []
-    for i, ob in enumerate(obstacles):
-        name = str(_get(ob, "name", default=f"obstacle{i}"))
-        c = _get(ob, "center_xy_m", "center", "centre")
-        r = _get(ob, "radius_m", "radius")
-        h = _get(ob, "height_m", "height")
-        base = _get(ob, "base_z_m", "base_m", "base", default=0.0)
-        if c is None or r is None or h is None:
-            raise SiteError(f"obstacle {name!r}: needs center, radius and height")
-        surfaces.append(Cylinder(name, (float(c[0]), float(c[1])), float(r), float(h), float(base)))
-    for j, sf in enumerate(inspection_surfaces(inspection)):
-        name = str(_get(sf, "name", default=f"surface{j}"))
-        verts = _get(sf, "vertices_enu_m", "polygon", "vertices")
-        if verts is not None:
-            poly = Polygon(name, tuple(tuple(map(float, v)) for v in verts))
-            want = _get(sf, "normal", "normal_enu")
-            if want is not None and np.dot(poly.normal, np.asarray(want, float)) < 0:
-                poly = Polygon(name, tuple(reversed(poly.vertices_enu_m)))
-            surfaces.append(poly)
-            continue
-        corner = _get(sf, "corner_enu_m", "corner")
-        eu, ev = _get(sf, "edge_u_m", "edge_u"), _get(sf, "edge_v_m", "edge_v")
-        if corner is not None and eu is not None and ev is not None:
-            surfaces.append(rectangle(name, corner, eu, ev))
+def site_from_parts(obstacles: Iterable[Obstacle], inspection: Inspection | None = None) -> Site:
+    """Cylinders from the mission's ``[[obstacle]]`` records (from the ground, or
+    from ``base_z_m`` for a structure that does not reach it), then polygons from
+    its ``[[inspection.surface]]`` records, each wound so that its normal is the
+    surface's outward ``normal``."""
+    surfaces: list[SurfaceGeometry] = []
+    for ob in obstacles:
+        surfaces.append(Cylinder(ob.name, (float(ob.center[0]), float(ob.center[1])), float(ob.radius),
+                                 float(ob.height), 0.0))
+    for sf in inspection_surfaces(inspection):
+        poly = Polygon(sf.name, tuple(tuple(map(float, v)) for v in sf.polygon))
+        if np.dot(poly.normal, np.asarray(sf.normal, float)) < 0:
+            poly = Polygon(sf.name, tuple(reversed(poly.vertices_enu_m)))
+        surfaces.append(poly)
     return Site(tuple(surfaces))
 
 
-# ---- pinhole camera geometry (shared by sitl/camera and rcu/detect) ----
-#
-# Camera frame: x right, y down, z forward along the optical axis (the Photo
-# message's convention). Pixel (col, row) index i covers [i, i+1), so its
-# centre is at i + 0.5; the principal point (cx, cy) is in the same units.
-
-def camera_rotation_enu(yaw_enu_rad: float, pitch_rad: float, roll_rad: float = 0.0) -> np.ndarray:
-    """Camera -> ENU rotation (3, 3) for an optical axis pointing at ENU yaw
-    (0 = east, counter-clockwise) and pitch (positive up, e.g. a gimbal at
-    -pi/2 looks straight down), optionally rolled by ``roll_rad`` about the
-    optical axis (0 for a stabilised gimbal: image rows stay horizontal)."""
-    cy, sy = math.cos(yaw_enu_rad), math.sin(yaw_enu_rad)
-    cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
-    fwd = np.array([cp * cy, cp * sy, sp])
-    right = np.array([sy, -cy, 0.0])
-    down = np.cross(fwd, right)
-    if roll_rad:
-        cr, sr = math.cos(roll_rad), math.sin(roll_rad)
-        right, down = cr * right - sr * down, sr * right + cr * down
-    return np.stack([right, down, fwd], axis=1)
-
-
-def quat_xyzw_to_matrix(q: Sequence[float]) -> np.ndarray:
-    """Unit quaternion (x, y, z, w) -> rotation matrix (3, 3)."""
-    x, y, z, w = (float(v) for v in q)
-    n = math.sqrt(x * x + y * y + z * z + w * w)
-    if not n > 0:
-        raise ValueError("zero quaternion")
-    x, y, z, w = x / n, y / n, z / n, w / n
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-
-
-def matrix_to_quat_xyzw(r: np.ndarray) -> tuple[float, float, float, float]:
-    """Rotation matrix (3, 3) -> unit quaternion (x, y, z, w), w >= 0."""
-    m = np.asarray(r, float)
-    tr = m[0, 0] + m[1, 1] + m[2, 2]
-    if tr > 0:
-        s = 2.0 * math.sqrt(tr + 1.0)
-        q = ((m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s)
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        q = (0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s)
-    elif m[1, 1] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        q = ((m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s)
-    else:
-        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        q = ((m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s)
-    qa = np.asarray(q)
-    qa = qa / np.linalg.norm(qa)
-    if qa[3] < 0:
-        qa = -qa
-    return tuple(float(v) for v in qa)  # type: ignore[return-value]
-
-
-def pixel_rays(rot_cam_to_enu: np.ndarray, intrinsics: Sequence[float],
-               cols: np.ndarray, rows: np.ndarray) -> np.ndarray:
-    """ENU directions (N, 3) through pixel positions (cols, rows in pixels,
-    centre of pixel i at i + 0.5) for intrinsics (fx, fy, cx, cy). The
-    directions have unit z in the camera frame, so a hit's ``t`` is its depth."""
-    fx, fy, cx, cy = (float(v) for v in intrinsics)
-    x = (np.asarray(cols, float) - cx) / fx
-    y = (np.asarray(rows, float) - cy) / fy
-    r = np.asarray(rot_cam_to_enu, float)
-    return x[..., None] * r[:, 0] + y[..., None] * r[:, 1] + r[:, 2]
-
-
-def project(points_enu_m: np.ndarray, cam_pos_enu_m: Sequence[float], rot_cam_to_enu: np.ndarray,
-            intrinsics: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
-    """ENU points (N, 3) -> pixel positions (N, 2) and depth (N,) m (<= 0: behind)."""
-    fx, fy, cx, cy = (float(v) for v in intrinsics)
-    pc = (np.asarray(points_enu_m, float).reshape(-1, 3) - np.asarray(cam_pos_enu_m, float)) @ np.asarray(rot_cam_to_enu)
-    z = pc[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        px = np.stack([fx * pc[:, 0] / z + cx, fy * pc[:, 1] / z + cy], axis=-1)
-    return px, z
+# The pinhole camera geometry lives in skynet.pinhole; re-exported for its readers here.
+from skynet.pinhole import (camera_rotation_enu, matrix_to_quat_xyzw, pixel_rays, project,  # noqa: E402,F401
+                            quat_xyzw_to_matrix)
