@@ -78,7 +78,7 @@ def reports_of(proc, a: str, b: str, count: int, timeout: float = 60.0) -> list[
 
 def test_example_site_config_loads_and_errors_name_the_key(tmp_path) -> None:
     cfg = router.load(ROOT / "deploy" / "etc" / "site.toml")
-    assert cfg.site == "bridge" and cfg.mesh.listen == ("tcp/0.0.0.0:7447",)
+    assert cfg.site == "bridge" and cfg.mesh.listen == ("tls/0.0.0.0:7447",)
     assert cfg.netem.mode is router.NetemMode.OFF and cfg.linkmon.rate_hz == 2.0
     assert router.router_config(cfg).mode is Mode.ROUTER
     bad = tmp_path / "bad.toml"

@@ -42,7 +42,7 @@ def test_config_builds_from_toml_table_and_names_bad_endpoint() -> None:
     z = cfg.to_zenoh()
     assert json.loads(z.get_json("transport/link/tx/lease")) == 1000
     assert json.loads(z.get_json("scouting/multicast/enabled")) is False
-    assert json.loads(MeshConfig().to_zenoh().get_json("mode")) == "peer"
+    assert json.loads(MeshConfig(allow_insecure=True).to_zenoh().get_json("mode")) == "peer"
 
 
 def test_zenoh_config_file_kept_where_fields_are_unset() -> None:
@@ -105,7 +105,7 @@ async def test_prefilter_keeps_a_flood_of_garbage_from_displacing_the_real_state
     garbage = [bytes(rnd.randrange(256) for _ in range(rnd.randrange(1, 200))) for _ in range(100)]
     garbage += [b"\x93\x01" + bytes(40), real[:-1] + b"\xff" * 70_000]
     async with Mesh.open(local_cfg()) as mesh:
-        plain = mesh.subscribe("t/uav/*/state", QoS.STATE)
+        plain = mesh.subscribe("t/uav/*/state", QoS.STATE, max_payload=10**9)   # no size cap: see below
         checked = mesh.subscribe("t/uav/*/state", QoS.STATE, prefilter=messages.UavState.plausible)
         # no await: the real state arrives first, then the flood, before anyone reads
         mesh.put("t/uav/3/state", real, QoS.STATE)

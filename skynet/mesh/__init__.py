@@ -88,8 +88,8 @@ Errors: :class:`MeshError` and subclasses (:class:`MeshOpenError`,
 
 from __future__ import annotations
 
-from .config import MeshConfig, Mode
-from .errors import MeshClosed, MeshError, MeshOpenError, QueryTimeout, RemoteError
+from .config import MAX_MESSAGE_BYTES, MeshConfig, Mode, insecure_endpoints
+from .errors import InsecureEndpoint, MeshClosed, MeshError, MeshOpenError, QueryTimeout, RemoteError
 from .liveliness import LivelinessEvent, Token
 from .publisher import Publisher
 from .qos import LARGE_PAYLOAD_BYTES, Policy, QoS
@@ -101,5 +101,5 @@ __all__ = [
     "Mode", "QoS", "Policy", "MeshConfig", "Mesh", "Sample", "Reply", "LivelinessEvent",
     "Publisher", "Subscription", "Queryable", "Token", "MeshStats",
     "MeshError", "MeshOpenError", "MeshClosed", "QueryTimeout", "RemoteError",
-    "SubStats", "Handler", "LARGE_PAYLOAD_BYTES",
+    "SubStats", "Handler", "LARGE_PAYLOAD_BYTES", "InsecureEndpoint", "MAX_MESSAGE_BYTES", "insecure_endpoints",
 ]

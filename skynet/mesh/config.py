@@ -1,19 +1,46 @@
 """How to open the Zenoh session: :class:`Mode`, :class:`MeshConfig` (with
-endpoint validation) and its translation into a ``zenoh.Config``."""
+endpoint validation) and its translation into a ``zenoh.Config``.
+
+Transport security: an endpoint that is reachable from another machine
+(anything but a loopback address or a Unix socket) must be ``tls/`` or
+``quic/`` with a CA certificate configured, or the session is refused with
+:class:`InsecureEndpoint`, unless ``allow_insecure = true`` is set explicitly
+(then the session logs a WARNING at start and every minute). The check reads
+the final Zenoh configuration, so endpoints from a JSON5 file and Zenoh's
+defaults are checked too; a peer given no ``listen`` endpoint listens on
+loopback only (Zenoh's own default would be every interface).
+
+Message size: every session caps a received message at
+:data:`MAX_MESSAGE_BYTES`, just above the largest legal SkyNet message (a
+32 MiB photo with its metadata); Zenoh's default would accept 1 GiB.
+"""
 
 from __future__ import annotations
 
 import dataclasses
 import enum
+import ipaddress
 import json
 import pathlib
 from typing import Any
 
 import zenoh
 
-from .errors import MeshOpenError
+from skynet.wire import PHOTO_LIMIT
 
-__all__ = ["Mode", "MeshConfig"]
+from .errors import InsecureEndpoint, MeshOpenError
+
+__all__ = ["Mode", "MeshConfig", "MAX_MESSAGE_BYTES", "insecure_endpoints"]
+
+#: Received-message cap (bytes): the largest legal message (PHOTO_LIMIT) plus
+#: 1 MiB for Zenoh's own framing of a query carrying it.
+MAX_MESSAGE_BYTES = PHOTO_LIMIT + 1024 * 1024
+#: Where a peer listens when its configuration names no endpoint.
+LOOPBACK_ANY_PORT = "tcp/127.0.0.1:0"
+#: Protocols that authenticate and encrypt (with the TLS settings of transport/link/tls).
+_SECURE_PROTOCOLS = ("tls", "quic")
+#: Protocols that never leave the machine.
+_LOCAL_PROTOCOLS = ("unixsock-stream", "vsock")
 
 
 class Mode(enum.Enum):
@@ -53,6 +80,7 @@ class MeshConfig:
     open_timeout_s: float = 10.0
     close_timeout_s: float = 5.0
     zenoh_config: pathlib.Path | None = None
+    allow_insecure: bool = False
 
     def __post_init__(self) -> None:
         for name in ("listen", "connect"):
@@ -88,6 +116,10 @@ class MeshConfig:
         ins("mode", self.mode.value if self.mode else None, Mode.PEER.value)
         if self.listen:
             ins("listen/endpoints", list(self.listen), None)
+        elif not file:
+            # Zenoh's default would listen on every interface; a peer not told
+            # where to listen stays on loopback (a random port)
+            conf.insert_json5("listen/endpoints", json.dumps({"peer": [LOOPBACK_ANY_PORT]}))
         if self.connect:
             ins("connect/endpoints", list(self.connect), None)
         ins("scouting/multicast/enabled", self.multicast_scouting, False)
@@ -95,6 +127,13 @@ class MeshConfig:
         ins("transport/link/tx/lease", self.lease_ms, 1000)
         ins("transport/link/tx/keep_alive", self.keep_alive, 4)
         ins("transport/shared_memory/enabled", self.shared_memory, False)
+        conf.insert_json5("transport/link/rx/max_message_size", json.dumps(MAX_MESSAGE_BYTES))
+        problems = insecure_endpoints(conf)
+        if problems and not self.allow_insecure:
+            raise InsecureEndpoint(
+                "refusing unauthenticated endpoints reachable from the network: " + "; ".join(problems)
+                + ". Use tls/ endpoints with certificates (skynet certs, deploy/README.md), loopback "
+                  "addresses, or set allow_insecure = true in [mesh] to accept the risk")
         return conf
 
     @property
@@ -103,3 +142,40 @@ class MeshConfig:
         if self.mode is not None:
             return self.mode.value
         return "from file" if self.zenoh_config is not None else Mode.PEER.value
+
+
+def _is_local_address(addr: str) -> bool:
+    host = addr.rsplit(":", 1)[0] if ":" in addr else addr
+    host = host.strip("[]").split("#")[0]
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False                       # a host name other than localhost: assume reachable
+
+
+def insecure_endpoints(conf: zenoh.Config) -> list[str]:
+    """Endpoints of ``conf`` that someone on the network could reach without
+    TLS: plain protocols on a non-loopback address, or TLS without a CA."""
+    mode = json.loads(conf.get_json("mode"))
+    listen = json.loads(conf.get_json("listen/endpoints"))
+    if isinstance(listen, dict):              # Zenoh's per-mode default
+        listen = listen.get(mode, [])
+    connect = json.loads(conf.get_json("connect/endpoints"))
+    if isinstance(connect, dict):
+        connect = connect.get(mode, [])
+    tls = json.loads(conf.get_json("transport/link/tls"))
+    out = []
+    for role, eps in (("listen", [] if mode == "client" else listen), ("connect", connect)):
+        for ep in eps:
+            proto, _, addr = str(ep).partition("/")
+            if proto in _LOCAL_PROTOCOLS or (proto not in _SECURE_PROTOCOLS and _is_local_address(addr)):
+                continue
+            if proto in _SECURE_PROTOCOLS:
+                if tls.get("root_ca_certificate"):
+                    continue
+                out.append(f"{role} {ep}: TLS without a CA certificate (transport/link/tls)")
+            else:
+                out.append(f"{role} {ep}: plain {proto} on a non-loopback address")
+    return out

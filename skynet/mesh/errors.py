@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["MeshError", "MeshOpenError", "MeshClosed", "QueryTimeout", "RemoteError"]
+__all__ = ["MeshError", "MeshOpenError", "InsecureEndpoint", "MeshClosed", "QueryTimeout", "RemoteError"]
 
 
 class MeshError(RuntimeError):
@@ -11,6 +11,10 @@ class MeshError(RuntimeError):
 
 class MeshOpenError(MeshError):
     """The session could not be opened (bad config, timeout, unreachable router)."""
+
+
+class InsecureEndpoint(MeshOpenError):
+    """The configuration exposes an unauthenticated endpoint to the network."""
 
 
 class MeshClosed(MeshError):

@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 import collections
 import contextlib
+import logging
 import dataclasses
 import threading
 from collections.abc import AsyncIterator, Callable
@@ -13,7 +14,9 @@ from typing import Any
 
 import zenoh
 
-from .config import MeshConfig
+from skynet.wire import SMALL_LIMIT
+
+from .config import MeshConfig, insecure_endpoints
 from .errors import MeshClosed, MeshOpenError, QueryTimeout, RemoteError
 from .liveliness import Token
 from .publisher import Publisher
@@ -63,6 +66,19 @@ def _init_zenoh_log() -> None:
                 zenoh.init_log_from_env_or("error")
 
 
+log = logging.getLogger("skynet.mesh")
+
+#: How often a session with allow_insecure repeats its warning (s).
+INSECURE_WARNING_PERIOD_S = 60.0
+
+
+async def _warn_insecure(problems: list[str]) -> None:
+    while True:
+        log.warning("allow_insecure: this node's mesh is reachable without authentication: %s",
+                    "; ".join(problems))
+        await asyncio.sleep(INSECURE_WARNING_PERIOD_S)
+
+
 class Mesh:
     """An open Zenoh session bound to the running event loop."""
 
@@ -79,6 +95,7 @@ class Mesh:
         self._published_direct = 0
         self._closed_received = 0  # counters of subscriptions already closed
         self._closed_dropped = 0
+        self._insecure_task: asyncio.Task[None] | None = None
 
     # -- lifecycle
     @classmethod
@@ -100,7 +117,11 @@ class Mesh:
                                 f"{cfg.open_timeout_s:g} s") from None
         except zenoh.ZError as exc:
             raise MeshOpenError(f"cannot open the {cfg.mode_name} session: {exc}") from None
-        return cls(session, cfg, loop)
+        mesh = cls(session, cfg, loop)
+        insecure = insecure_endpoints(zconf)
+        if insecure:  # to_zenoh refused them unless cfg.allow_insecure
+            mesh._insecure_task = loop.create_task(_warn_insecure(insecure), name="mesh-insecure-warning")
+        return mesh
 
     @classmethod
     @contextlib.asynccontextmanager
@@ -139,6 +160,8 @@ class Mesh:
         if self._closed:
             return
         self._closed = True
+        if self._insecure_task is not None:
+            self._insecure_task.cancel()
         for q in self._queryables:
             q.close()
         for sub in list(self._subs):
@@ -193,16 +216,22 @@ class Mesh:
     # -- subscribe
     def subscribe(self, keyexpr: str, qos_or_policy: QoS | Policy = QoS.CONTROL, *,
                   maxsize: int = 1024, remote_only: bool = False,
-                  prefilter: Callable[[bytes], bool] | None = None) -> Subscription:
+                  prefilter: Callable[[bytes], bool] | None = None,
+                  max_payload: int | None = None) -> Subscription:
         """Subscribe to ``keyexpr``; see the skynet.mesh package docstring for the policies.
         ``remote_only`` skips this session's own publications. ``prefilter``
         (payload -> bool, run on Zenoh's thread: keep it to a cheap look such as
         :meth:`skynet.messages.Message.plausible`) refuses payloads before they
-        are buffered, counted in ``Subscription.rejected``."""
+        are buffered, counted in ``Subscription.rejected``. ``max_payload``
+        (bytes; default SMALL_LIMIT for the STATE and CONTROL classes, whose
+        messages are all small) refuses a larger payload before it is copied
+        out of Zenoh's buffer, also counted in ``rejected``."""
         self._check()
         policy = (qos_or_policy if isinstance(qos_or_policy, Policy)
                   else ZENOH_QOS[qos_or_policy].policy)
-        sub = Subscription(self._loop, keyexpr, policy, maxsize, prefilter=prefilter)
+        if max_payload is None and qos_or_policy in (QoS.STATE, QoS.CONTROL):
+            max_payload = SMALL_LIMIT
+        sub = Subscription(self._loop, keyexpr, policy, maxsize, prefilter=prefilter, max_payload=max_payload)
         sub._zsub = self._s.declare_subscriber(
             keyexpr, zenoh.handlers.Callback(sub._on_sample, indirect=_INDIRECT),
             allowed_origin=zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY)

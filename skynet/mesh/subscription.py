@@ -47,13 +47,14 @@ class Subscription:
 
     def __init__(self, loop: asyncio.AbstractEventLoop, keyexpr: str, policy: Policy,
                  maxsize: int, liveliness: bool = False,
-                 prefilter: Callable[[bytes], bool] | None = None) -> None:
+                 prefilter: Callable[[bytes], bool] | None = None, max_payload: int | None = None) -> None:
         if maxsize < 1:
             raise ValueError(f"maxsize {maxsize} must be at least 1")
         self.keyexpr = keyexpr
         self.policy = policy
         self.maxsize = maxsize
         self.prefilter = prefilter
+        self.max_payload = max_payload
         self.received = 0
         self.delivered = 0
         self.dropped = 0
@@ -78,6 +79,12 @@ class Subscription:
         else:
             if zs.kind != zenoh.SampleKind.PUT:
                 return  # deletes carry no message in SkyNet
+            if self.max_payload is not None and len(zs.payload) > self.max_payload:
+                # refused before the copy: a huge put costs the receiver no memory
+                with self._lock:
+                    self.received += 1
+                    self.rejected += 1
+                return
             payload = zs.payload.to_bytes()
             if self.prefilter is not None and not self.prefilter(payload):
                 # a flood of garbage on a key must not displace the real message
