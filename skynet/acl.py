@@ -102,7 +102,7 @@ def _link(me: str) -> list[Grant]:
 
 #: THE access table. Anything not granted here is denied.
 TABLE: tuple[Grant, ...] = (
-    Grant("uav{n}", Operation.PUBLISH, ("uav/{n}/**",), "its own state and status"),
+    Grant("uav{n}", Operation.PUBLISH, ("uav/{n}/state", "uav/{n}/status"), "its own state and status"),
     Grant("uav{n}", Operation.SUBSCRIBE, ("uav/*/state", "uav/*/status"), "the other UAVs' state and status"),
     Grant("uav{n}", Operation.QUERY, ("plan/**",), "fetch the mission plan"),
     Grant("uav{n}", Operation.QUERY, ("uav/{n}/photo/*",), "deliver its photos to the RCU (query with payload)"),
@@ -116,10 +116,8 @@ TABLE: tuple[Grant, ...] = (
     Grant("gateway", Operation.SUBSCRIBE, ("link/report/**",), "collect link reports"),
     *_link("gateway"),
     Grant("rcu", Operation.PUBLISH, ("rcu/**",), "detections and other RCU results"),
-    Grant("rcu", Operation.SUBSCRIBE, ("**",), "read everything of the site"),
     Grant("rcu", Operation.ANSWER, ("plan/**",), "serve mission plans"),
     Grant("rcu", Operation.ANSWER, ("uav/*/photo/*",), "photo intake"),
-    Grant("rcu", Operation.QUERY, ("uav/*/cmd",), "command UAVs"),
     Grant("rcu", Operation.TOKEN, ("alive/rcu/*",), "its liveliness token"),
     Grant("rcu", Operation.WATCH, ("alive/**",), "who is alive"),
     *_link("rcu"),

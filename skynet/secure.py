@@ -28,8 +28,9 @@ import pathlib
 from collections.abc import Sequence
 from typing import Any
 
-from skynet.fsio import atomic_write
 from skynet import acl, certs, secrets
+from skynet.fsio import atomic_write
+from skynet.mesh.config import MAX_MESSAGE_BYTES
 
 __all__ = ["SecureConfigError", "render", "secure_config", "tls_section", "examples", "docs_block"]
 
@@ -77,7 +78,9 @@ def render(role: str, certs_dir: str | os.PathLike[str], *, mode: str, listen: S
         "connect": {"endpoints": list(connect)},
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": mode != "client"}},
         # TLS links only, in and out: never a plain link to a gossiped tcp/ locator
-        "transport": {"link": {"protocols": ["tls"], "tls": tls_section(role, certs_dir)}},
+        "transport": {"link": {"protocols": ["tls"], "tls": tls_section(role, certs_dir),
+                               # no message above the largest legal one (a 32 MiB photo)
+                               "rx": {"max_message_size": MAX_MESSAGE_BYTES}}},
         "access_control": acl.access_control(site, uavs),
     }
     text = _SCALAR_LIST.sub(lambda m: "[" + ", ".join(_STRING.findall(m.group(0))) + "]",

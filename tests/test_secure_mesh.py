@@ -270,6 +270,17 @@ def test_gcs_can_command_uav1_but_uav2_cannot(site):
     rogue.kill()
 
 
+def test_a_stolen_rcu_certificate_cannot_command_a_uav(site):
+    _ask_until(site.gcs, f"{K}/uav/1/cmd", "ok ack-uav1")             # the command path works
+    rogue = site.intruder("rogue-rcu", site.config_of("rcu", acl_on=False, connect=_all_eps(site)))
+    # positive control: the rogue is linked and what the rcu role may do (publish results) flows
+    _cmd(site.gcs, f"sub stolen {K}/rcu/detection/9/*")
+    _cmd(rogue, f"every {K}/rcu/detection/9/1 from-stolen-key")
+    site.gcs.wait_line(f"sample stolen {K}/rcu/detection/9/1 from-stolen-key", 30)
+    assert _ask(rogue, f"{K}/uav/1/cmd") == []
+    rogue.kill()
+
+
 def test_uav2_is_not_sent_what_it_may_not_read(site):
     # least privilege on reading too: RCU results reach the gcs, never uav2
     _cmd(site.gcs, f"sub results {K}/rcu/**")
@@ -333,15 +344,19 @@ def test_acl_is_valid_zenoh_config_and_least_privilege():
             zenoh.KeyExpr(k)
     ingress_put = {r for rule in a["rules"] if "put" in rule["messages"] and rule["flows"] == ["ingress"]
                    for r in rule["key_exprs"] if rule["id"].startswith("uav2-")}
-    assert f"{K}/uav/2/**" in ingress_put
-    assert not any("uav/1" in k or k.endswith("/**") and "uav/2" not in k for k in ingress_put)
+    # a UAV publishes its own state and status, and the link monitor's keys: nothing else
+    assert {k for k in ingress_put if "/uav/" in k} == {f"{K}/uav/2/state", f"{K}/uav/2/status"}
+    assert not any("uav/1" in k or k.endswith("/**") for k in ingress_put)
     answer = {r["id"].split("-")[0] for r in a["rules"]
               if "declare_queryable" in r["messages"] and r["flows"] == ["ingress"]
               and any(k in (f"{K}/plan/**", f"{K}/**") for k in r["key_exprs"])}
     assert answer == {"rcu", "gateway"}  # gateway: relay only (see docs/security.md)
     cmd_query = {r["id"].split("-")[0] for r in a["rules"]
                  if r["messages"] == ["query"] and any(k == f"{K}/uav/*/cmd" for k in r["key_exprs"])}
-    assert cmd_query == {"gcs", "rcu"}
+    assert cmd_query == {"gcs"}             # a stolen RCU key (internet-facing) commands nothing
+    rcu_reads = {k for r in a["rules"] if r["id"].startswith("rcu-") and "declare_subscriber" in r["messages"]
+                 for k in r["key_exprs"]}
+    assert f"{K}/**" not in rcu_reads and not any(k.startswith(f"{K}/uav/") for k in rcu_reads)
 
 
 def test_secure_config_rejects_plain_endpoints_and_unknown_roles(tmp_path):
