@@ -1,15 +1,66 @@
-"""``skynet loopback`` (the whole system on one machine) and ``skynet report RUN_DIR`` (the mission report)."""
+"""``skynet loopback`` (the whole system on one machine) and ``skynet report RUN_DIR`` (the mission report).
+
+    skynet loopback [MISSION.toml] [--uavs N] [--speedup K]
+                    [--autopilot builtin|external] [--out DIR] [--json] [--secure]
+
+Starts the gateway (a Zenoh router), the RCU (a Zenoh client of the router,
+as over 4G), N ``skynet sitl`` vehicles (unless ``--autopilot external``:
+then the agents connect to whatever listens on tcp:127.0.0.1:5760+10·I, e.g.
+ArduPilot SITL instances) and N agents (Zenoh peers connected to the router
+and to each other), each its own OS process. It commands take-off, follows
+the phases, photos and defects on the terminal, and once every agent has
+landed it shuts everything down cleanly and writes the report.
+
+``--secure`` creates a site CA and certificates in ``OUT/certs``
+(skynet.certs), writes each role's secure Zenoh config (skynet.secure:
+gateway, rcu, uavN, gcs for this launcher's session) and runs every link
+over mutual TLS with the ACL of skynet/acl.py.
+
+``--out`` holds: ``config/`` (every generated config), ``logs/`` (every
+process's MCAP and stderr), ``rcu/`` (the RCU's store), ``plan/``,
+``world/ground_truth.json``, ``photos/`` (what the SITL cameras wrote),
+``queue/`` (the agents' photo queues), ``report/index.html`` and
+``summary.json``.
+
+Exit code 0 only when the mission completed, every captured photo was
+received, and no separation or clearance limit was broken; 1 otherwise; 2
+for bad input. The handlers are in loopback/commands.py.
+"""
 
 from __future__ import annotations
 
 import argparse
-import sys
+import pathlib
 
-from . import launcher
+DEFAULT_MISSION = pathlib.Path(__file__).resolve().parents[1] / "deploy" / "missions" / "bridge-ch6.toml"
+#: Seconds ``skynet loopback`` waits for the mission before it gives up.
+DEFAULT_TIMEOUT_S = 900.0
+
+#: The description ``skynet loopback --help`` shows under its usage line.
+LOOPBACK_DESCRIPTION = """\
+    skynet loopback [MISSION.toml] [--uavs N] [--speedup K]
+                    [--autopilot builtin|external] [--out DIR] [--json] [--secure]"""
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    launcher.register(sub)
+    p = sub.add_parser("loopback", help="fly the whole system on this machine (sitl + agents + gateway + rcu)",
+                       description=LOOPBACK_DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("mission", nargs="?", default=str(DEFAULT_MISSION), help="mission TOML (default: bridge-ch6)")
+    p.add_argument("--uavs", type=int, default=None, help="number of UAVs (default: the mission's formation)")
+    p.add_argument("--speedup", type=float, default=1.0, help="simulation speed-up of the built-in SITL")
+    p.add_argument("--autopilot", choices=["builtin", "external"], default="builtin",
+                   help="builtin: start `skynet sitl` per UAV; external: connect to tcp:127.0.0.1:5760+10*I")
+    p.add_argument("--out", default=None, help="run directory (default runs/<UTC timestamp>)")
+    p.add_argument("--json", action="store_true", help="print one JSON summary object at the end")
+    p.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S, help="give up after this many seconds")
+    p.add_argument("--seed", type=int, default=1, help="seed of the synthetic world's defects")
+    p.add_argument("--no-report", action="store_true", help="skip the HTML report")
+    p.add_argument("--emulate-4g", action="store_true",
+                   help="put the RCU behind an emulated 4G link (tc netem where permitted, else a delaying relay)")
+    p.add_argument("--secure", action="store_true",
+                   help="site CA and certificates in OUT/certs; every mesh link mutual TLS with the ACL")
+    p.set_defaults(func="loopback.commands:run_loopback")
+
     r = sub.add_parser("report", help="write the mission report (HTML + PNG) of a run directory",
                        description="Reads RUN_DIR/{plan,logs,rcu,world} and writes RUN_DIR/report/index.html "
                                    "with PNG plots; opens from the file system.")
@@ -18,23 +69,4 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="mission file for obstacles and r_Q (default: RUN_DIR/plan/mission.toml or the store's)")
     r.add_argument("--out", metavar="DIR", help="output directory (default RUN_DIR/report)")
     r.add_argument("--json", action="store_true", help="also print summarise(RUN_DIR) as JSON")
-    r.set_defaults(func=run_report)
-
-
-def run_report(args: argparse.Namespace) -> int:
-    import json
-    import pathlib
-
-    from .report import ReportError, summarise, write_report
-
-    run_dir = pathlib.Path(args.run_dir)
-    try:
-        index = write_report(run_dir, out_dir=pathlib.Path(args.out) if args.out else None,
-                             mission_file=pathlib.Path(args.mission) if args.mission else None)
-    except ReportError as exc:
-        print(f"skynet report: {exc}", file=sys.stderr)
-        return 2
-    print(f"report: {index}")
-    if args.json:
-        print(json.dumps(summarise(run_dir), indent=1))
-    return 0
+    r.set_defaults(func="loopback.commands:run_report")

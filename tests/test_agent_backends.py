@@ -55,7 +55,7 @@ def checkpoints(plan) -> dict[str, np.ndarray]:
 
 
 def toml(d: dict) -> str:
-    from loopback.launcher import toml_text
+    from loopback.toml_writer import toml_text
 
     return toml_text(d)
 

@@ -30,7 +30,7 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 
 
 def toml(d: dict) -> str:
-    from loopback.launcher import toml_text
+    from loopback.toml_writer import toml_text
 
     return toml_text(d)
 

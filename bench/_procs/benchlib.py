@@ -33,7 +33,7 @@ def pct(xs, q: float) -> float:
 
 
 def toml_text(d: dict) -> str:
-    from loopback.launcher import toml_text as t
+    from loopback.toml_writer import toml_text as t
 
     return t(d)
 

@@ -1,7 +1,7 @@
 """Fault scenarios: each one a short loopback mission with one fault injected.
 
 ``await SCENARIOS[name](run_dir)`` flies the bridge-ch6 mission at speed-up 2
-through :class:`loopback.launcher.LoopbackRun` (real processes), injects the
+through :class:`loopback.run.LoopbackRun` (real processes), injects the
 fault and returns a :class:`FaultResult`: when it was injected (s after
 take-off), how long until the system showed it (detected), how long from the
 end of the fault until the system was whole again (recovered), the minimum
@@ -172,7 +172,7 @@ async def fly(name: str, out: pathlib.Path, inject: Inject, *, observer: int | N
               run_kw: dict | None = None, setup=None, teardown=None) -> FaultResult:
     """Start a loopback run, take off, ``await inject(run, result, t_takeoff)``,
     wait for the mission to complete, stop everything, then account."""
-    from loopback.launcher import LoopbackRun
+    from loopback.run import LoopbackRun
 
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)

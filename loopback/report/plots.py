@@ -1,8 +1,8 @@
 """The PNG plots of the mission report (matplotlib, Agg backend).
 
-Each plot function takes the :class:`loopback.report.Run` and the output
-directory and returns (PNG file name relative to it, or None; a note for
-the page, e.g. what is missing). :data:`PLOTS` lists them in page order.
+Each plot function takes the :class:`loopback.report.read.Run` and the
+output directory and returns (PNG file name relative to it, or None; a note
+for the page, e.g. what is missing). :data:`PLOTS` lists them in page order.
 Positions in site ENU (m); times in seconds from the run's first logged
 sample.
 """
@@ -13,16 +13,29 @@ import math
 import pathlib
 from typing import Any
 
+import matplotlib
 import numpy as np
 
-import matplotlib
-
-matplotlib.use("Agg")
+matplotlib.use("Agg")  # files only, no display: before pyplot is imported
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.path import Path as MplPath  # noqa: E402
 
-from .report import (THESIS_UAV_RCU_MS, THESIS_UAV_UAV_MS, Run, pair_distances,  # noqa: E402
-                     uav_rcu_links, uav_uav_links)
+from skynet.site import pixel_rays, quat_xyzw_to_matrix  # noqa: E402
+
+from .metrics import pair_distances, uav_rcu_links, uav_uav_links  # noqa: E402
+from .read import Run  # noqa: E402
+
+#: The thesis's link delays (Fig. 4.10, section 4.4.5): mean, std in ms.
+THESIS_UAV_UAV_MS = (6.4, 3.6)
+THESIS_UAV_RCU_MS = (32.6, 20.2)
+#: Resolution of the PNGs (dots per inch).
+PNG_DPI = 110
+#: Side of the grid cells on an inspected face whose coverage by footprints is counted (m).
+COVERAGE_CELL_M = 0.02
+#: A defect this close to a face's plane (m) is drawn on that face.
+ON_FACE_M = 0.3
+#: A ray whose direction has a component toward the face's normal below this does not hit it.
+FACING_MIN = 1e-6
 
 _COLORS = plt.rcParams["axes.prop_cycle"].by_key()["color"]
 _PHASE_COLORS = {"preflight": "#bbbbbb", "takeoff": "#8fbbd9", "initialise": "#f2c14e", "formation": "#5aa05a",
@@ -34,7 +47,7 @@ def _color(uid: int) -> str:
 
 
 def _save(fig: Any, out: pathlib.Path, name: str) -> str:
-    fig.savefig(out / name, dpi=110, bbox_inches="tight")
+    fig.savefig(out / name, dpi=PNG_DPI, bbox_inches="tight")
     plt.close(fig)
     return name
 
@@ -243,14 +256,12 @@ def _surface_frame(s: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarr
 
 def _footprint(photo: Any, origin: np.ndarray, u: np.ndarray, v: np.ndarray, n: np.ndarray) -> np.ndarray | None:
     """The photo's image corners cast onto the surface's plane, in its (u, v) m; None if it looks away."""
-    from skynet.site import pixel_rays, quat_xyzw_to_matrix
-
     w, h = photo.width, photo.height
     rays = pixel_rays(quat_xyzw_to_matrix(photo.cam_quat_xyzw), photo.intrinsics,
                       np.array([0.0, w, w, 0.0]), np.array([0.0, 0.0, h, h]))
     c = np.asarray(photo.cam_pos_enu_m, float)
     den = rays @ n
-    if np.any(den >= -1e-6):   # a corner ray parallel to or away from the face
+    if np.any(den >= -FACING_MIN):   # a corner ray parallel to or away from the face
         return None
     t = ((origin - c) @ n) / den
     pts = c + t[:, None] * rays
@@ -270,9 +281,9 @@ def plot_coverage(run: Run, out: pathlib.Path) -> tuple[str | None, str | None]:
         poly = np.asarray(s.polygon, float)
         puv = np.stack([(poly - o) @ u, (poly - o) @ v], axis=1)
         ax.fill(puv[:, 0], puv[:, 1], color="#dddddd", label="surface")
-        # coverage: fraction of a 2 cm grid on the face inside at least one footprint
+        # coverage: fraction of a grid of COVERAGE_CELL_M cells on the face inside at least one footprint
         lo, hi = puv.min(0), puv.max(0)
-        gu, gv = np.meshgrid(np.arange(lo[0], hi[0], 0.02), np.arange(lo[1], hi[1], 0.02))
+        gu, gv = np.meshgrid(np.arange(lo[0], hi[0], COVERAGE_CELL_M), np.arange(lo[1], hi[1], COVERAGE_CELL_M))
         pts = np.stack([gu.ravel(), gv.ravel()], 1)
         inside = MplPath(puv).contains_points(pts)
         covered = np.zeros(len(pts), bool)
@@ -293,7 +304,7 @@ def plot_coverage(run: Run, out: pathlib.Path) -> tuple[str | None, str | None]:
                 d = np.array([math.cos(tr.pitch_rad) * math.cos(tr.yaw_rad),
                               math.cos(tr.pitch_rad) * math.sin(tr.yaw_rad), math.sin(tr.pitch_rad)])
                 den = float(d @ n)
-                if den >= -1e-6:
+                if den >= -FACING_MIN:
                     continue
                 hit = np.asarray(tr.pos_enu_m, float) + float((o - np.asarray(tr.pos_enu_m)) @ n) / den * d
                 ax.plot((hit - o) @ u, (hit - o) @ v, "+", color=_color(uav.uav_id), ms=9, mew=1.5,
@@ -301,11 +312,11 @@ def plot_coverage(run: Run, out: pathlib.Path) -> tuple[str | None, str | None]:
                 n_trig += 1
         for t in (run.truth or ()):
             p = np.asarray(t.pos_enu_m, float)
-            if abs((p - o) @ n) < 0.3:
+            if abs((p - o) @ n) < ON_FACE_M:
                 ax.plot((p - o) @ u, (p - o) @ v, "x", color="k", ms=6)
         for m in run.merged:
             p = np.asarray(m.pos_enu_m, float)
-            if abs((p - o) @ n) < 0.3:
+            if abs((p - o) @ n) < ON_FACE_M:
                 ax.plot((p - o) @ u, (p - o) @ v, "o", mfc="none", color="r", ms=8)
         ax.set_title(f"{s.name}\n{k} photos, {100 * frac:.0f} % covered", fontsize=9)
         ax.set_aspect("equal")

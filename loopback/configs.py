@@ -1,0 +1,178 @@
+"""Every process's configuration for one loopback run, from the mission.
+
+Writes ``OUT/config/site.toml`` (the gateway), ``rcu.toml``,
+``agent-uavN.toml`` and, with ``secure``, each role's Zenoh JSON5 file
+(skynet.secure) over the site CA in ``OUT/certs`` (skynet.certs); builds
+each SITL's argv and this launcher's own GCS session config. Endpoints
+are Zenoh locators ``tcp/HOST:PORT`` (``tls/`` when secure).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+from typing import Any
+
+import numpy as np
+
+from skynet import certs
+from skynet.mesh import MeshConfig, Mode
+from skynet.mission import Mission
+from skynet.ports import free_ports
+from skynet.secure import secure_config
+
+from .toml_writer import toml_text
+
+#: TCP port of ArduPilot SITL instance 0, and the step between instances:
+#: where ``--autopilot external`` expects instance I at 5760 + 10 * I.
+ARDUPILOT_SITL_PORT = 5760
+ARDUPILOT_SITL_PORT_STEP = 10
+#: Seconds an agent waits for its autopilot's first heartbeat.
+AUTOPILOT_CONNECT_TIMEOUT_S = 60.0
+#: Without take-off points in the mission: the vehicles stand this far apart
+#: in a row east-west, this far south of the leg's start (m).
+TAKEOFF_SPACING_M = 4.0
+TAKEOFF_SOUTH_OF_START_M = 10.0
+LOOPBACK_HOST = "127.0.0.1"
+ALL_INTERFACES = "0.0.0.0"
+
+
+def takeoff_positions(mission: Mission, n: int) -> np.ndarray:
+    """(n, 3) site ENU m: the formation's take-off points, else a row south of the leg's start."""
+    spec = mission.formation
+    if spec.takeoff is not None:
+        return np.asarray(spec.takeoff, float)[:n]
+    start = np.asarray(mission.leg.start, float)
+    return np.array([[start[0] + TAKEOFF_SPACING_M * k, start[1] - TAKEOFF_SOUTH_OF_START_M, 0.0]
+                     for k in range(n)])
+
+
+def external_autopilot_url(uid: int) -> str:
+    """Where ArduPilot SITL instance ``uid - 1`` listens."""
+    return f"tcp:{LOOPBACK_HOST}:{ARDUPILOT_SITL_PORT + ARDUPILOT_SITL_PORT_STEP * (uid - 1)}"
+
+
+def merge_tables(cfg: dict[str, Any], extra: dict[str, Any] | None) -> dict[str, Any]:
+    """``extra``'s tables merged key by key into ``cfg``'s (other values replaced); ``cfg``."""
+    for sec, vals in (extra or {}).items():
+        if isinstance(vals, dict):
+            cfg.setdefault(sec, {}).update(vals)
+        else:
+            cfg[sec] = vals
+    return cfg
+
+
+@dataclasses.dataclass
+class RunConfigs:
+    """The configs of one run. ``endpoints`` {uid: (listen host, connect
+    host)} for an agent in another network namespace; ``listen_host`` of
+    the others; ``full_mesh``: every agent dials every other one (else only
+    those started before it); ``agent_extra`` {uid: {section: {key: value}}}
+    merged into an agent's config."""
+
+    out: pathlib.Path
+    mission: Mission
+    mission_file: pathlib.Path
+    ids: list[int]
+    speedup: float
+    seed: int
+    secure: bool = False
+    endpoints: dict[int, tuple[str, str]] = dataclasses.field(default_factory=dict)
+    listen_host: str = LOOPBACK_HOST
+    full_mesh: bool = True
+    agent_extra: dict[int, dict[str, Any]] = dataclasses.field(default_factory=dict)
+
+    @property
+    def site(self) -> str:
+        return self.mission.site.name
+
+    @property
+    def config_dir(self) -> pathlib.Path:
+        return self.out / "config"
+
+    def endpoint(self, host: str, port: int) -> str:
+        return f"{'tls' if self.secure else 'tcp'}/{host}:{port}"
+
+    def zenoh(self, role: str, mode: str, listen: list[str], connect: list[str]) -> dict[str, str]:
+        """The [mesh] table entries of a secure role (its JSON5 file), else {}."""
+        if not self.secure:
+            return {}
+        path = secure_config(role, self.out / "certs", mode, listen, connect, self.site, self.config_dir,
+                             uavs=max(self.ids))
+        return {"zenoh_config": str(path)}
+
+    def create_certs(self) -> None:
+        """The site CA and every role's certificate in OUT/certs (replacing a previous run's)."""
+        certs.create_site(self.out / "certs", self.site, max(self.ids), overwrite=True)
+
+    def write_site(self, gw_ep: str, gw_port: int, emulate_4g: bool) -> tuple[pathlib.Path, str]:
+        """The gateway's config (a router listening on ``gw_ep``, port
+        ``gw_port``); with ``emulate_4g`` an uplink port the RCU reaches it
+        through. The file and the RCU's endpoint."""
+        mesh_gw = {"listen": [gw_ep], **self.zenoh("gateway", "router", [gw_ep], [])}
+        site_cfg: dict[str, Any] = {"site": self.site, "mesh": mesh_gw, "log": {"dir": str(self.out / "logs")}}
+        rcu_ep = self.endpoint(LOOPBACK_HOST, gw_port)
+        if emulate_4g:
+            uplink = free_ports(1)[0]
+            site_cfg["netem"] = {"mode": "auto", "uplink": f"{LOOPBACK_HOST}:{uplink}"}
+            rcu_ep = f"tcp/{LOOPBACK_HOST}:{uplink}"
+        path = self.config_dir / "site.toml"
+        path.write_text(toml_text(site_cfg))
+        return path, rcu_ep
+
+    def write_rcu(self, rcu_ep: str) -> pathlib.Path:
+        """The RCU's config: a Zenoh client of ``rcu_ep``, its store in OUT/rcu."""
+        path = self.config_dir / "rcu.toml"
+        path.write_text(toml_text({
+            "site": self.site, "mission": self.mission.id, "mission_file": str(self.mission_file),
+            "store": str(self.out / "rcu"), "log_dir": str(self.out / "logs"),
+            "mesh": {"mode": "client", "connect": [rcu_ep], **self.zenoh("rcu", "client", [], [rcu_ep])}}))
+        return path
+
+    def sitl_argv(self, uid: int, port: int, home_lat_lon_alt: tuple[float, float, float]) -> list[str]:
+        """``skynet sitl`` for UAV ``uid``: MAVLink on ``port``, at its home
+        (deg, deg, m), its camera and truth log in the run directory."""
+        lat, lon, alt = home_lat_lon_alt
+        return ["sitl", "-I", str(uid - 1), "--port", str(port), "--speedup", str(self.speedup),
+                f"--home={lat:.9f},{lon:.9f},{alt:.3f},0", "--seed", str(self.seed + uid),
+                "--camera-mission", str(self.mission_file),
+                "--camera-dir", str(self.out / "photos" / f"uav{uid}"), "--world-seed", str(self.seed),
+                "--truth-log", str(self.out / "logs" / f"sitl-uav{uid}.mcap")]
+
+    def agent_mesh(self, k: int, agent_ports: list[int], gw_port: int) -> tuple[list[str], list[str], str]:
+        """The ``k``-th agent's listen and connect endpoints, and where this
+        host reaches it: it dials the gateway and the agents started before
+        it (with ``full_mesh`` every other one), each at its own listen
+        address if it has one (another namespace)."""
+        uid = self.ids[k]
+        listen_host, connect_host = self.endpoints.get(uid, (self.listen_host, LOOPBACK_HOST))
+        others = [self.endpoint(self.endpoints.get(self.ids[j], (connect_host,))[0], p)
+                  for j, p in enumerate(agent_ports) if j < k or (self.full_mesh and j > k)]
+        listen = [self.endpoint(listen_host, agent_ports[k])]
+        reach = self.endpoint(LOOPBACK_HOST if listen_host == ALL_INTERFACES else listen_host, agent_ports[k])
+        return listen, [self.endpoint(connect_host, gw_port), *others], reach
+
+    def write_agent(self, uid: int, autopilot_url: str, listen: list[str], connect: list[str]) -> pathlib.Path:
+        """``agent-uavN.toml``: its autopilot, mesh, photo queue and log; ``agent_extra`` merged in."""
+        cfg = {"uav_id": uid, "site": self.site, "mission": self.mission.id, "members": self.ids,
+               "autopilot": {"url": autopilot_url, "connect_timeout_s": AUTOPILOT_CONNECT_TIMEOUT_S},
+               "mesh": {"mode": "peer", "listen": listen, "connect": connect,
+                        **self.zenoh(f"uav{uid}", "peer", listen, connect)},
+               "photos": {"queue_dir": str(self.out / "queue" / f"uav{uid}")},
+               "log": {"dir": str(self.out / "logs")},
+               "flight": {"time_scale": self.speedup}}
+        merge_tables(cfg, self.agent_extra.get(uid))
+        path = self.config_dir / f"agent-uav{uid}.toml"
+        path.write_text(toml_text(cfg))
+        return path
+
+    def gcs_mesh(self, gw_port: int, agent_eps: list[str], direct: bool) -> MeshConfig:
+        """This launcher's session: a client of the gateway; with ``direct``
+        a peer dialling every agent too (it sees them while the gateway is
+        down; plain mesh only)."""
+        gcs_ep = self.endpoint(LOOPBACK_HOST, gw_port)
+        gcs_file = self.zenoh("gcs", "client", [], [gcs_ep]).get("zenoh_config")
+        if direct:
+            return MeshConfig(mode=Mode.PEER, connect=(gcs_ep, *agent_eps))
+        return MeshConfig(mode=Mode.CLIENT, connect=(gcs_ep,),
+                          zenoh_config=pathlib.Path(gcs_file) if gcs_file else None)
