@@ -89,14 +89,23 @@ def _finite(x: float) -> float | None:
 
 
 _STOP = object()
+#: Payload bytes the queue may hold by default: three full-size photos.
+DEFAULT_QUEUE_MAX_BYTES = 96 * 1024 * 1024
+
+
+def _record_bytes(rec: tuple[Any, ...]) -> int:
+    """The payload bytes of a queued record (its bytes and str fields)."""
+    return sum(len(x) for x in rec if isinstance(x, (bytes, bytearray, str)))
 
 
 class McapLog:
     """An MCAP file written by one owned thread.
 
     ``path``: output file (parent directories are created). ``chunk_bytes``
-    and ``chunk_seconds`` bound each chunk. ``queue_max`` records may wait;
-    beyond that records are dropped and counted in ``dropped``. Counters:
+    and ``chunk_seconds`` bound each chunk. ``queue_max`` records, and
+    ``queue_max_bytes`` bytes of payload, may wait; beyond either bound records
+    are dropped and counted in ``dropped`` (a flood of large payloads cannot
+    grow the process's memory without bound). Counters:
     ``enqueued``, ``written`` (handed to the MCAP writer), ``flushed``
     (inside chunks already flushed to the file: what survives SIGKILL),
     ``dropped`` (queue full) and ``bad`` (records that could not be encoded,
@@ -105,6 +114,7 @@ class McapLog:
 
     def __init__(self, path: str | pathlib.Path, *, chunk_bytes: int = 1 << 20,
                  chunk_seconds: float = 1.0, queue_max: int = 10_000,
+                 queue_max_bytes: int = DEFAULT_QUEUE_MAX_BYTES,
                  compression: str = "zstd", profile: str = "") -> None:
         if not hasattr(Writer, "flush"):  # Writer.flush ends the chunk in progress
             raise McapLogError("the installed mcap package has no Writer.flush; "
@@ -134,6 +144,8 @@ class McapLog:
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._q: queue.Queue[Any] = queue.Queue(maxsize=queue_max)
+        self.queue_max_bytes = int(queue_max_bytes)
+        self.queued_bytes = 0                     # payload bytes waiting in the queue
         self._closed = False
         self._lock = threading.Lock()
         self._thread = threading.Thread(target=self._run, name=f"mcap:{self.path.name}",
@@ -144,9 +156,17 @@ class McapLog:
     def _put(self, rec: tuple[Any, ...]) -> bool:
         if self._closed:
             return False
+        size = _record_bytes(rec)
+        with self._lock:
+            if self.queued_bytes + size > self.queue_max_bytes:
+                self.dropped += 1
+                return False
+            self.queued_bytes += size
         try:
             self._q.put_nowait(rec)
         except queue.Full:
+            with self._lock:
+                self.queued_bytes -= size
             self.dropped += 1
             return False
         self.enqueued += 1
@@ -255,6 +275,8 @@ class McapLog:
                 if rec is _STOP:
                     break
                 if rec is not None:
+                    with self._lock:
+                        self.queued_bytes -= _record_bytes(rec)
                     pos = self._fh.tell()
                     try:
                         self._write(rec)

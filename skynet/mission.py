@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from skynet import mission_limits
 from skynet.config import ConfigError, build, read_toml
 from skynet.formation import max_pair_distance, min_pair_distance
 from skynet.frames import Origin
@@ -286,6 +287,8 @@ def _check_planner(p: PlannerSpec, file: str) -> None:
 
 
 def _validate(m: Mission) -> None:
+    for key, problem in mission_limits.violations(m):
+        raise _err(m, key, problem)
     lo, hi = m.bounds
     if not np.all(lo < hi):
         raise _err(m, "site.bounds_max", f"must exceed bounds_min {tuple(lo)} on every axis")

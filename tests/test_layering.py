@@ -20,7 +20,7 @@ import tomllib
 
 import pytest
 
-from loopback.launcher import toml_text
+from loopback.toml_writer import toml_text
 from rcu.planning.pipeline import plan_mission
 from skynet import frames
 from skynet.mission import load_mission

@@ -190,3 +190,20 @@ def test_cli_summary(tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str])
     bogus = tmp_path / "bogus.mcap"
     bogus.write_bytes(b"not an mcap file at all")
     assert cli.main(["log", "summary", str(bogus)]) == 1
+
+
+def test_the_queue_is_bounded_in_bytes_as_well_as_records(tmp_path):
+    """A burst of large payloads (a flood of 1 MiB puts) is dropped past the byte bound,
+    though far fewer records than queue_max wait: memory stays bounded."""
+    from skynet.mcaplog import McapLog, read_messages
+
+    log = McapLog(tmp_path / "x.mcap", queue_max=10_000, queue_max_bytes=4 * 1024 * 1024)
+    blob = bytes(1024 * 1024)
+    peak = 0
+    for i in range(200):
+        log.raw("skynet/s/uav/1/state", blob, i + 1)
+        peak = max(peak, log.queued_bytes)
+    log.close()
+    assert peak <= 4 * 1024 * 1024 + 64          # the bound (topic strings count too)
+    assert log.dropped > 0 and log.written + log.dropped == 200
+    assert sum(1 for _ in read_messages(tmp_path / "x.mcap")) == log.written
