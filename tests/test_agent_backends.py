@@ -7,7 +7,7 @@ the flown path passes within 1 m of the start, of the planned point farthest off
 (the detour's apex, 1.6 m off the straight start-target line, so a straight flight fails) and of the
 target, and the vehicle lands there.
 
-MAVSDK's offboard position setpoints carry no velocity feed-forward (agent/autopilot/mavsdk_backend.py
+MAVSDK's offboard position setpoints carry no velocity feed-forward (agent/autopilot/mavsdk_backend/autopilot.py
 counts the dropped ones in stats["vel_ff_dropped"]), so that backend tracks the moving reference with
 more lag; the same 1 m bound holds here because the keeper's correction and the short legs absorb it.
 """

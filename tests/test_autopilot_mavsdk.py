@@ -93,7 +93,7 @@ async def until(pred, timeout_s, what):
 
 def enu_error(ap, home, target_enu):
     st = ap.state
-    e = frames.geodetic_to_enu(st.lat_deg, st.lon_deg, st.alt_m, home)
+    e = frames.geodetic_to_enu(st.lat_deg, st.lon_deg, st.alt_amsl_m, home)
     return float(np.linalg.norm(e - np.asarray(target_enu)))
 
 
@@ -113,7 +113,7 @@ async def take_off(ap, alt_m=10.0):
     await ap.arm(60)
     assert ap.state.armed
     await ap.takeoff(alt_m)
-    await until(lambda: ap.state.rel_alt_m > alt_m - 0.5, 60, f"{alt_m} m")
+    await until(lambda: ap.state.alt_rel_m > alt_m - 0.5, 60, f"{alt_m} m")
     # MAVSDK's ArduPilot takeoff switched to GUIDED (its FlightMode.OFFBOARD) first
     assert ap.state.mode == "GUIDED" and ap.state.custom_mode == 4
 
@@ -151,7 +151,7 @@ async def test_telemetry_refusal_then_takeoff_target_hold_land(spawn, free_port)
                     "position and HEARTBEAT mode")
         st = ap.state
         assert st.t_mono_ns >= first.t_mono_ns
-        assert abs(st.lon_deg - HOME[1]) < 1e-4 and abs(st.alt_m - HOME[2]) < 1.0 and abs(st.rel_alt_m) < 0.5
+        assert abs(st.lon_deg - HOME[1]) < 1e-4 and abs(st.alt_amsl_m - HOME[2]) < 1.0 and abs(st.alt_rel_m) < 0.5
         assert not st.armed and st.mode == mode_name(st.custom_mode)
         assert abs(st.att_rpy_rad[0]) < 0.1 and abs(st.att_rpy_rad[1]) < 0.1
         assert 0.0 < st.battery_pct <= 100.0 and st.battery_v > 10.0
@@ -174,7 +174,7 @@ async def test_telemetry_refusal_then_takeoff_target_hold_land(spawn, free_port)
         assert ap.stats["vel_ff_dropped"] > 0  # offboard's global setpoint carries no velocity
 
         await ap.hold()  # a target at the current position, still GUIDED
-        here = frames.geodetic_to_enu(ap.state.lat_deg, ap.state.lon_deg, ap.state.alt_m, home)
+        here = frames.geodetic_to_enu(ap.state.lat_deg, ap.state.lon_deg, ap.state.alt_amsl_m, home)
         t0 = time.monotonic()
         while time.monotonic() - t0 < 2.0:
             assert enu_error(ap, home, here) < 1.0
@@ -184,7 +184,7 @@ async def test_telemetry_refusal_then_takeoff_target_hold_land(spawn, free_port)
         await ap.land()
         await until(lambda: ap.state.mode == "LAND", 10, "mode LAND")
         await until(lambda: not ap.state.armed, 90, "landed and disarmed")
-        assert ap.state.rel_alt_m < 0.5
+        assert ap.state.alt_rel_m < 0.5
         assert enu_error(ap, home, (here[0], here[1], 0.0)) < 2.0  # landed where it held
     finally:
         await ap.close()
@@ -198,7 +198,7 @@ async def test_goto_location_then_rtl(spawn, free_port):
     try:
         await take_off(ap, 8.0)
         home = frames.Origin(*ap.state.home)
-        # 8 m above home only if rel_alt + home AMSL was converted right (the SITL subtracts its home)
+        # 8 m above home only if alt_rel_m + home AMSL was converted right (the SITL subtracts its home)
         await fly_to(ap, home, (0.0, 15.0, 8.0))
         await fly_to(ap, home, (-10.0, 5.0, 12.0))
         assert ap.state.mode == "GUIDED"
@@ -244,7 +244,7 @@ async def test_photos_through_mavlink_direct(spawn, free_port, tmp_path):
             ev = await asyncio.wait_for(anext(photos), 20)
             assert ev.ok and ev.index == i
             assert ev.file_url.endswith(f"IMG_{i:04d}.txt")
-            assert abs(ev.lat_deg - HOME[0]) < 1e-4 and abs(ev.alt_m - HOME[2]) < 1.0
+            assert abs(ev.lat_deg - HOME[0]) < 1e-4 and abs(ev.alt_amsl_m - HOME[2]) < 1.0
             assert ev.quat_wxyz == (1.0, 0.0, 0.0, 0.0)
             assert abs(ev.t_utc_ns - time.time_ns()) < 3600e9
             stamp = (tmp_path / f"IMG_{i:04d}.txt").read_text().split()[0]

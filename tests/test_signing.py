@@ -219,7 +219,7 @@ async def test_agent_backend_flies_with_the_key_and_not_without(spawn, free_port
         await ap.arm(60)
         await ap.takeoff(5.0)
         t0 = time.monotonic()
-        while ap.state.rel_alt_m < 4.5:
+        while ap.state.alt_rel_m < 4.5:
             assert time.monotonic() - t0 < 60, "no climb to 5 m"
             await asyncio.sleep(0.05)
         await ap.land()
@@ -227,7 +227,7 @@ async def test_agent_backend_flies_with_the_key_and_not_without(spawn, free_port
         while ap.state.armed:
             assert time.monotonic() - t0 < 90, "not landed and disarmed"
             await asyncio.sleep(0.05)
-        assert ap.state.rel_alt_m < 0.5
+        assert ap.state.alt_rel_m < 0.5
         assert ap._mav.signing.badsig_count == 0 and ap._mav.signing.reject_count == 0
     finally:
         await ap.close()
@@ -235,7 +235,7 @@ async def test_agent_backend_flies_with_the_key_and_not_without(spawn, free_port
 
 def test_agent_parser_is_not_locked_out_by_a_forged_future_timestamp():
     """pymavlink records a stream's timestamp before checking the signature; the agent's parser
-    checks the signature first (agent.autopilot.mavlink.check_signature)."""
+    checks the signature first (agent.autopilot.mavlink.link.check_signature)."""
     vehicle = encoder(KEY, link_id=2, component=1)
     forger = encoder(WRONG, link_id=2, component=1)
     forger.signing.timestamp = vehicle.signing.timestamp + 10**9

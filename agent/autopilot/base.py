@@ -1,13 +1,16 @@
 """The one Autopilot protocol the agent flies through, with its state and errors.
 
-Backends: :mod:`agent.autopilot.mavlink` (pymavlink, ArduPilot GUIDED; the
-default) and :mod:`agent.autopilot.mavsdk_backend` (MAVSDK 4.x; the PX4 path).
+Backends, one subpackage each on this template: :mod:`agent.autopilot.mavlink`
+(pymavlink, ArduPilot GUIDED; the default) and
+:mod:`agent.autopilot.mavsdk_backend` (MAVSDK 4.x; the PX4 path).
 
-Frames: positions are WGS84 (deg, deg) with altitude relative to the
-vehicle's home (``rel_alt_m``) or above mean sea level (``alt_m``); velocity
-NED (m/s); attitude roll, pitch, yaw (rad, yaw from north clockwise, as
-MAVLink reports it). The agent converts to the site ENU frame with
-:mod:`skynet.frames`.
+Frames: positions are WGS84 (deg, deg); every altitude is named by its datum:
+``alt_amsl_m`` above mean sea level (SkyNet's wire datum, MAVLink's
+GLOBAL_POSITION_INT.alt), ``alt_rel_m`` above the vehicle's home (its
+relative_alt) and ``alt_ellipsoid_m`` above the WGS84 ellipsoid (GPS_RAW_INT's
+alt_ellipsoid: reported only, never flown on). Velocity NED (m/s); attitude
+roll, pitch, yaw (rad, yaw from north clockwise, as MAVLink reports it). The
+agent converts to the site ENU frame with :mod:`skynet.frames`.
 """
 
 from __future__ import annotations
@@ -17,16 +20,26 @@ import contextlib
 import dataclasses
 import enum
 import logging
+import math
 import time
 from collections.abc import AsyncIterator, Awaitable, Callable
-from typing import Generic, Protocol, TypeVar
+from typing import Any, Generic, Protocol, TypeVar
 
-from skynet.ardupilot import result_name
+from skynet.ardupilot import MavResult, result_name
+from skynet.supervision import GaveUp, Policy, Supervisor, backoff, supervise
 
 T = TypeVar("T")
 
-
 log = logging.getLogger(__name__)
+
+#: STATUSTEXTs kept (newest last) for refusal messages.
+TEXT_HISTORY = 20
+#: Capture reports buffered until the agent reads them.
+PHOTO_QUEUE_LEN = 1024
+#: How often :meth:`BackendBase._wait_state` re-checks its predicate without an update (s).
+STATE_POLL_S = 0.25
+#: Arming refusals are retried this often until the caller's time limit (s).
+ARM_RETRY_S = 1.0
 
 
 class LinkState(enum.Enum):
@@ -35,6 +48,8 @@ class LinkState(enum.Enum):
     DISCONNECTED = "disconnected"
     CONNECTING = "connecting"
     CONNECTED = "connected"
+    #: the reconnection policy gave up; the backend's problems() says why
+    GAVE_UP = "gave_up"
     CLOSED = "closed"
 
 
@@ -45,16 +60,19 @@ class VehicleState:
     ``t_mono_ns`` is the agent's monotonic clock when the position in it
     arrived (a state refreshed by, say, an EKF report keeps the time of its
     position: formation keeping compares positions with the reference of
-    the moment they were measured). ``position_ok`` is true once the autopilot's estimator reports
-    a usable position (ArduPilot: EKF using GPS). ``home`` is the home
-    position (lat deg, lon deg, alt m AMSL) or None until known.
+    the moment they were measured). ``alt_amsl_m`` and ``alt_rel_m`` come from
+    the autopilot's position estimate; ``alt_ellipsoid_m`` is the GPS
+    receiver's height above the ellipsoid (NaN until reported), kept apart so
+    that no one flies on it. ``position_ok`` is true once the autopilot's
+    estimator reports a usable position (ArduPilot: EKF using GPS). ``home``
+    is the home position (lat deg, lon deg, alt m AMSL) or None until known.
     """
 
     t_mono_ns: int
     lat_deg: float
     lon_deg: float
-    alt_m: float
-    rel_alt_m: float
+    alt_amsl_m: float
+    alt_rel_m: float
     vel_ned_mps: tuple[float, float, float]
     att_rpy_rad: tuple[float, float, float]
     mode: str
@@ -65,18 +83,29 @@ class VehicleState:
     position_ok: bool
     home: tuple[float, float, float] | None
     last_text: str = ""
+    alt_ellipsoid_m: float = math.nan
+
+
+def blank_fields() -> dict[str, Any]:
+    """A backend's VehicleState fields before any telemetry (all but ``t_mono_ns``)."""
+    return dict(lat_deg=math.nan, lon_deg=math.nan, alt_amsl_m=math.nan, alt_rel_m=math.nan,
+                vel_ned_mps=(0.0, 0.0, 0.0), att_rpy_rad=(0.0, 0.0, 0.0), mode="UNKNOWN", custom_mode=-1,
+                armed=False, battery_pct=-1.0, battery_v=0.0, position_ok=False, home=None, last_text="",
+                alt_ellipsoid_m=math.nan)
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
 class PhotoCaptured:
-    """A camera's report of one capture (MAVLink CAMERA_IMAGE_CAPTURED)."""
+    """A camera's report of one capture (MAVLink CAMERA_IMAGE_CAPTURED):
+    where it was taken, ``alt_amsl_m`` above mean sea level and ``alt_rel_m``
+    above home."""
 
     index: int
     t_utc_ns: int
     lat_deg: float
     lon_deg: float
-    alt_m: float
-    rel_alt_m: float
+    alt_amsl_m: float
+    alt_rel_m: float
     quat_wxyz: tuple[float, float, float, float]
     file_url: str
     ok: bool
@@ -104,66 +133,6 @@ class LatestFanout(Generic[T]):
                 yield await q.get()
         finally:
             self._subs.remove(q)
-
-
-class BackendBase:
-    """What both backends share: the telemetry fan-out, the photo events and
-    waiting for a vehicle state. A backend sets ``state``, ``texts``,
-    ``_tele`` (LatestFanout) and ``_photo_q`` and says how to wait for the
-    next telemetry update (:meth:`_next_update`)."""
-
-    state: VehicleState | None
-    texts: list[str]
-    _tele: LatestFanout[VehicleState]
-    _photo_q: asyncio.Queue[PhotoCaptured]
-
-    def telemetry(self) -> AsyncIterator[VehicleState]:
-        return self._tele.subscribe()
-
-    async def photos(self) -> AsyncIterator[PhotoCaptured]:
-        while True:
-            yield await self._photo_q.get()
-
-    def _next_update(self) -> Awaitable[object]:
-        raise NotImplementedError
-
-    async def _wait_state(self, pred: Callable[[VehicleState], bool], timeout_s: float,
-                          what: str) -> VehicleState:
-        """The first state satisfying pred, or TimeoutError naming what and the last STATUSTEXT."""
-        deadline = time.monotonic() + timeout_s
-        while True:
-            st = self.state
-            if st is not None and pred(st):
-                return st
-            left = deadline - time.monotonic()
-            if left <= 0:
-                raise TimeoutError(f"{what} not reached within {timeout_s:.0f} s"
-                                   + (f" (last text: {self.texts[-1]})" if self.texts else ""))
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(self._next_update(), min(left, 0.25))
-
-    async def wait_ready(self, timeout_s: float = 120.0) -> VehicleState:
-        return await self._wait_state(lambda s: s.position_ok and s.home is not None, timeout_s,
-                                      "position estimate and home")
-
-    async def _arm_retrying(self, timeout_s: float, attempt: Callable[[], Awaitable[bool]],
-                            command: int, fallback_text: Callable[[], str]) -> None:
-        """Run attempt() (True once armed as wanted) until timeout_s, retrying
-        refusals each second; then raise the last refusal, or a
-        TEMPORARILY_REJECTED naming what went wrong."""
-        deadline = time.monotonic() + timeout_s
-        last: Exception | None = None
-        while time.monotonic() < deadline:
-            try:
-                if await attempt():
-                    return
-            except (CommandRefused, CommandTimeout, TimeoutError, NotConnected) as exc:
-                last = exc
-                log.info("arming not yet possible: %s", exc)
-                await asyncio.sleep(1.0)
-        if isinstance(last, CommandRefused):
-            raise last
-        raise CommandRefused(command, 1, str(last) if last else fallback_text())
 
 
 class AutopilotError(Exception):
@@ -194,7 +163,96 @@ class CommandTimeout(AutopilotError):
 
 
 class NotConnected(AutopilotError):
-    """The link to the autopilot is down (it reconnects on its own)."""
+    """The link to the autopilot is down (it reconnects on its own unless its policy gave up)."""
+
+
+#: What an arming attempt may fail with and still be retried.
+ARM_RETRY_ON = (CommandRefused, CommandTimeout, TimeoutError, NotConnected)
+
+
+def until_deadline(deadline_mono_s: float, policy: Policy) -> Policy:
+    """``policy``, giving up once its next try would start after ``deadline_mono_s`` (time.monotonic)."""
+
+    def bounded(attempt: int, error: BaseException) -> float | None:
+        delay = policy(attempt, error)
+        if delay is None or time.monotonic() + delay >= deadline_mono_s:
+            return None
+        return delay
+
+    return bounded
+
+
+class BackendBase:
+    """What both backends share: the telemetry fan-out, the photo events,
+    waiting for a vehicle state and the arming retries. A backend keeps
+    ``state`` and ``texts`` current, publishes each new state on ``_tele``,
+    puts capture reports on ``_photo_q`` and says how to wait for the next
+    telemetry update (:meth:`_next_update`). ``arm_policy`` spaces the
+    arming retries (the time limit is arm()'s)."""
+
+    def __init__(self, arm_policy: Policy | None = None) -> None:
+        self.state: VehicleState | None = None
+        self.texts: list[str] = []  # recent STATUSTEXTs, newest last
+        self.arm_policy: Policy = backoff(ARM_RETRY_S, 1.0, ARM_RETRY_S) if arm_policy is None else arm_policy
+        self._tele: LatestFanout[VehicleState] = LatestFanout()
+        self._photo_q: asyncio.Queue[PhotoCaptured] = asyncio.Queue(maxsize=PHOTO_QUEUE_LEN)
+
+    def telemetry(self) -> AsyncIterator[VehicleState]:
+        return self._tele.subscribe()
+
+    def _remember_text(self, text: str) -> None:
+        """Keep a STATUSTEXT (the newest TEXT_HISTORY) and log it."""
+        self.texts = (self.texts + [text])[-TEXT_HISTORY:]
+        log.info("autopilot: %s", text)
+
+    def _put_photo(self, ev: PhotoCaptured) -> None:
+        try:
+            self._photo_q.put_nowait(ev)
+        except asyncio.QueueFull:
+            log.error("photo event queue full; capture %d report dropped", ev.index)
+
+    async def photos(self) -> AsyncIterator[PhotoCaptured]:
+        while True:
+            yield await self._photo_q.get()
+
+    def problems(self) -> list[str]:
+        """One line per failure the agent's status should show (empty when all is well)."""
+        return []
+
+    def _next_update(self) -> Awaitable[object]:
+        raise NotImplementedError
+
+    async def _wait_state(self, pred: Callable[[VehicleState], bool], timeout_s: float,
+                          what: str) -> VehicleState:
+        """The first state satisfying pred, or TimeoutError naming what and the last STATUSTEXT."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            st = self.state
+            if st is not None and pred(st):
+                return st
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise TimeoutError(f"{what} not reached within {timeout_s:.0f} s"
+                                   + (f" (last text: {self.texts[-1]})" if self.texts else ""))
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self._next_update(), min(left, STATE_POLL_S))
+
+    async def wait_ready(self, timeout_s: float = 120.0) -> VehicleState:
+        return await self._wait_state(lambda s: s.position_ok and s.home is not None, timeout_s,
+                                      "position estimate and home")
+
+    async def _arm_retrying(self, timeout_s: float, attempt: Callable[[], Awaitable[None]], command: int) -> None:
+        """Run attempt() (returns once armed as wanted, raises one of ARM_RETRY_ON
+        otherwise) under :attr:`arm_policy` until timeout_s; then raise the last
+        refusal, or a TEMPORARILY_REJECTED naming what went wrong."""
+        sup = Supervisor("arming", until_deadline(time.monotonic() + timeout_s, self.arm_policy))
+        try:
+            await supervise(sup, attempt, retry_on=ARM_RETRY_ON, log=log)
+        except GaveUp as exc:
+            last = exc.__cause__
+            if isinstance(last, CommandRefused):
+                raise last from None
+            raise CommandRefused(command, MavResult.TEMPORARILY_REJECTED, str(last)) from None
 
 
 class Autopilot(Protocol):
@@ -204,7 +262,10 @@ class Autopilot(Protocol):
     link_state: LinkState
 
     async def connect(self, url: str, timeout_s: float = 10.0) -> None:
-        """Open the link (and keep it: reconnect with backoff when it drops)."""
+        """Open the link (and keep it: reconnect under the backend's policy when it drops)."""
+
+    def problems(self) -> list[str]:
+        """The link's (or telemetry's) failures for the agent's status; empty when all is well."""
 
     async def wait_ready(self, timeout_s: float = 120.0) -> VehicleState:
         """Wait for telemetry and a position estimate."""
@@ -212,13 +273,13 @@ class Autopilot(Protocol):
     async def arm(self, timeout_s: float = 60.0) -> None:
         """Switch to the guided mode and arm, retrying refusals until the limit."""
 
-    async def takeoff(self, rel_alt_m: float) -> None:
-        """Take off to ``rel_alt_m`` above home (returns once accepted)."""
+    async def takeoff(self, alt_rel_m: float) -> None:
+        """Take off to ``alt_rel_m`` above home (returns once accepted)."""
 
-    async def set_target(self, lat_deg: float, lon_deg: float, rel_alt_m: float,
+    async def set_target(self, lat_deg: float, lon_deg: float, alt_rel_m: float,
                          vel_ned_mps: tuple[float, float, float] | None = None,
                          yaw_rad: float | None = None) -> None:
-        """Stream a position (+ velocity feed-forward, + yaw) target."""
+        """Stream a position (+ velocity feed-forward, + yaw) target, ``alt_rel_m`` above home."""
 
     async def hold(self) -> None:
         """Stop and hold the current position."""
