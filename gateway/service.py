@@ -1,57 +1,49 @@
 """The gateway process: Zenoh router of the site, its link monitor, the log.
 
-One ``asyncio.TaskGroup``: the liveliness tracker (who is up: the uavs and
-the RCU are probed), the gateway's own :class:`LinkMonitor`, the recorder
-of every link report of the site and the systemd watchdog. Shutdown is an
-``asyncio.Event`` set by SIGTERM/SIGINT: stop the tasks, close the router
-session, stop the uplink emulation, flush the MCAP; a second signal forces
-exit. ``gateway ready ENDPOINT...`` goes to stdout once the router listens,
-``gateway uplink ENDPOINT ...`` when an emulated 4G uplink is up.
-
-Also :func:`run_linkmon`, the standalone link monitor behind ``skynet
-linkmon`` (a probe node for tests and for measuring a link by hand).
+The router session is the process; around it one skynet.lifecycle.Lifecycle
+runs the liveliness tracker (who is up: the uavs and the RCU are probed),
+the gateway's own :class:`LinkMonitor` and the recorder of every link report
+of the site as protected tasks: a crash of one is logged, shown in systemd's
+STATUS and retried under a backoff policy, and never takes the site's router
+down. Shutdown is an ``asyncio.Event`` set by SIGTERM/SIGINT: stop the
+tasks, close the router session, stop the uplink emulation, flush the MCAP;
+a second signal forces exit. ``gateway ready ENDPOINT...`` goes to stdout
+once the router listens, ``gateway uplink ENDPOINT ...`` when an emulated 4G
+uplink is up.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 import logging
 import pathlib
 import sys
-import threading
 
 from skynet import keys
-from skynet.lifecycle import install_shutdown
+from skynet.lifecycle import Lifecycle, install_shutdown
 from skynet.linkmon import LinkMonitor, report_all
 from skynet.mcaplog import LogLevel, McapLog
-from skynet.mesh import Mesh, MeshConfig, Policy
+from skynet.mesh import Mesh, Policy
 from skynet.messages import LinkReport, WireError
 from skynet.sdnotify import Notifier
+from skynet.supervision import Supervisor, backoff
 
 from . import netem
+from .live_nodes import LiveNodes, node_name
 from .router import GatewayConfig, NetemMode, router_config, tcp_target
+
+__all__ = ["Gateway", "main"]
 
 log = logging.getLogger("gateway")
 
+#: the gateway's node name in the link monitor and the log
 ME = "gateway"
-
-
-def node_name(key: str) -> str | None:
-    """The node name of a liveliness key (``alive/uav/3`` -> ``uav3``,
-    ``alive/rcu/*`` -> ``rcu``); None for the gateway and anything else."""
-    try:
-        k = keys.parse(key)
-    except keys.KeyExprError:
-        return None
-    if k.kind != "alive":
-        return None
-    if k.role == "uav":
-        return f"uav{k.ident}"
-    if k.role == "rcu":
-        return "rcu"
-    return None
+#: reports from the rest of the site waiting to be logged
+REPORT_QUEUE_MAX = 4096
+#: a crashed task (liveliness, link monitor, recorder) is restarted after this, doubling to the max (s)
+TASK_RETRY_FIRST_S = 1.0
+TASK_RETRY_MAX_S = 30.0
 
 
 class Gateway:
@@ -63,13 +55,13 @@ class Gateway:
         self.out_dir = pathlib.Path(out_dir)
         self.stop = asyncio.Event()
         self.notifier = Notifier()
-        self.alive: dict[str, set[str]] = {}  # node name -> liveliness keys
+        self.alive = LiveNodes()
         self.recorded = 0
         self.mcap: McapLog | None = None
         self.monitor: LinkMonitor | None = None
 
     def peers(self) -> list[str]:
-        return sorted(n for n, ks in self.alive.items() if ks)
+        return self.alive.names()
 
     async def _start_uplink(self, stack: contextlib.AsyncExitStack) -> tuple[tuple[str, ...], str]:
         """Bring up the emulated 4G uplink; (extra listen endpoints, description)."""
@@ -102,7 +94,7 @@ class Gateway:
 
     async def run(self) -> int:
         cfg = self.cfg
-        install_shutdown(self.stop)
+        install_shutdown(self.stop)   # until the Lifecycle takes the signals over
         self.out_dir.mkdir(parents=True, exist_ok=True)
         async with contextlib.AsyncExitStack() as stack:
             self.mcap = McapLog(self.out_dir / "gateway.mcap", profile="skynet")
@@ -115,13 +107,11 @@ class Gateway:
             self.monitor = LinkMonitor(mesh, self.site, ME, self.peers, rate_hz=lm.rate_hz,
                                        timeout_s=lm.timeout_s, report_s=lm.report_s,
                                        window_s=lm.window_s, mcap=self.mcap)
-            async with asyncio.TaskGroup() as tg:
-                tasks = [
-                    tg.create_task(self._track_alive(mesh), name="alive"),
-                    tg.create_task(self._record_reports(mesh), name="reports"),
-                    tg.create_task(self.monitor.run(), name="linkmon"),
-                    tg.create_task(self._watchdog(), name="watchdog"),
-                ]
+            async with Lifecycle(f"gateway {self.site}", notifier=self.notifier, stop=self.stop) as lc:
+                policy = backoff(first_s=TASK_RETRY_FIRST_S, max_s=TASK_RETRY_MAX_S)
+                lc.protected(lambda: self._track_alive(mesh), "alive", policy, on_change=self._on_change)
+                lc.protected(lambda: self._record_reports(mesh), "reports", policy, on_change=self._on_change)
+                lc.protected(self.monitor.run, "linkmon", policy, on_change=self._on_change)
                 await self.monitor.ready.wait()
                 eps = " ".join(mcfg.listen)
                 self.mcap.log(LogLevel.INFO, ME, f"router listening on {eps}")
@@ -129,12 +119,28 @@ class Gateway:
                     self.mcap.log(LogLevel.INFO, ME, f"uplink {uplink}")
                     print(f"gateway uplink {uplink}", flush=True)
                 print(f"gateway ready {eps}", flush=True)
-                self.notifier.ready(f"site {self.site}: listening on {eps}")
-                await self.stop.wait()
-                self.notifier.stopping()
-                for t in tasks:
-                    t.cancel()
+                listening = f"site {self.site}: listening on {eps}"
+                lc.ready(listening)
+                lc.critical(self._status(lc, listening), "status")
+                await lc.wait_stop()
         return 0
+
+    def _on_change(self, sup: Supervisor) -> None:
+        """A crashed task: in the log at ERROR and in the MCAP (supervise logs the retry)."""
+        if sup.failed:
+            log.error("%s", sup.describe())
+            if self.mcap is not None:
+                self.mcap.log(LogLevel.ERROR, ME, sup.describe())
+
+    async def _status(self, lc: Lifecycle, listening: str) -> None:
+        """systemd's STATUS: what the router listens on, and any task that failed."""
+        shown = listening
+        while True:
+            text = "; ".join([listening, *lc.problems()])
+            if text != shown:
+                self.notifier.status(text)
+                shown = text
+            await asyncio.sleep(lc.watchdog_interval_s)
 
     async def _track_alive(self, mesh: Mesh) -> None:
         async with mesh.liveliness(keys.alive_all(self.site)) as sub:
@@ -142,14 +148,12 @@ class Gateway:
                 if self.mcap is not None:
                     self.mcap.event("/gateway/alive", {"key": ev.key, "alive": ev.alive}, ev.t_ns)
                 name = node_name(ev.key)
-                if name is None:
-                    continue
-                ks = self.alive.setdefault(name, set())
-                (ks.add if ev.alive else ks.discard)(ev.key)
+                if name is not None:
+                    self.alive.update(name, ev.key, ev.alive)
 
     async def _record_reports(self, mesh: Mesh) -> None:
         # our own reports are logged by our LinkMonitor: remote ones only here
-        async with mesh.subscribe(report_all(self.site), Policy.QUEUE, maxsize=4096,
+        async with mesh.subscribe(report_all(self.site), Policy.QUEUE, maxsize=REPORT_QUEUE_MAX,
                                   remote_only=True) as sub:
             async for s in sub:
                 try:
@@ -159,83 +163,6 @@ class Gateway:
                 self.mcap.raw(s.key, s.payload, s.t_ns)
                 self.recorded += 1
 
-    async def _watchdog(self) -> None:
-        interval = Notifier.watchdog_interval_s()
-        if interval is None:
-            return
-        while True:
-            self.notifier.watchdog()
-            await asyncio.sleep(interval)
-
 
 def main(cfg: GatewayConfig, out_dir: pathlib.Path) -> int:
     return asyncio.run(Gateway(cfg, out_dir).run())
-
-
-# --------------------------------------------------------------------------- skynet linkmon
-
-
-async def run_linkmon(mesh_cfg: MeshConfig, site: str, me: str, peers: list[str] | None, *,
-                      token: str | None, rate_hz: float, report_s: float, timeout_s: float,
-                      window_s: float = 10.0,
-                      mcap_path: pathlib.Path | None, watch_stdin_eof: bool = False) -> int:
-    """A link-monitor node: prints ``linkmon ready`` then one ``report
-    {json}`` line per LinkReport it publishes, until SIGTERM/SIGINT (or,
-    with ``watch_stdin_eof``, stdin closes). ``peers`` None: follow the site's liveliness (uavs, rcu,
-    gateway); [] responder only."""
-    stop = asyncio.Event()
-    install_shutdown(stop)
-    alive: dict[str, set[str]] = {}
-
-    def peers_fn() -> list[str]:
-        if peers is not None:
-            return peers
-        return sorted(n for n, ks in alive.items() if ks)
-
-    def on_report(r: LinkReport) -> None:
-        s = mon.summaries().get((r.a, r.b))
-        print("report " + json.dumps({"a": r.a, "b": r.b, "n": r.n, "delay_ms": r.delay_ms,
-                                      "jitter_ms": r.jitter_ms, "loss_pct": r.loss_pct,
-                                      "p50_ms": s.to_dict()["p50_ms"] if s else None,
-                                      "p99_ms": s.to_dict()["p99_ms"] if s else None}),
-              flush=True)
-
-    async def track(mesh: Mesh) -> None:
-        async with mesh.liveliness(keys.alive_all(site)) as sub:
-            async for ev in sub:
-                name = node_name(ev.key) or ("gateway" if "/alive/gateway/" in ev.key else None)
-                if name is not None:
-                    ks = alive.setdefault(name, set())
-                    (ks.add if ev.alive else ks.discard)(ev.key)
-
-    loop = asyncio.get_running_loop()
-
-    def watch_stdin() -> None:  # a daemon thread: never holds up the exit
-        with contextlib.suppress(Exception):
-            sys.stdin.read()
-        with contextlib.suppress(RuntimeError):
-            loop.call_soon_threadsafe(stop.set)
-
-    async with contextlib.AsyncExitStack() as stack:
-        mcap = None
-        if mcap_path is not None:
-            mcap = McapLog(mcap_path)
-            stack.callback(mcap.close)
-        mesh = await stack.enter_async_context(Mesh.open(mesh_cfg))
-        if token:
-            role, _, ident = token.partition("/")
-            mesh.token(keys.alive(site, role, ident))
-        mon = LinkMonitor(mesh, site, me, None if peers == [] else peers_fn, rate_hz=rate_hz,
-                          report_s=report_s, timeout_s=timeout_s, window_s=window_s, mcap=mcap,
-                          on_report=on_report)
-        async with asyncio.TaskGroup() as tg:
-            tasks = [tg.create_task(mon.run()), tg.create_task(track(mesh))]
-            if watch_stdin_eof:
-                threading.Thread(target=watch_stdin, daemon=True).start()
-            await mon.ready.wait()
-            print(f"linkmon ready {me}", flush=True)
-            await stop.wait()
-            for t in tasks:
-                t.cancel()
-    return 0
-

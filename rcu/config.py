@@ -32,7 +32,7 @@ from skynet.mesh import MeshConfig, Mode
 class DetectConfig:
     """Defect detection after intake: ``queue_max`` photos wait in memory
     (beyond that they stay pending in the store and are picked up later);
-    ``merge_link_m`` is rcu.detect.merge's link distance (m)."""
+    ``merge_link_m`` is rcu.findings.merge's link distance (m)."""
 
     enabled: bool = True
     queue_max: int = 256
@@ -79,7 +79,7 @@ class RcuConfig:
     linkmon: LinkmonConfig = LinkmonConfig()
     drain_timeout_s: float = 30.0
     plan_wait_s: float = 25.0   # a plan query waits this long for planning, then errors
-    mesh_retry_s: float = 2.0   # retry opening the client session this often
+    mesh_retry_s: float = 2.0   # first retry of the client session (s); doubles up to 30 s
 
     def __post_init__(self) -> None:
         if min(self.drain_timeout_s, self.plan_wait_s, self.mesh_retry_s) <= 0:

@@ -22,56 +22,56 @@ Per photo (:func:`detect`):
    position; a crack's length is the distance between its two extreme
    points cast in 3D.
 
-Across photos, :func:`merge` joins detections of one defect seen in
-overlapping photos (3D distance), and :func:`score` matches defects against
-the ground truth (sitl/world.py writes it; :func:`load_truth` reads it):
-recall and precision. Pure numpy/scipy apart from the JPEG decode.
+The results are :class:`rcu.findings.Found`; :func:`rcu.findings.merge`
+joins detections across overlapping photos and rcu.scoring matches them
+against the ground truth (both re-exported here). Pure numpy/scipy apart
+from the JPEG decode.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import io
-import json
 import math
-import pathlib
-from collections.abc import Sequence
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 from PIL import Image
 from scipy import ndimage
 
 from skynet.messages import Defect
-from skynet.site import Polygon, Site, pixel_rays, project, quat_xyzw_to_matrix
+from skynet.site import Polygon, Site, pixel_rays
+
+from .camera_pose import CameraPose
+from .findings import Found, MergedDefect, merge
+from .scoring import DefectLike, Score, TruthDefect, load_truth, score, visible
+
+__all__ = ["CameraPose", "DefectLike", "DetectError", "DetectParams", "Found", "MergedDefect", "Score",
+           "TruthDefect", "decode_gray", "detect", "detect_photo", "load_truth", "merge", "score", "visible"]
+
+#: the largest JPEG DCT downscale (1/8) the decoder is asked for
+MAX_DCT_SCALE = 8
+#: a photo with fewer structure pixels than this has nothing to inspect
+MIN_STRUCTURE_PX = 100
+#: a pixel's footprint is divided by the incidence cosine, floored here (grazing views)
+MIN_FOOTPRINT_COS = 0.25
+#: the background blur's sigma is clipped to this range (work px)
+BG_SIGMA_MIN_PX, BG_SIGMA_MAX_PX = 4.0, 80.0
+#: the background is blurred at 1/this scale (it is smooth), in images at least BG_MIN_SIDE_PX a side
+BG_DOWNSCALE = 4
+BG_MIN_SIDE_PX = 64
+#: MAD -> standard deviation of a normal distribution
+MAD_TO_SIGMA = 1.4826
+#: pixels darker than this many noise units are outliers left out of the background's second pass
+BG_OUTLIER_K = 2.0
+#: a defect's score is 1 - exp(-mean darkness / this), darkness in noise units
+SCORE_CONTRAST_SCALE = 6.0
+#: ITU-R BT.601 luma weights of R, G, B
+LUMA_RGB = (0.299, 0.587, 0.114)
 
 
 class DetectError(ValueError):
     """A photo that cannot be analysed (undecodable JPEG, bad pose)."""
-
-
-@dataclasses.dataclass(frozen=True, slots=True)
-class CameraPose:
-    """Where a photo was taken from: camera position in site ENU (m), the
-    camera -> ENU rotation as a quaternion (x, y, z, w; camera x right, y
-    down, z forward), intrinsics (fx, fy, cx, cy) px for width x height."""
-
-    cam_pos_enu_m: tuple[float, float, float]
-    cam_quat_xyzw: tuple[float, float, float, float]
-    intrinsics: tuple[float, float, float, float]
-    width: int
-    height: int
-
-    @classmethod
-    def of(cls, photo: Any) -> "CameraPose":
-        """From a skynet.messages.Photo (or anything with the same fields, or a dict)."""
-        g = (lambda k: photo[k]) if isinstance(photo, dict) else (lambda k: getattr(photo, k))
-        return cls(tuple(map(float, g("cam_pos_enu_m"))), tuple(map(float, g("cam_quat_xyzw"))),
-                   tuple(map(float, g("intrinsics"))), int(g("width")), int(g("height")))
-
-    @property
-    def rotation(self) -> np.ndarray:
-        return quat_xyzw_to_matrix(self.cam_quat_xyzw)
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -94,24 +94,6 @@ class DetectParams:
     inspected_only: bool = True       # where the mission names inspection surfaces, look only there
 
 
-@dataclasses.dataclass(frozen=True, slots=True)
-class Found:
-    """One detection in one photo: the wire Defect, whether it touches the
-    image border (then only part of it was seen), and the cosine of the
-    angle between the line of sight and the surface normal (1 = head-on)."""
-
-    photo_id: str
-    defect: Defect
-    partial: bool
-    view_cos: float = 1.0
-
-    @property
-    def weight(self) -> float:
-        """How much this view counts when views disagree: head-on, complete
-        views see a defect's true shape; oblique ones foreshorten it."""
-        return (0.3 if self.partial else 1.0) * max(self.view_cos, 0.05) ** 2
-
-
 def decode_gray(jpeg: bytes, max_width_px: int = 2048) -> np.ndarray:
     """JPEG bytes -> grey float32 image in [0, 1], decoded at 1/2^k scale
     (JPEG DCT scaling) while wider than ``max_width_px``."""
@@ -119,7 +101,7 @@ def decode_gray(jpeg: bytes, max_width_px: int = 2048) -> np.ndarray:
         im = Image.open(io.BytesIO(jpeg))
         if im.width > max_width_px:
             scale = 1
-            while im.width / (scale * 2) >= max_width_px * 0.9 and scale < 8:
+            while im.width / (scale * 2) >= max_width_px * 0.9 and scale < MAX_DCT_SCALE:
                 scale *= 2
             if scale > 1:
                 im.draft("L", (im.width // scale, im.height // scale))
@@ -146,7 +128,7 @@ def _structure(site: Site, pose: CameraPose, shape: tuple[int, int], scale: floa
     surf = hits.surface.reshape(gh, gw)
     nd = np.linalg.norm(dirs, axis=1)
     cos_i = np.abs(np.sum(hits.normal * dirs, axis=1)) / nd
-    fp = np.where(hits.hit, hits.t * nd * scale / pose.intrinsics[0] / np.maximum(cos_i, 0.25), np.nan)
+    fp = np.where(hits.hit, hits.t * nd * scale / pose.intrinsics[0] / np.maximum(cos_i, MIN_FOOTPRINT_COS), np.nan)
     fp = fp.reshape(gh, gw)
     e = max(1, int(math.ceil(edge_px / grid))) * 2 + 1
     same = (ndimage.minimum_filter(surf, e, mode="nearest") == ndimage.maximum_filter(surf, e, mode="nearest"))
@@ -164,7 +146,7 @@ def _blur_masked(img: np.ndarray, mask: np.ndarray, sigma_px: float) -> np.ndarr
     """Normalised convolution G(img*m)/G(m) computed at 1/4 scale (the
     background is smooth), back to full size by bilinear zoom."""
     h, w = img.shape
-    f = 4 if min(h, w) >= 64 else 1
+    f = BG_DOWNSCALE if min(h, w) >= BG_MIN_SIDE_PX else 1
     hh, ww = h // f * f, w // f * f
     def down(a: np.ndarray) -> np.ndarray:
         a = a[:hh, :ww]
@@ -185,8 +167,8 @@ def detect(jpeg_or_gray: bytes | np.ndarray, pose: CameraPose, site: Site,
     else:
         g = np.asarray(jpeg_or_gray, np.float32)
         if g.ndim == 3:
-            g = g @ np.array([0.299, 0.587, 0.114], np.float32)
-        if g.max() > 1.5:
+            g = g @ np.array(LUMA_RGB, np.float32)
+        if g.max() > 1.5:                     # 0..255, not 0..1
             g = g / 255.0
     h, w = g.shape
     scale = pose.width / w                    # full-resolution pixels per work pixel
@@ -194,19 +176,19 @@ def detect(jpeg_or_gray: bytes | np.ndarray, pose: CameraPose, site: Site,
         raise DetectError(f"image {w}x{h} does not match the pose's {pose.width}x{pose.height}")
     mask, fp = _structure(site, pose, (h, w), scale, params.grid_px, params.edge_margin_px,
                           params.min_view_cos, params.inspected_only)
-    if mask.sum() < 100:
+    if mask.sum() < MIN_STRUCTURE_PX:
         return []
     fp_med = float(np.nanmedian(fp[mask]))
-    sigma_px = float(np.clip(params.bg_scale_m / fp_med, 4.0, 80.0))
+    sigma_px = float(np.clip(params.bg_scale_m / fp_med, BG_SIGMA_MIN_PX, BG_SIGMA_MAX_PX))
     b = _blur_masked(g, mask, sigma_px)
     r = g / b - 1.0
-    noise = 1.4826 * float(np.median(np.abs(r[mask] - np.median(r[mask])))) + 1e-4
-    dark = mask & (r < -2.0 * noise)
+    noise = MAD_TO_SIGMA * float(np.median(np.abs(r[mask] - np.median(r[mask])))) + 1e-4
+    dark = mask & (r < -BG_OUTLIER_K * noise)
     if dark.any():                            # second pass: outliers do not darken the background
         g2 = np.where(dark, b, g)
         b = _blur_masked(g2, mask, sigma_px)
         r = g / b - 1.0
-        noise = 1.4826 * float(np.median(np.abs(r[mask] - np.median(r[mask])))) + 1e-4
+        noise = MAD_TO_SIGMA * float(np.median(np.abs(r[mask] - np.median(r[mask])))) + 1e-4
     z = -r / noise                             # darkness in noise units
     weak = mask & (z > params.k_low)
     weak = ndimage.binary_closing(weak, structure=np.ones((3, 3), bool)) & mask
@@ -257,7 +239,7 @@ def detect(jpeg_or_gray: bytes | np.ndarray, pose: CameraPose, site: Site,
         partial = bool(sl[0].start <= 1 or sl[1].start <= 1 or sl[0].stop >= h - 1 or sl[1].stop >= w - 1)
         cands.append({"kind": kind, "bbox": (sl[1].start * scale, sl[0].start * scale,
                                              sl[1].stop * scale, sl[0].stop * scale),
-                      "diam_m": diam_m, "score": float(1.0 - math.exp(-contrast / 6.0)), "partial": partial})
+                      "diam_m": diam_m, "score": float(1.0 - math.exp(-contrast / SCORE_CONTRAST_SCALE)), "partial": partial})
     if not cands:
         return []
     pts = np.array(reps + [p for e in ends for p in e]) * scale
@@ -284,163 +266,3 @@ def detect(jpeg_or_gray: bytes | np.ndarray, pose: CameraPose, site: Site,
 def detect_photo(photo: Any, site: Site, params: DetectParams = DetectParams()) -> list[Found]:
     """:func:`detect` on a skynet.messages.Photo (its JPEG and camera pose)."""
     return detect(photo.jpeg, CameraPose.of(photo), site, params, photo_id=photo.photo_id)
-
-
-# ---- across photos --------------------------------------------------------
-
-@dataclasses.dataclass(frozen=True, slots=True)
-class MergedDefect:
-    """One physical defect: kind (weighted vote of its views, see
-    :attr:`Found.weight`), weighted mean ENU position (m), largest size seen
-    (m), best score, the photos it is in."""
-
-    kind: str
-    pos_enu_m: tuple[float, float, float]
-    size_m: float
-    score: float
-    photo_ids: tuple[str, ...]
-
-
-def merge(found: Sequence[Found], link_m: float = 0.12, link_frac: float = 0.5) -> list[MergedDefect]:
-    """Join detections of the same defect from overlapping photos: two are
-    one when their 3D distance is at most ``link_m + link_frac * max size``
-    (single linkage, union-find)."""
-    n = len(found)
-    if n == 0:
-        return []
-    pos = np.array([f.defect.pos_enu_m for f in found])
-    size = np.array([f.defect.size_m for f in found])
-    parent = list(range(n))
-
-    def root(i: int) -> int:
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
-
-    d = np.linalg.norm(pos[:, None] - pos[None], axis=2)
-    lim = link_m + link_frac * np.maximum(size[:, None], size[None])
-    for i, j in zip(*np.nonzero(np.triu(d <= lim, 1))):
-        ri, rj = root(int(i)), root(int(j))
-        if ri != rj:
-            parent[rj] = ri
-    groups: dict[int, list[int]] = {}
-    for i in range(n):
-        groups.setdefault(root(i), []).append(i)
-    out = []
-    for members in groups.values():
-        votes: dict[str, float] = {}
-        for i in members:
-            votes[found[i].defect.kind] = votes.get(found[i].defect.kind, 0.0) + found[i].weight
-        kind = max(sorted(votes), key=lambda k: votes[k])
-        w = np.array([found[i].weight for i in members])
-        p = (pos[members] * w[:, None]).sum(0) / w.sum()
-        out.append(MergedDefect(kind, tuple(float(v) for v in p), float(size[members].max()),
-                                float(max(found[i].defect.score for i in members)),
-                                tuple(sorted({found[i].photo_id for i in members}))))
-    return out
-
-
-# ---- ground truth and scoring ---------------------------------------------
-
-class DefectLike(Protocol):
-    @property
-    def kind(self) -> Any: ...
-    @property
-    def pos_enu_m(self) -> Sequence[float]: ...
-    @property
-    def size_m(self) -> float: ...
-
-
-@dataclasses.dataclass(frozen=True, slots=True)
-class TruthDefect:
-    """A ground-truth defect as the RCU reads it: id, kind, ENU position (m), size (m)."""
-
-    id: int
-    kind: str
-    pos_enu_m: tuple[float, float, float]
-    size_m: float
-
-
-def load_truth(path: str | pathlib.Path) -> tuple[TruthDefect, ...]:
-    """Read the ground-truth JSON written by sitl.world.World.save_ground_truth
-    ({"version": 1, "defects": [{"id", "kind", "pos_enu_m", "size_m", ...}]})."""
-    doc = json.loads(pathlib.Path(path).read_text())
-    return tuple(TruthDefect(int(d["id"]), str(d["kind"]), tuple(float(x) for x in d["pos_enu_m"]),
-                             float(d["size_m"])) for d in doc["defects"])
-
-
-def _kind(x: Any) -> str:
-    k = x.kind
-    return str(getattr(k, "value", k))
-
-
-def visible(truth: Sequence[DefectLike], poses: Sequence[CameraPose], site: Site,
-            margin_px: float = 8.0, depth_tol_m: float = 0.05, min_cos: float = 0.5) -> list[DefectLike]:
-    """The ground-truth defects whose centre is inside at least one photo
-    (``margin_px`` from its border), not hidden behind another surface and
-    seen within acos(``min_cos``) of head-on (requirement (i) of section
-    4.3.1: inspection photos face the surface): the ones a detector should
-    find."""
-    if not truth:
-        return []
-    pts = np.array([t.pos_enu_m for t in truth], float)
-    seen = np.zeros(len(truth), bool)
-    for pose in poses:
-        rot = pose.rotation
-        px, depth = project(pts, pose.cam_pos_enu_m, rot, pose.intrinsics)
-        inside = ((depth > 0) & (px[:, 0] >= margin_px) & (px[:, 0] <= pose.width - margin_px)
-                  & (px[:, 1] >= margin_px) & (px[:, 1] <= pose.height - margin_px))
-        idx = np.flatnonzero(inside & ~seen)
-        if idx.size == 0:
-            continue
-        dirs = pts[idx] - np.asarray(pose.cam_pos_enu_m)
-        hits = site.raycast(np.asarray(pose.cam_pos_enu_m), dirs)
-        dist = np.linalg.norm(dirs, axis=1)
-        unoccluded = hits.t * dist >= dist - depth_tol_m
-        cos = np.abs(np.sum(hits.normal * dirs, axis=1)) / np.maximum(dist, 1e-9)
-        seen[idx[unoccluded & (cos >= min_cos)]] = True
-    return [t for t, s in zip(truth, seen) if s]
-
-
-@dataclasses.dataclass(frozen=True, slots=True)
-class Score:
-    """Matching of found defects against the truth."""
-
-    n_truth: int
-    n_found: int
-    true_positives: int
-    recall: float
-    precision: float
-    matches: tuple[tuple[int, int, float], ...]   # (truth index, found index, distance m)
-
-
-def score(found: Sequence[DefectLike], truth: Sequence[DefectLike], tol_m: float = 0.15,
-          tol_frac: float = 0.5, match_kind: bool = True) -> Score:
-    """One-to-one greedy matching, nearest first: a found defect matches a
-    true one within ``tol_m + tol_frac * true size`` (and of the same kind
-    when ``match_kind``). Recall = matched truth / truth, precision =
-    matched found / found (1.0 for empty sets)."""
-    pairs = []
-    for i, t in enumerate(truth):
-        tp = np.asarray(t.pos_enu_m, float)
-        lim = tol_m + tol_frac * float(t.size_m)
-        for j, f in enumerate(found):
-            if match_kind and _kind(t) != _kind(f):
-                continue
-            d = float(np.linalg.norm(np.asarray(f.pos_enu_m, float) - tp))
-            if d <= lim:
-                pairs.append((d, i, j))
-    pairs.sort()
-    used_t: set[int] = set()
-    used_f: set[int] = set()
-    matches = []
-    for d, i, j in pairs:
-        if i in used_t or j in used_f:
-            continue
-        used_t.add(i)
-        used_f.add(j)
-        matches.append((i, j, d))
-    tp = len(matches)
-    return Score(len(truth), len(found), tp, tp / len(truth) if truth else 1.0,
-                 tp / len(found) if found else 1.0, tuple(matches))

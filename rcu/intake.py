@@ -16,7 +16,7 @@ sender was not acknowledged and sends again). Reopening the same
 directory continues where the last process stopped.
 
 Thread safety: one connection guarded by a lock; blocking calls, meant for
-one intake thread (rcu/service.py), but safe from several.
+one intake thread (rcu/photo_intake.py), but safe from several.
 """
 
 from __future__ import annotations

@@ -26,7 +26,7 @@ from skynet.messages import LinkReport
 
 from gateway import netem, router
 from gateway.netem import netns_available
-from gateway.service import node_name
+from gateway.live_nodes import node_name
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 SKYNET = [sys.executable, "-m", "skynet"]

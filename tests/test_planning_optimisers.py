@@ -1,4 +1,4 @@
-"""Optimisers (rcu/planning/optimisers.py): mapping (5.1), budget, history, reproducibility."""
+"""Optimisers (rcu/planning/optimisers/): mapping (5.1), budget, history, reproducibility."""
 
 from __future__ import annotations
 

@@ -274,7 +274,7 @@ def test_detection_index_keeps_every_field_across_a_reopen(tmp_path) -> None:
     # a restarted RCU merges views from the index: an oblique view must stay
     # down-weighted (view_cos), a partial one partial
     from rcu.detect import Found
-    from rcu.service import DetectionIndex
+    from rcu.detection_index import DetectionIndex
 
     found = [Found("uav1-7", messages.Defect(kind="crack", bbox_px=(1, 2, 30, 40), pos_enu_m=(1.0, 2.0, 3.0),
                                              size_m=0.25, score=0.9), False, 0.42),

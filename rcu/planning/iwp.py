@@ -22,9 +22,15 @@ import math
 import numpy as np
 
 from skynet import formation as fm
-
 from skynet.mission import Mission
 
+#: "shrink" scales the formation by a multiple of 1/SHRINK_STEPS, at most MAX_SHRINK_FACTOR
+SHRINK_STEPS = 20
+MAX_SHRINK_FACTOR = 0.95
+#: "alignment" without a spacing in the mission: two UAV radii plus this gap between neighbours (m)
+DEFAULT_ALIGNMENT_GAP_M = 1.0
+#: without a corridor in the mission, IWPs are looked for within this fraction of the start-target distance
+DEFAULT_CORRIDOR_FRAC = 0.3
 
 @dataclasses.dataclass(frozen=True, slots=True)
 class Iwp:
@@ -78,13 +84,13 @@ def choose_shape(m: Mission, gap_m: float) -> tuple[str, np.ndarray] | None:
         if shape == "shrink":
             if w_nom <= 0:
                 continue
-            factor = math.floor(min(free / w_nom, 0.95) * 20) / 20
+            factor = math.floor(min(free / w_nom, MAX_SHRINK_FACTOR) * SHRINK_STEPS) / SHRINK_STEPS
             if factor >= r.shrink_min:
                 off = fm.scaled(nom, factor)
                 if fm.min_pair_distance(off) >= 2 * r_q:
                     return shape, off
         elif shape == "alignment":
-            spacing = r.alignment_spacing_m or 2 * r_q + 1.0
+            spacing = r.alignment_spacing_m or 2 * r_q + DEFAULT_ALIGNMENT_GAP_M
             off = fm.alignment(nom, spacing)
             if free >= lateral_half_width(off):
                 return shape, off
@@ -108,7 +114,7 @@ def find_iwps(m: Mission) -> list[Iwp]:
     s, t = m.start[:2], m.target[:2]
     corridor = m.reconfiguration.corridor_m
     if corridor is None:
-        corridor = 0.3 * float(np.linalg.norm(t - s))
+        corridor = DEFAULT_CORRIDOR_FRAC * float(np.linalg.norm(t - s))
     out: list[Iwp] = []
     k = len(rad)
     for p in range(k):

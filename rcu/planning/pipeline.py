@@ -17,11 +17,21 @@ import numpy as np
 
 from skynet import formation as fm
 
+from skynet.mission import Mission
+from skynet.plan import Plan, Reconfiguration, UavPlan
+
 from . import assessment, feasibility, init_assign, iwp as iwp_mod, trajectory
 from .cost import CostModel
-from skynet.mission import Mission
 from .optimisers import Progress, optimise
-from skynet.plan import Plan, Reconfiguration, UavPlan
+
+#: the site margin is capped below half the box, so a small site keeps a non-empty box
+MAX_MARGIN_FRAC = 0.49
+#: the trajectories' first sampling period (s); it shrinks until no member moves more than
+#: MAX_SAMPLE_STEP_M between samples (aiming at SAMPLE_STEP_AIM of it), down to MIN_SAMPLE_DT_S
+FIRST_SAMPLE_DT_S = 0.1
+MAX_SAMPLE_STEP_M = 0.5
+SAMPLE_STEP_AIM = 0.9
+MIN_SAMPLE_DT_S = 1e-3
 
 
 def build_cost(m: Mission, iwps: list[iwp_mod.Iwp]) -> CostModel:
@@ -31,7 +41,7 @@ def build_cost(m: Mission, iwps: list[iwp_mod.Iwp]) -> CostModel:
     # Waypoints stay r_F + r_Q inside the site so every member does (the box is convex).
     r_f = fm.formation_radius(m.offsets)
     margin = np.array([1.0, 1.0, 0.0]) * (r_f + m.formation.uav_radius)
-    margin = np.minimum(margin, 0.49 * (hi - lo))
+    margin = np.minimum(margin, MAX_MARGIN_FRAC * (hi - lo))
     lo, hi = lo + margin, hi - margin
     lo = np.minimum(lo, np.minimum(m.start, m.target))
     hi = np.maximum(hi, np.maximum(m.start, m.target))
@@ -104,7 +114,7 @@ def plan_mission(mission: Mission, *, algorithm: str | None = None, seed: int | 
 
     ids = m.formation.ids
     offsets = m.offsets
-    dt = 0.1
+    dt = FIRST_SAMPLE_DT_S
     while True:
         ref = trajectory.centroid_reference(path, speed_mps=m.leg.ground_speed_mps, accel_mps2=m.leg.accel_mps2,
                                             spacing_m=p.sample_spacing_m, smoothing_m=p.smoothing_m, dt=dt)
@@ -123,9 +133,9 @@ def plan_mission(mission: Mission, *, algorithm: str | None = None, seed: int | 
             rc = [(ph, np.asarray(c.offsets[slot])) for ph, c in zip(phases, used)]
             samples[uid] = trajectory.member_samples(ref, offsets[slot], rc)[0]
         step = max(trajectory.max_step(s) for s in samples.values())
-        if step <= 0.5 or dt < 1e-3:
+        if step <= MAX_SAMPLE_STEP_M or dt < MIN_SAMPLE_DT_S:
             break
-        dt *= 0.9 * 0.5 / step
+        dt *= SAMPLE_STEP_AIM * MAX_SAMPLE_STEP_M / step
 
     reconf = []
     for ph, c in zip(phases, used):

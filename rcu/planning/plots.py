@@ -5,7 +5,12 @@ from __future__ import annotations
 import pathlib
 from collections.abc import Mapping, Sequence
 
+import matplotlib
 import numpy as np
+
+matplotlib.use("Agg")   # files only, never a window: before pyplot is imported
+
+import matplotlib.pyplot as plt  # noqa: E402
 
 from skynet.mission import Mission
 from skynet.plan import Plan
@@ -13,15 +18,7 @@ from skynet.plan import Plan
 _COLORS = ("tab:red", "tab:green", "tab:blue", "tab:orange", "tab:purple", "tab:brown")
 
 
-def _mpl():
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
-
-
 def top_view(m: Mission, plan: Plan, path: pathlib.Path) -> None:
-    plt = _mpl()
     fig, ax = plt.subplots(figsize=(7, 9))
     lo, hi = m.bounds
     ax.add_patch(plt.Rectangle(lo[:2], *(hi - lo)[:2], fill=False, ls=":", color="grey"))
@@ -67,7 +64,6 @@ def top_view(m: Mission, plan: Plan, path: pathlib.Path) -> None:
 
 
 def view_3d(m: Mission, plan: Plan, path: pathlib.Path) -> None:
-    plt = _mpl()
     fig = plt.figure(figsize=(9, 7))
     ax = fig.add_subplot(projection="3d")
     th = np.linspace(0, 2 * np.pi, 24)
@@ -100,7 +96,6 @@ def view_3d(m: Mission, plan: Plan, path: pathlib.Path) -> None:
 
 def convergence(histories: Mapping[str, Sequence[float]], path: pathlib.Path, title: str = "") -> None:
     """Best cost vs iteration for one or more algorithms (Fig. 5.6)."""
-    plt = _mpl()
     fig, ax = plt.subplots(figsize=(7, 4.5))
     lo, hi = np.inf, 0.0
     for name, h in histories.items():
