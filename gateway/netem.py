@@ -49,6 +49,15 @@ __all__ = ["NetemError", "NetemCheck", "available", "netns_available", "NetemLin
 
 #: Private /16 for our namespace pairs; a /30 per link.
 SUBNET = ipaddress.ip_network("10.200.0.0/16")
+#: each link's subnet: a /30 holds exactly the two ends (host and namespace)
+LINK_PREFIX_LEN = 30
+ADDRESSES_PER_LINK = 4
+#: the longest namespace name: its interfaces add one letter, within Linux's 15 (IFNAMSIZ - 1)
+MAX_LINK_NAME_LEN = 12
+#: the relay reads a TCP stream in chunks of at most this many bytes
+RELAY_CHUNK_BYTES = 65536
+#: how long closing the relay waits for its listening socket to close (s)
+RELAY_CLOSE_TIMEOUT_S = 2.0
 
 
 class NetemError(RuntimeError):
@@ -141,7 +150,7 @@ def _used_subnets() -> set[int]:
         with contextlib.suppress(ValueError):
             addr = ipaddress.ip_interface(tok)
             if addr.ip in SUBNET:
-                used.add(int(addr.ip) >> 2)
+                used.add(int(addr.ip) // ADDRESSES_PER_LINK)
     return used
 
 
@@ -167,17 +176,17 @@ class NetemLink:
         """Create namespace ``name`` and its netem veth pair (no qdisc when
         every figure is zero); raise NetemError (after undoing what was done)
         when a step fails."""
-        if not name or len(name) > 12 or not name.replace("-", "").isalnum():
-            raise NetemError(f"netem link name {name!r}: 1-12 letters, digits or '-'")
+        if not name or len(name) > MAX_LINK_NAME_LEN or not name.replace("-", "").isalnum():
+            raise NetemError(f"netem link name {name!r}: 1-{MAX_LINK_NAME_LEN} letters, digits or '-'")
         if delay_ms < 0 or jitter_ms < 0 or not 0 <= loss_pct <= 100:
             raise NetemError("delay_ms and jitter_ms must be >= 0 and loss_pct in [0, 100]")
         used = _used_subnets()
-        base = int(SUBNET.network_address) >> 2
-        free = next((b for b in range(base, base + SUBNET.num_addresses // 4) if b not in used),
-                    None)
+        base = int(SUBNET.network_address) // ADDRESSES_PER_LINK
+        links = SUBNET.num_addresses // ADDRESSES_PER_LINK
+        free = next((b for b in range(base, base + links) if b not in used), None)
         if free is None:
             raise NetemError(f"no free /30 left in {SUBNET}")
-        net = ipaddress.ip_network((free << 2, 30))
+        net = ipaddress.ip_network((free * ADDRESSES_PER_LINK, LINK_PREFIX_LEN))
         host_ip, ns_ip = (str(h) for h in list(net.hosts())[:2])
         link = cls(name, f"{name}h", f"{name}n", host_ip, ns_ip)
         qd = _netem_args(delay_ms, jitter_ms, loss_pct)
@@ -288,7 +297,7 @@ class DelayRelay:
             await asyncio.gather(*self._tasks, return_exceptions=True)
         if self._server is not None:
             with contextlib.suppress(Exception):
-                await asyncio.wait_for(self._server.wait_closed(), 2.0)
+                await asyncio.wait_for(self._server.wait_closed(), RELAY_CLOSE_TIMEOUT_S)
 
     def _spawn(self, coro) -> asyncio.Task[None]:
         t = asyncio.ensure_future(coro)
@@ -317,7 +326,7 @@ class DelayRelay:
         out = self._spawn(self._deliver(q, writer))
         last_due = 0.0
         try:
-            while data := await reader.read(65536):
+            while data := await reader.read(RELAY_CHUNK_BYTES):
                 self.chunks += 1
                 # in order: never before the previous chunk (a TCP stream)
                 last_due = max(last_due, time.monotonic() + self.sample_delay_s())

@@ -239,7 +239,8 @@ def detect(jpeg_or_gray: bytes | np.ndarray, pose: CameraPose, site: Site,
         partial = bool(sl[0].start <= 1 or sl[1].start <= 1 or sl[0].stop >= h - 1 or sl[1].stop >= w - 1)
         cands.append({"kind": kind, "bbox": (sl[1].start * scale, sl[0].start * scale,
                                              sl[1].stop * scale, sl[0].stop * scale),
-                      "diam_m": diam_m, "score": float(1.0 - math.exp(-contrast / SCORE_CONTRAST_SCALE)), "partial": partial})
+                      "diam_m": diam_m, "score": float(1.0 - math.exp(-contrast / SCORE_CONTRAST_SCALE)),
+                      "partial": partial})
     if not cands:
         return []
     pts = np.array(reps + [p for e in ends for p in e]) * scale
