@@ -58,4 +58,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--window", type=float, default=10.0, metavar="S", help="statistics window")
     q.add_argument("--mcap", metavar="FILE")
     q.add_argument("--stdin", action="store_true", help="exit when stdin closes")
+    q.add_argument("--allow-insecure", action="store_true",
+                   help="accept plain tcp/ endpoints off loopback (an emulated link; warns every minute)")
     q.set_defaults(func="gateway.commands:run_linkmon")

@@ -52,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
 def run_linkmon(args: argparse.Namespace) -> int:
     try:
         mcfg = MeshConfig(mode=Mode(args.mode), listen=tuple(args.listen),
-                          connect=tuple(args.connect))
+                          connect=tuple(args.connect), allow_insecure=args.allow_insecure)
     except ValueError as exc:
         print(f"skynet linkmon: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -5,7 +5,7 @@
     site = "bridge"
 
     [mesh]                      # skynet.mesh.MeshConfig; the mode is always "router"
-    listen = ["tcp/0.0.0.0:7447"]
+    listen = ["tls/0.0.0.0:7447"]
 
     [log]
     dir = "/var/log/skynet"     # gateway.mcap goes here
@@ -101,7 +101,7 @@ class NetemSettings:
 @dataclasses.dataclass(frozen=True, slots=True)
 class GatewayConfig:
     site: str
-    mesh: MeshConfig = MeshConfig(mode=Mode.ROUTER, listen=("tcp/0.0.0.0:7447",))
+    mesh: MeshConfig = MeshConfig(mode=Mode.ROUTER, listen=("tcp/127.0.0.1:7447",))
     log: LogSettings = LogSettings()
     linkmon: LinkmonSettings = LinkmonSettings()
     netem: NetemSettings = NetemSettings()
@@ -117,10 +117,15 @@ def load(path: str | pathlib.Path) -> GatewayConfig:
     return config.load(GatewayConfig, path)
 
 
-def router_config(cfg: GatewayConfig, extra_listen: tuple[str, ...] = ()) -> MeshConfig:
-    """The MeshConfig of the router session: mode router, plus ``extra_listen``."""
+def router_config(cfg: GatewayConfig, extra_listen: tuple[str, ...] = (), *,
+                  emulation: bool = False) -> MeshConfig:
+    """The MeshConfig of the router session: mode router, plus ``extra_listen``.
+    ``emulation``: the extra endpoints are the emulated 4G uplink on a veth of
+    this machine (netem netns), plain tcp by design; the session accepts them
+    as insecure, and warns so."""
     listen = tuple(dict.fromkeys(cfg.mesh.listen + extra_listen))
-    return dataclasses.replace(cfg.mesh, mode=Mode.ROUTER, listen=listen)
+    insecure = cfg.mesh.allow_insecure or (emulation and bool(extra_listen))
+    return dataclasses.replace(cfg.mesh, mode=Mode.ROUTER, listen=listen, allow_insecure=insecure)
 
 
 def tcp_target(listen: tuple[str, ...]) -> tuple[str, int]:

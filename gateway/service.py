@@ -100,7 +100,7 @@ class Gateway:
             self.mcap = McapLog(self.out_dir / "gateway.mcap", profile="skynet")
             stack.callback(self.mcap.close)
             extra, uplink = await self._start_uplink(stack)
-            mcfg = router_config(cfg, extra)
+            mcfg = router_config(cfg, extra, emulation=True)
             mesh = await stack.enter_async_context(Mesh.open(mcfg))
             mesh.token(keys.alive(self.site, "gateway", 0))
             lm = cfg.linkmon

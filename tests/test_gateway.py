@@ -37,8 +37,8 @@ def ep(port: int) -> str:
     return f"tcp/127.0.0.1:{port}"
 
 
-def write_site(tmp: pathlib.Path, port: int, **netem_table: object) -> pathlib.Path:
-    lines = [f'site = "{SITE}"', "[mesh]", f'listen = ["{ep(port)}"]', "[log]",
+def write_site(tmp: pathlib.Path, port: int, *, insecure: bool = False, **netem_table: object) -> pathlib.Path:
+    lines = [f'site = "{SITE}"', "[mesh]", f'listen = ["{ep(port)}"]', f"allow_insecure = {str(insecure).lower()}", "[log]",
              f'dir = "{tmp / "log"}"', "[linkmon]", "rate_hz = 5.0", "report_s = 0.5"]
     if netem_table:
         lines.append("[netem]")
@@ -250,13 +250,14 @@ def _rcu_in_namespace_and_uav1(tmp_path, spawn, port: int, link) -> list[dict]:
     inside the namespace, uav1 on loopback probing it: uav1's reports."""
     ns, host_ip, ns_ip = link
     assert link.argv_in_ns(["true"])[:4] == ["ip", "netns", "exec", ns]
-    site = write_site(tmp_path, port)
+    site = write_site(tmp_path, port, insecure=True)   # the namespace's veth end: plain tcp by design
     gw = spawn(*SKYNET, "gateway", "--config", site, "--out", tmp_path,
                "--listen", ep(port), "--listen", f"tcp/{host_ip}:{port}")
     gw.wait_line("gateway ready", 60)
     rcu = spawn(*link.argv_in_ns([*SKYNET, "linkmon", "--site", SITE, "--me", "rcu",
                                   "--mode", "client", "--connect", f"tcp/{host_ip}:{port}",
-                                  "--token", "rcu/0", "--peers", "", "--stdin"]))
+                                  "--token", "rcu/0", "--peers", "", "--stdin",
+                                  "--allow-insecure"]))   # the namespace's veth: plain tcp by design
     rcu.wait_line("linkmon ready", 60)
     uav1 = linkmon(spawn, "uav1", "--connect", ep(port), "--token", "uav/1", "--peers", "rcu",
                    "--window", "2")
