@@ -1,33 +1,28 @@
-"""``skynet sitl`` (a simulated 3DR Solo speaking ArduCopter MAVLink) and ``skynet attitude-study``.
-
-Camera extension point: if the module ``sitl.camera`` defines
-
-    add_arguments(parser: argparse.ArgumentParser) -> None
-    camera_from_args(args: argparse.Namespace, home: skynet.frames.Origin, instance: int) -> Camera | None
-
-then ``skynet sitl`` calls the first when it builds its parser and the second when it builds the
-vehicle, and attaches the returned object (see :class:`sitl.mavlink.Camera`) as ``vehicle.camera``.
-Keep ``sitl.camera``'s top-level imports light: it is imported by ``skynet --help``.
-Programmatic users pass ``camera_factory`` to :func:`build_vehicle` instead.
+"""The parsers of ``skynet sitl`` (a simulated 3DR Solo speaking ArduCopter MAVLink) and
+``skynet attitude-study``; their handlers are in :mod:`sitl.sitl_command` and :mod:`sitl.study_command`, imported only when one runs.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
-import sys
-from collections.abc import Callable
 
-DEFAULT_HOME = "-35.363261,149.165230,584,0"  # ArduPilot SITL's default home (CMAC), heading deg
+from sitl.defaults import DEFAULT_GEOID_SEPARATION_M, DEFAULT_HOME, DEMO_RESOLUTION
 
 
-def _camera_module():
-    try:
-        return importlib.import_module("sitl.camera")
-    except ModuleNotFoundError as exc:
-        if exc.name == "sitl.camera":
-            return None
-        raise
+def add_camera_arguments(parser: argparse.ArgumentParser) -> None:
+    """The camera options of ``skynet sitl`` (see sitl.camera.camera_from_args)."""
+    g = parser.add_argument_group("camera", "a GoPro on a pitch gimbal rendering the mission's synthetic site")
+    g.add_argument("--camera-mission", metavar="MISSION.toml", default=None,
+                   help="render this mission's structures and defects; without it the vehicle has no camera")
+    g.add_argument("--camera-dir", metavar="DIR", default="photos",
+                   help="where IMG_NNNN.jpg and IMG_NNNN.json go (default %(default)s)")
+    g.add_argument("--world-seed", type=int, default=1, metavar="N",
+                   help="seed of the synthetic defects; the same as the loopback's ground truth (default %(default)s)")
+    g.add_argument("--camera-resolution", default=f"{DEMO_RESOLUTION[0]}x{DEMO_RESOLUTION[1]}", metavar="WxH",
+                   help="image size; 'mission' for the [camera] section's (e.g. 4000x3000); the field of view "
+                        "stays the mission's (default %(default)s)")
+    g.add_argument("--gimbal-pitch-deg", type=float, default=0.0, metavar="DEG",
+                   help="gimbal pitch, 0 = horizontal, -90 = down (default %(default)s)")
 
 
 def register(subparsers) -> None:
@@ -38,8 +33,11 @@ def register(subparsers) -> None:
                     "(EKF delay, failsafe timeouts, DISARM_DELAY, time_boot_ms) runs in simulated time.")
     p.add_argument("-I", "--instance", type=int, default=0, help="instance N: TCP port 5760+10*N, sysid N+1")
     p.add_argument("--home", default=DEFAULT_HOME, metavar="LAT,LON,ALT,HEADING",
-                   help="home: latitude, longitude (WGS84 deg), altitude m (reported as AMSL; also the height of the "
-                        "skynet.frames.Origin, there is no geoid model), heading deg from north (default %(default)s)")
+                   help="home: latitude, longitude (WGS84 deg), altitude m AMSL, heading deg from north "
+                        "(default %(default)s)")
+    p.add_argument("--geoid-separation-m", type=float, default=DEFAULT_GEOID_SEPARATION_M, metavar="N",
+                   help="geoid height above the WGS84 ellipsoid, m: GPS_RAW_INT.alt_ellipsoid = AMSL + N "
+                        "(default %(default)s, about right near Sydney)")
     p.add_argument("--speedup", type=float, default=1.0, metavar="K", help="simulate K times faster than real time")
     p.add_argument("--controller", default="adtsm", choices=["adtsm", "aqcsm", "smc", "atsm", "pid"],
                    help="attitude controller (default %(default)s)")
@@ -72,10 +70,8 @@ def register(subparsers) -> None:
                         "separation and clearance from it")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="set an ArduCopter parameter at boot, e.g. FS_GCS_ENABLE=1 (repeatable)")
-    cam = _camera_module()
-    if cam is not None and hasattr(cam, "add_arguments"):
-        cam.add_arguments(p)
-    p.set_defaults(func=_sitl)
+    add_camera_arguments(p)
+    p.set_defaults(func="sitl.sitl_command:run_sitl")
 
     s = subparsers.add_parser("attitude-study", help="reproduce thesis section 3.6: controller step responses",
                               description="Step to (-10, 10, 45) deg for AdTSM, AQCSM, SMC, ATSM and PID in the "
@@ -84,126 +80,4 @@ def register(subparsers) -> None:
     s.add_argument("--out", default="attitude-study", metavar="DIR", help="directory for the plots")
     s.add_argument("--json", action="store_true", help="print the result as one JSON object")
     s.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
-    s.set_defaults(func=_study)
-
-
-def _floats(text: str, n: tuple[int, ...], what: str) -> list[float]:
-    try:
-        vals = [float(v) for v in text.split(",")]
-    except ValueError:
-        raise ValueError(f"{what} {text!r} is not a list of numbers") from None
-    if len(vals) not in n:
-        raise ValueError(f"{what} {text!r} needs {' or '.join(map(str, n))} numbers")
-    return vals
-
-
-def build_vehicle(args: argparse.Namespace, camera_factory: Callable | None = None):
-    """The :class:`sitl.vehicle.Vehicle` described by parsed ``skynet sitl`` arguments.
-
-    ``camera_factory(args, home, instance) -> Camera | None``; default: ``sitl.camera.camera_from_args``
-    if that exists."""
-    import math
-
-    import numpy as np
-
-    from skynet.frames import Origin
-    from sitl.sim import GpsGrade, SimConfig
-    from sitl.vehicle import Vehicle, VehicleConfig
-
-    lat, lon, alt, heading = _floats(args.home, (4,), "--home")
-    wind = _floats(args.wind, (2, 3), "--wind")
-    speed, from_deg = wind[0], wind[1]
-    gust = wind[2] if len(wind) == 3 else 0.0
-    # blowing FROM from_deg: the air moves toward from_deg + 180
-    to = math.radians(from_deg + 180.0)
-    wind_enu = (speed * math.sin(to), speed * math.cos(to), 0.0)
-    tdist = tuple(_floats(args.torque_dist, (3,), "--torque-dist"))
-    params = {}
-    from sitl.vehicle import DEFAULT_PARAMS
-
-    for item in args.param:
-        name, sep, value = item.partition("=")
-        name = name.strip().upper()
-        if not sep:
-            raise ValueError(f"--param {item!r} is not NAME=VALUE")
-        if name not in DEFAULT_PARAMS:
-            raise ValueError(f"--param {name!r} is not one of {', '.join(sorted(DEFAULT_PARAMS))}")
-        params[name] = float(value)
-    home = Origin(lat, lon, alt)
-    sim_cfg = SimConfig(controller=args.controller, wind_enu_mps=wind_enu, gust_sigma_mps=gust,
-                        gps=GpsGrade(args.gps), payload_kg=args.payload, torque_dist_nm=tdist,
-                        delta_inertia=args.inertia_uncertainty, imu_noise=args.imu_noise)
-    sysid = args.sysid if args.sysid is not None else args.instance + 1
-    cfg = VehicleConfig(sysid=sysid, home=home, heading_deg=heading, ekf_delay_s=args.ekf_delay,
-                        rc_mode_switch=args.rc_mode_switch, params=tuple(params.items()))
-    vehicle = Vehicle(cfg, sim_cfg, np.random.default_rng(args.seed))
-    if camera_factory is None:
-        cam = _camera_module()
-        camera_factory = getattr(cam, "camera_from_args", None) if cam is not None else None
-    if camera_factory is not None:
-        vehicle.camera = camera_factory(args, home, args.instance)
-    return vehicle
-
-
-def _sitl(args: argparse.Namespace) -> int:
-    from sitl.mavlink import EndpointError, serve
-
-    if args.speedup <= 0:
-        print("skynet sitl: --speedup must be positive", file=sys.stderr)
-        return 2
-    try:
-        vehicle = build_vehicle(args)
-    except (ValueError, KeyError) as exc:
-        print(f"skynet sitl: {exc}", file=sys.stderr)
-        return 2
-    key = None
-    if args.signing_key_file is not None:
-        from skynet.secrets import SecretFileError, read_secret_file
-
-        try:
-            key = read_secret_file(args.signing_key_file, size=32)
-        except SecretFileError as exc:
-            print(f"skynet sitl: --signing-key-file: {exc}", file=sys.stderr)
-            return 2
-    port = args.port if args.port is not None else 5760 + 10 * args.instance
-    truth = None
-    if args.truth_log is not None:
-        from sitl.truth import TruthLog
-        from skynet.mcaplog import McapLogError
-
-        try:
-            truth = TruthLog(args.truth_log)
-        except McapLogError as exc:
-            print(f"skynet sitl: --truth-log: {exc}", file=sys.stderr)
-            return 2
-    try:
-        return serve(vehicle, port=port, instance=args.instance, speedup=args.speedup, outs=args.out,
-                     signing_key=key, truth=truth)
-    except EndpointError as exc:
-        print(f"skynet sitl: {exc}", file=sys.stderr)
-        return 1
-
-
-def _study(args: argparse.Namespace) -> int:
-    import json
-    import math
-
-    from sitl.study import format_table, plot_study, run_study
-
-    result, traces = run_study()
-    paths = [] if args.no_plots else plot_study(traces, args.out)
-    if args.json:
-        # a response that never settles has settling_s null (JSON has no infinity)
-        def clean(o):
-            if isinstance(o, dict):
-                return {k: clean(v) for k, v in o.items()}
-            if isinstance(o, list):
-                return [clean(v) for v in o]
-            return None if isinstance(o, float) and not math.isfinite(o) else o
-
-        print(json.dumps(clean(result)))
-    else:
-        print(format_table(result))
-        for p in paths:
-            print(f"wrote {p}")
-    return 0
+    s.set_defaults(func="sitl.study_command:run_attitude_study")

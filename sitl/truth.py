@@ -8,13 +8,16 @@ flew apart. ``skynet sitl --truth-log PATH`` writes the simulation's state
 instead, on topic ``/sitl/truth`` (schema ``skynet.Event``, JSON):
 
     {"t_sim_s", "pos_enu_m" (about home), "vel_enu_mps", "att_rpy_rad",
-     "lat_deg", "lon_deg", "alt_m", "armed", "mode"}
+     "lat_deg", "lon_deg", "alt_m", "alt_amsl_m", "armed", "mode"}
+
+where ``alt_amsl_m`` is the altitude above mean sea level (home AMSL + height, the datum of MAVLink's
+GLOBAL_POSITION_INT.alt), and ``alt_m`` is the same AMSL value under the field name older readers use
 
 at ``rate_hz`` of simulated time, each stamped with the wall clock
 (time.time_ns, the clock every process of a loopback run shares) at which
 the pacer meant that simulated moment to happen: after a moment starved
 of CPU the simulation catches up in a burst, and its states keep their
-times; and a foxglove.LocationFix on ``/sitl/fix``.
+times; and a foxglove.LocationFix on ``/sitl/fix`` (altitude AMSL, as the agents' fixes).
 """
 
 from __future__ import annotations
@@ -26,8 +29,10 @@ import numpy as np
 
 from skynet.frames import enu_to_geodetic
 from skynet.mcaplog import McapLog
+from sitl.vehicle import Vehicle
 
 TOPIC = "/sitl/truth"
+FIX_TOPIC = "/sitl/fix"
 
 
 class TruthLog:
@@ -40,7 +45,7 @@ class TruthLog:
         self._next_s = -1.0
         self.log = McapLog(path, profile="skynet-sitl")
 
-    def sample(self, v, t_ns: int | None = None) -> None:
+    def sample(self, v: Vehicle, t_ns: int | None = None) -> None:
         """Log the vehicle's state if a period of sim time has passed since the
         last one, stamped ``t_ns`` (UTC ns; default now)."""
         if v.t_s < self._next_s:
@@ -49,15 +54,15 @@ class TruthLog:
         sim = v.sim
         pos = sim.pos_enu_m
         lat, lon, _ = enu_to_geodetic(np.asarray(pos), v.home)
-        alt = v.home.alt_m + float(pos[2])
+        alt_amsl_m = v.home_alt_amsl_m + float(pos[2])
         t_ns = time.time_ns() if t_ns is None else int(t_ns)
         self.log.event(TOPIC, {
             "t_sim_s": round(float(v.t_s), 4), "pos_enu_m": [float(x) for x in pos],
             "vel_enu_mps": [float(x) for x in sim.vel_enu_mps],
             "att_rpy_rad": [float(x) for x in sim.att_rpy_rad],
-            "lat_deg": float(lat), "lon_deg": float(lon), "alt_m": alt,
+            "lat_deg": float(lat), "lon_deg": float(lon), "alt_m": alt_amsl_m, "alt_amsl_m": alt_amsl_m,
             "armed": bool(v.armed), "mode": v.mode.name}, t_ns)
-        self.log.location_fix("/sitl/fix", t_ns, float(lat), float(lon), alt)
+        self.log.location_fix(FIX_TOPIC, t_ns, float(lat), float(lon), alt_amsl_m)
 
     def close(self) -> None:
         self.log.close()

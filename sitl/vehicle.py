@@ -6,23 +6,21 @@ the wall clock. The MAVLink edge (:mod:`sitl.mavlink`) turns messages into the c
 drains :attr:`Vehicle.outbox`. Behaviour follows ArduCopter 4.x as measured on ArduPilot SITL
 (/work/shared/reference/ardupilot-guided-notes.md) and documented at ardupilot.org:
 
-* GUIDED mode (https://ardupilot.org/copter/docs/ac2_guidedmode.html): position targets persist,
-  velocity targets stop after GUID_TIMEOUT (3 s) without an update; takeoff only when armed in GUIDED.
+* GUIDED mode: targets in :mod:`sitl.guided`; takeoff only when armed in GUIDED.
 * Takeoff (MAV_CMD_NAV_TAKEOFF, https://ardupilot.org/dev/docs/copter-commands-in-guided-mode.html):
   refused with MAV_RESULT_FAILED when disarmed or not in GUIDED; DISARM_DELAY (10 s) disarms an armed
   copter that has not taken off.
-* GCS failsafe (https://ardupilot.org/copter/docs/gcs-failsafe.html; the action enum as in
-  ArduCopter/events.cpp): FS_GCS_ENABLE 1 RTL, 2 RTL (the old "continue mission"), 3 SmartRTL (here RTL),
-  4/5 LAND, 6 DO_LAND_START or RTL (here RTL), 7 BRAKE; triggered after FS_GCS_TIMEOUT seconds without a
-  GCS HEARTBEAT, only once a GCS has been seen and only when armed and flying.
+* GCS failsafe: :mod:`sitl.gcs_failsafe`. Parameters: :mod:`sitl.copter_params`.
 * LAND descends at WPNAV_SPEED_DN above 10 m and LAND_SPEED (0.5 m/s) below; disarms ~2 s after touchdown.
 
 Frames: the local frame is ENU about home (m); the MAVLink edge converts to NED and WGS84.
+Altitude datums: home's altitude is AMSL (what MAVLink's GLOBAL_POSITION_INT.alt reports); heights in
+the local frame are above home (``_rel_m``); the height above the WGS84 ellipsoid is AMSL + the geoid
+separation N (``VehicleConfig.geoid_separation_m``).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import enum
 import math
 from collections import deque
@@ -30,45 +28,45 @@ from collections import deque
 import numpy as np
 
 from skynet.ardupilot import CopterMode, MavResult, Severity
-from skynet.frames import Origin
+from sitl.camera_api import TriggeredCamera
+from sitl.copter_params import CM_PER_M, DEFAULT_PARAMS, SPEED_PARAM_OF_TYPE, SYSID_PARAMS, apply_speeds, wpnav_mps
+from sitl.gcs_failsafe import FailsafeChange, GcsFailsafe, mode_of_action
+from sitl.guided import GuidedTargets, bearing_to
 from sitl.sim import Sim, SimConfig
+from sitl.vehicle_config import Event, StatusText, VehicleConfig
 
+__all__ = ["DEFAULT_PARAMS", "CopterMode", "Event", "MavResult", "StatusText", "Vehicle", "VehicleConfig"]
 
-DEFAULT_PARAMS: dict[str, float] = {
-    "SYSID_THISMAV": 1.0, "MAV_SYSID": 1.0,        # 4.7 renamed SYSID_THISMAV to MAV_SYSID: serve both
-    "WPNAV_SPEED": 500.0, "WPNAV_SPEED_UP": 250.0, "WPNAV_SPEED_DN": 150.0, "WPNAV_ACCEL": 250.0,
-    "LAND_SPEED": 50.0, "RTL_ALT": 1500.0, "WP_YAW_BEHAVIOR": 2.0, "ANGLE_MAX": 3000.0,
-    "FS_GCS_ENABLE": 0.0, "FS_GCS_TIMEOUT": 5.0, "BATT_LOW_VOLT": 14.0, "ARMING_CHECK": 1.0,
-    "DISARM_DELAY": 10.0, "GUID_TIMEOUT": 3.0,
-}
 #: modes that need a position estimate (ArduCopter's mode->requires_GPS())
 POSITION_MODES = {CopterMode.GUIDED, CopterMode.LOITER, CopterMode.RTL, CopterMode.BRAKE}
 ARMABLE_MODES = {CopterMode.STABILIZE, CopterMode.ALT_HOLD, CopterMode.GUIDED, CopterMode.LOITER, CopterMode.BRAKE}
-LAND_ALT_LOW_M = 10.0
+#: Below this height (m above home) LAND descends at LAND_SPEED instead of WPNAV_SPEED_DN
+LAND_ALT_LOW_REL_M = 10.0
 LOGIC_DIV = 8       # vehicle logic every 8 physics steps (50 Hz at 400 Hz)
+#: Disarm this long after touchdown, s; touchdowns within this time of the takeoff do not count, s
+TOUCHDOWN_DISARM_S = 2.0
+TAKEOFF_GRACE_S = 1.0
+#: RTL: the climb is done within this of RTL_ALT (m); home is reached within this radius (m) and speed (m/s)
+RTL_CLIMB_TOLERANCE_M = 0.2
+RTL_HOME_RADIUS_M = 0.5
+RTL_HOME_SPEED_MPS = 0.05
+#: A descent aims below the ground (m above home): it ends on touchdown
+DESCENT_TARGET_REL_M = -3.0
+#: BRAKE: deceleration as a fraction of the tilt limit's, and jerk per unit of deceleration (1/s)
+BRAKE_ACCEL_FRACTION = 0.9
+BRAKE_JERK_PER_ACCEL_PER_S = 4.0
+#: PreArm messages by the fraction of the EKF delay that has passed
+PREARM_ACCELS_BEFORE = 0.2
+PREARM_HOME_BEFORE = 0.4
+#: A LiPo cell's nominal voltage, V
+CELL_NOMINAL_V = 3.7
 
 
-@dataclasses.dataclass(frozen=True, slots=True)
-class VehicleConfig:
-    """Identity and start-up behaviour (times in simulated seconds)."""
-
-    sysid: int = 1
-    home: Origin = Origin(-35.363261, 149.165230, 584.0)
-    heading_deg: float = 0.0
-    ekf_delay_s: float = 5.0
-    rc_mode_switch: bool = True
-    rc_switch_at_s: float = 2.0
-    params: tuple = ()              # (NAME, value) overrides of DEFAULT_PARAMS
-
-
-@dataclasses.dataclass(frozen=True, slots=True)
-class StatusText:
-    severity: Severity
-    text: str
-
-
-class Event(enum.Enum):
-    HOME_SET = "home_set"
+class RtlPhase(enum.Enum):
+    NONE = "none"
+    CLIMB = "climb"
+    RETURN = "return"
+    LAND = "land"
 
 
 class Vehicle:
@@ -87,17 +85,15 @@ class Vehicle:
         self.ekf_ready = False
         self.home_set = False
         self.outbox: deque = deque(maxlen=256)
-        self.camera = None                     # optional sitl.mavlink.Camera
+        self.camera: TriggeredCamera | None = None
         self._rc_switched = False
         self._armed_at: float | None = None
         self._taken_off = False
         self._takeoff_t = 0.0
         self._touchdown_at: float | None = None
-        self._vel_target_at: float | None = None
-        self._yaw_rate: float | None = None
-        self._rtl_phase = ""
-        self._last_gcs_hb: float | None = None
-        self._gcs_failsafe = False
+        self._guided = GuidedTargets(self.sim)
+        self._rtl_phase = RtlPhase.NONE
+        self._gcs = GcsFailsafe()
         self._batt_low_sent = False
         self._apply_speeds()
 
@@ -140,10 +136,10 @@ class Vehicle:
                 if t - self._armed_at >= self.params["DISARM_DELAY"] > 0:
                     self._say(Severity.INFO, "Disarming motors")
                     self._disarm()
-            elif self._taken_off and landed and sim.t_s > (self._takeoff_t + 1.0):
+            elif self._taken_off and landed and sim.t_s > (self._takeoff_t + TAKEOFF_GRACE_S):
                 if self._touchdown_at is None:
                     self._touchdown_at = t
-                elif t - self._touchdown_at >= 2.0:
+                elif t - self._touchdown_at >= TOUCHDOWN_DISARM_S:
                     self._say(Severity.INFO, "Land complete, disarming")
                     self._disarm()
             else:
@@ -155,35 +151,28 @@ class Vehicle:
             self._say(Severity.CRITICAL, f"Battery 1 is low {sim.voltage_v:.2f}V used {self.mah_used:.0f} mAh")
 
     def _descending(self) -> bool:
-        return self.mode == CopterMode.RTL and self._rtl_phase == "land"
+        return self.mode == CopterMode.RTL and self._rtl_phase == RtlPhase.LAND
 
     def _update_mode_targets(self) -> None:
         sim = self.sim
         if not sim.flying:
             return
         t = self.t_s
-        z = sim.pos_enu_m[2]
+        height_rel_m = sim.pos_enu_m[2]
         if self.mode == CopterMode.GUIDED:
-            if self._vel_target_at is not None and t - self._vel_target_at > self.params["GUID_TIMEOUT"]:
-                # ArduCopter on a stale target: velocity-only -> stop; position+velocity -> keep the
-                # position, drop the velocity
-                if sim.shaper.goal_pos is not None:
-                    sim.shaper.goal_ff = None
-                else:
-                    sim.shaper.set_velocity((0.0, 0.0, 0.0))
-                self._vel_target_at = None
-            if self._yaw_rate is not None:
-                sim.yaw_target = sim.yaw_ref + self._yaw_rate * 0.25
-        elif self.mode == CopterMode.LAND or (self.mode == CopterMode.RTL and self._rtl_phase == "land"):
-            sim.shaper.speed_dn = self._wpnav("WPNAV_SPEED_DN") if z > LAND_ALT_LOW_M else self.params["LAND_SPEED"] / 100
+            self._guided.update(t, self.params["GUID_TIMEOUT"])
+        elif self.mode == CopterMode.LAND or self._descending():
+            sim.shaper.speed_dn = (self._wpnav("WPNAV_SPEED_DN") if height_rel_m > LAND_ALT_LOW_REL_M
+                                   else self.params["LAND_SPEED"] / CM_PER_M)
         elif self.mode == CopterMode.RTL:
             sp = sim.shaper
-            if self._rtl_phase == "climb" and abs(z - sp.goal_pos[2]) < 0.2:
-                self._rtl_phase = "return"
+            if self._rtl_phase == RtlPhase.CLIMB and abs(height_rel_m - sp.goal_pos[2]) < RTL_CLIMB_TOLERANCE_M:
+                self._rtl_phase = RtlPhase.RETURN
                 sp.set_position((0.0, 0.0, sp.goal_pos[2]))
-                sim.yaw_target = self._bearing_to((0.0, 0.0)) or sim.yaw_target
-            elif self._rtl_phase == "return" and math.hypot(*sim.pos_enu_m[:2]) < 0.5 and abs(sp.vel[0]) + abs(sp.vel[1]) < 0.05:
-                self._rtl_phase = "land"
+                sim.yaw_target = bearing_to(sim, (0.0, 0.0)) or sim.yaw_target
+            elif (self._rtl_phase == RtlPhase.RETURN and math.hypot(*sim.pos_enu_m[:2]) < RTL_HOME_RADIUS_M
+                  and abs(sp.vel[0]) + abs(sp.vel[1]) < RTL_HOME_SPEED_MPS):
+                self._rtl_phase = RtlPhase.LAND
                 self._start_descent()
         elif self.mode == CopterMode.STABILIZE:
             # no pilot: the throttle stick sits at its minimum
@@ -191,27 +180,20 @@ class Vehicle:
 
     def _gcs_failsafe_check(self) -> None:
         action = int(self.params["FS_GCS_ENABLE"])
-        if self._last_gcs_hb is None or action == 0:
-            return
-        silent = self.t_s - self._last_gcs_hb > self.params["FS_GCS_TIMEOUT"]
-        if not silent:
-            if self._gcs_failsafe:
-                self._gcs_failsafe = False
-                self._say(Severity.INFO, "GCS Failsafe Cleared")
-            return
-        if self._gcs_failsafe or not (self.armed and self.sim.flying and self._taken_off):
-            return
-        self._gcs_failsafe = True
-        target = {1: CopterMode.RTL, 2: CopterMode.RTL, 3: CopterMode.RTL, 6: CopterMode.RTL, 4: CopterMode.LAND,
-                  5: CopterMode.LAND, 7: CopterMode.BRAKE}.get(action, CopterMode.RTL)
-        self._say(Severity.CRITICAL, "GCS Failsafe")
-        if self.mode not in (target, CopterMode.LAND):
-            self._enter_mode(target)
+        change = self._gcs.update(self.t_s, action, self.params["FS_GCS_TIMEOUT"],
+                                  self.armed and self.sim.flying and self._taken_off)
+        if change is FailsafeChange.CLEARED:
+            self._say(Severity.INFO, "GCS Failsafe Cleared")
+        elif change is FailsafeChange.TRIGGERED:
+            target = mode_of_action(action)
+            self._say(Severity.CRITICAL, "GCS Failsafe")
+            if self.mode not in (target, CopterMode.LAND):
+                self._enter_mode(target)
 
     # -- inputs ---------------------------------------------------------------------------------------
     def gcs_heartbeat(self) -> None:
         """A HEARTBEAT arrived from a ground station or companion (any other system)."""
-        self._last_gcs_hb = self.t_s
+        self._gcs.heartbeat(self.t_s)
 
     def set_mode(self, mode: int) -> MavResult:
         try:
@@ -231,8 +213,7 @@ class Vehicle:
         sim = self.sim
         prev = self.mode
         self.mode = m
-        self._vel_target_at = None
-        self._yaw_rate = None
+        self._guided.clear()
         if m == prev and m != CopterMode.RTL:
             return
         if not sim.flying:
@@ -245,20 +226,20 @@ class Vehicle:
             sp.reset(sim.nav_pos_enu_m(), sim.vel_enu_mps)
             if m == CopterMode.BRAKE:
                 # BRAKE stops as hard as the tilt limit allows
-                sp.accel_xy = 0.9 * sim.nominal.g_mps2 * math.tan(sim.pos_ctrl.k.angle_max_rad)
-                sp.jerk_xy = 4.0 * sp.accel_xy
+                sp.accel_xy = BRAKE_ACCEL_FRACTION * sim.nominal.g_mps2 * math.tan(sim.pos_ctrl.k.angle_max_rad)
+                sp.jerk_xy = BRAKE_JERK_PER_ACCEL_PER_S * sp.accel_xy
             sp.set_position(self._stopping_point())
         elif m == CopterMode.LAND:
             self._start_descent()
         elif m == CopterMode.RTL:
-            alt = max(pos[2], self.params["RTL_ALT"] / 100.0)
-            self._rtl_phase = "climb"
-            sp.set_position((pos[0], pos[1], alt))
+            rtl_rel_m = max(pos[2], self.params["RTL_ALT"] / CM_PER_M)
+            self._rtl_phase = RtlPhase.CLIMB
+            sp.set_position((pos[0], pos[1], rtl_rel_m))
 
     def _start_descent(self) -> None:
         sp = self.sim.shaper
         x, y = (sp.goal_pos[0], sp.goal_pos[1]) if sp.goal_pos is not None else self.sim.pos_enu_m[:2]
-        sp.set_position((x, y, -3.0))  # below ground: the descent ends on touchdown
+        sp.set_position((x, y, DESCENT_TARGET_REL_M))
 
     def _stopping_point(self) -> tuple:
         """Where the shaper can stop from its current velocity: v^2 / 2a plus the jerk ramp v a / 2j."""
@@ -276,8 +257,8 @@ class Vehicle:
         if not self.ekf_ready and not force:
             # ARMING_CHECK 0 skips the sensor checks, but a position estimate stays mandatory (notes)
             frac = self.t_s / max(self.cfg.ekf_delay_s, 1e-9) if self.params["ARMING_CHECK"] else 1.0
-            why = ("Accels inconsistent" if frac < 0.2 else "AHRS: waiting for home" if frac < 0.4
-                   else "Need Position Estimate")
+            why = ("Accels inconsistent" if frac < PREARM_ACCELS_BEFORE else "AHRS: waiting for home"
+                   if frac < PREARM_HOME_BEFORE else "Need Position Estimate")
             self._say(Severity.CRITICAL, f"PreArm: {why}")
             return MavResult.FAILED
         if self.mode not in ARMABLE_MODES and not force:
@@ -303,22 +284,22 @@ class Vehicle:
         self.armed = False
         self._armed_at = None
         self._touchdown_at = None
-        self._gcs_failsafe = False
+        self._gcs.reset()
         self.sim.disarm()
 
-    def takeoff(self, alt_m: float) -> MavResult:
-        """MAV_CMD_NAV_TAKEOFF to ``alt_m`` above home."""
+    def takeoff(self, alt_rel_m: float) -> MavResult:
+        """MAV_CMD_NAV_TAKEOFF to ``alt_rel_m`` above home."""
         if not self.armed or self.mode != CopterMode.GUIDED or not self.ekf_ready:
             return MavResult.FAILED
         if self._taken_off and not self.sim.on_ground:
             return MavResult.FAILED      # already flying
-        if not (math.isfinite(alt_m) and alt_m > 0):
+        if not (math.isfinite(alt_rel_m) and alt_rel_m > 0):
             return MavResult.FAILED
         sim = self.sim
         sim.start_flying()
         self._apply_speeds()
         x, y, _ = sim.pos_enu_m
-        sim.shaper.set_position((x, y, alt_m))
+        sim.shaper.set_position((x, y, alt_rel_m))
         self._taken_off = True
         self._takeoff_t = self.t_s
         return MavResult.ACCEPTED
@@ -334,27 +315,18 @@ class Vehicle:
         return MavResult.ACCEPTED
 
     def condition_yaw(self, angle_deg: float, rate_dps: float, direction: int, relative: bool) -> MavResult:
-        """MAV_CMD_CONDITION_YAW: heading (deg from north, or relative with direction +1 cw / -1 ccw)."""
-        sim = self.sim
-        heading = math.pi / 2 - sim.yaw_ref
-        if relative:
-            target = heading + math.radians(angle_deg) * (1 if direction >= 0 else -1)
-        else:
-            target = math.radians(angle_deg)
-        sim.yaw_target = math.pi / 2 - target
-        if rate_dps > 0:
-            sim.yaw_rate_max = math.radians(rate_dps)
-        self._yaw_rate = None
+        """MAV_CMD_CONDITION_YAW: see :meth:`sitl.guided.GuidedTargets.condition_yaw`."""
+        self._guided.condition_yaw(angle_deg, rate_dps, direction, relative)
         return MavResult.ACCEPTED
 
     def change_speed(self, speed_type: int, speed_mps: float) -> MavResult:
         """MAV_CMD_DO_CHANGE_SPEED: 0/1 horizontal, 2 climb, 3 descent (m/s; <= 0 means no change)."""
         if speed_mps <= 0:
             return MavResult.ACCEPTED
-        name = {0: "WPNAV_SPEED", 1: "WPNAV_SPEED", 2: "WPNAV_SPEED_UP", 3: "WPNAV_SPEED_DN"}.get(int(speed_type))
+        name = SPEED_PARAM_OF_TYPE.get(int(speed_type))
         if name is None:
             return MavResult.FAILED
-        self.params[name] = speed_mps * 100.0
+        self.params[name] = speed_mps * CM_PER_M
         self._apply_speeds()
         return MavResult.ACCEPTED
 
@@ -363,56 +335,28 @@ class Vehicle:
         """A GUIDED target (ENU about home): position (persists), velocity (times out after GUID_TIMEOUT),
         or both (a moving position with velocity feed-forward; the velocity times out, the position
         stays). Ignored outside GUIDED flight. Returns whether it was applied."""
-        sim = self.sim
-        if self.mode != CopterMode.GUIDED or not self.armed or not sim.flying:
+        if self.mode != CopterMode.GUIDED or not self.armed or not self.sim.flying:
             return False
-        if pos_enu_m is not None:
-            ff = None if vel_enu_mps is None else tuple(float(v) for v in vel_enu_mps)
-            sim.shaper.set_position(tuple(float(v) for v in pos_enu_m), ff)
-            self._vel_target_at = None if ff is None else self.t_s
-            if yaw_enu_rad is None and yaw_rate_radps is None and self.params["WP_YAW_BEHAVIOR"] != 0:
-                b = self._bearing_to(pos_enu_m[:2])
-                if b is not None:
-                    sim.yaw_target = b
-        elif vel_enu_mps is not None:
-            sim.shaper.set_velocity(tuple(float(v) for v in vel_enu_mps))
-            self._vel_target_at = self.t_s
-        if yaw_enu_rad is not None:
-            sim.yaw_target = float(yaw_enu_rad)
-            self._yaw_rate = None
-        elif yaw_rate_radps is not None:
-            self._yaw_rate = float(yaw_rate_radps)
+        self._guided.set(self.t_s, pos_enu_m, vel_enu_mps, yaw_enu_rad, yaw_rate_radps,
+                         yaw_toward=self.params["WP_YAW_BEHAVIOR"] != 0)
         return True
-
-    def _bearing_to(self, xy) -> float | None:
-        x, y = self.sim.pos_enu_m[:2]
-        dx, dy = xy[0] - x, xy[1] - y
-        return math.atan2(dy, dx) if math.hypot(dx, dy) > 2.0 else None
 
     def set_param(self, name: str, value: float) -> bool:
         """PARAM_SET; returns False for an unknown name (ArduPilot then stays silent)."""
         if name not in self.params or not math.isfinite(value):
             return False
         self.params[name] = float(value)
-        if name == "SYSID_THISMAV":
-            self.params["MAV_SYSID"] = float(value)
-        elif name == "MAV_SYSID":
-            self.params["SYSID_THISMAV"] = float(value)
+        if name in SYSID_PARAMS:
+            for alias in SYSID_PARAMS:
+                self.params[alias] = float(value)
         self._apply_speeds()
         return True
 
     def _wpnav(self, name: str) -> float:
-        return max(self.params[name], 10.0) / 100.0
+        return wpnav_mps(self.params, name)
 
     def _apply_speeds(self) -> None:
-        sp = self.sim.shaper
-        sp.speed_xy = self._wpnav("WPNAV_SPEED")
-        sp.speed_up = self._wpnav("WPNAV_SPEED_UP")
-        sp.speed_dn = self._wpnav("WPNAV_SPEED_DN")
-        sp.accel_xy = self._wpnav("WPNAV_ACCEL")
-        sp.jerk_xy = 5.0   # PSC_JERK_XY
-        self.sim.pos_ctrl.k = dataclasses.replace(self.sim.pos_ctrl.k,
-                                                  angle_max_rad=math.radians(self.params["ANGLE_MAX"] / 100.0))
+        apply_speeds(self.params, self.sim)
 
     # -- telemetry helpers ------------------------------------------------------------------------------
     @property
@@ -426,8 +370,19 @@ class Vehicle:
     @property
     def mah_used(self) -> float:
         p = self.sim.true
-        return self.sim.energy_used_wh / (p.battery_cells * 3.7) * 1000.0
+        return self.sim.energy_used_wh / (p.battery_cells * CELL_NOMINAL_V) * 1000.0
 
     @property
     def gcs_failsafe(self) -> bool:
-        return self._gcs_failsafe
+        return self._gcs.active
+
+    # -- altitude datums ----------------------------------------------------------------------------------
+    @property
+    def home_alt_amsl_m(self) -> float:
+        """Home's altitude above mean sea level, m."""
+        return self.home.alt_m
+
+    @property
+    def geoid_separation_m(self) -> float:
+        """N: geoid height above the WGS84 ellipsoid here, m (ellipsoid height = AMSL + N)."""
+        return self.cfg.geoid_separation_m

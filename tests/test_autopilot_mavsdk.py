@@ -42,6 +42,7 @@ _SITL_WITH_CAMERA = textwrap.dedent("""
     import argparse, pathlib, sys
     from sitl import cli
     from sitl.mavlink import CaptureResult, serve
+    from sitl.sitl_command import build_vehicle
     port, out = int(sys.argv[1]), pathlib.Path(sys.argv[2])
     parser = argparse.ArgumentParser()
     cli.register(parser.add_subparsers())
@@ -51,7 +52,7 @@ _SITL_WITH_CAMERA = textwrap.dedent("""
             path = out / f"IMG_{index:04d}.txt"
             path.write_text(f"{t_ns} {lat_deg} {lon_deg} {alt_m}")
             return CaptureResult(str(path), (0.0, 0.0, 0.0, 1.0))
-    vehicle = cli.build_vehicle(args, camera_factory=lambda a, home, i: FileCamera())
+    vehicle = build_vehicle(args, camera_factory=lambda a, home, i: FileCamera())
     sys.exit(serve(vehicle, port=port, instance=44, speedup=%d))
 """ % (SPEEDUP, SPEEDUP))
 

@@ -287,6 +287,36 @@ def test_velocity_target_times_out(sitl_factory):
     assert m.x < 20.0
 
 
+def test_altitude_datums_amsl_on_the_wire_ellipsoid_in_gps_raw(sitl_factory):
+    """GLOBAL_POSITION_INT, HOME_POSITION and GPS_GLOBAL_ORIGIN altitudes are AMSL (home AMSL + height);
+    GPS_RAW_INT.alt is AMSL and alt_ellipsoid = AMSL + N, per the MAVLink spec."""
+    home_amsl_mm, n_mm = 25_000, 22_500
+    s = sitl_factory("--home=-33.8756,151.1916,25,0", "--geoid-separation-m", "22.5")
+    conn = s.connect()
+    request_streams(conn)
+    airborne(conn, 6.0)
+    assert command(conn, M.MAV_CMD_GET_HOME_POSITION) == M.MAV_RESULT_ACCEPTED
+    assert wait_msg(conn, "HOME_POSITION").altitude == home_amsl_mm
+    assert command(conn, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN) == M.MAV_RESULT_ACCEPTED
+    assert wait_msg(conn, "GPS_GLOBAL_ORIGIN").altitude == home_amsl_mm
+    g = wait_msg(conn, "GLOBAL_POSITION_INT")
+    assert abs(g.alt - (home_amsl_mm + g.relative_alt)) <= 1          # AMSL = home AMSL + up, same sample
+    assert abs(g.alt - (home_amsl_mm + 6000)) < 300                   # 6 m up, within the position noise
+    raw = wait_msg(conn, "GPS_RAW_INT")
+    assert raw.alt_ellipsoid - raw.alt == n_mm
+    assert abs(raw.alt - (home_amsl_mm + 6000)) < 300                 # alt is AMSL, not ellipsoidal
+    assert abs(raw.alt - g.alt) < 300
+
+
+def test_default_geoid_separation_is_22_m(sitl_factory):
+    s = sitl_factory("--home=-33.8756,151.1916,25,0")
+    conn = s.connect()
+    request_streams(conn)
+    raw = wait_msg(conn, "GPS_RAW_INT")
+    assert raw.alt_ellipsoid - raw.alt == 22_000
+    assert abs(raw.alt - 25_000) < 300
+
+
 # -- in-process endpoint: camera hook, UDP output, vehicle logic -------------------------------------------
 
 import argparse  # noqa: E402
@@ -295,9 +325,10 @@ import socket  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from sitl.cli import build_vehicle, register  # noqa: E402
-from sitl.mavlink import CaptureResult, Camera, Endpoint  # noqa: E402
-from sitl.vehicle import CopterMode, MavResult  # noqa: E402
+from skynet.ardupilot import CopterMode, MavResult  # noqa: E402
+from sitl.cli import register  # noqa: E402
+from sitl.mavlink import CaptureResult, Endpoint, Link, TriggeredCamera  # noqa: E402
+from sitl.sitl_command import build_vehicle  # noqa: E402
 
 
 def parse_sitl_args(*argv: str) -> argparse.Namespace:
@@ -347,7 +378,7 @@ def test_camera_hook_and_udp_output(tmp_path):
     cam = DiskCamera(tmp_path)
     args = parse_sitl_args("-I", "5", "--ekf-delay", "1", "--home", "48.0,11.0,500,0")
     vehicle = build_vehicle(args, camera_factory=lambda a, home, inst: cam)
-    assert isinstance(vehicle.camera, Camera)
+    assert isinstance(vehicle.camera, TriggeredCamera)
     srv = InProcess(vehicle, outs=[f"udp:127.0.0.1:{udp.getsockname()[1]}"])
     try:
         from pymavlink.dialects.v20 import ardupilotmega as mav2
@@ -458,7 +489,7 @@ def test_global_int_amsl_and_body_frames_through_the_endpoint():
     v = guided_hover("--home", "10.0,20.0,100,0")
     ep = Endpoint(v, 0)
     sent = []
-    link = __import__("sitl.mavlink", fromlist=["Link"]).Link("test", sent.append, v.cfg.sysid, v.t_s)
+    link = Link("test", sent.append, v.cfg.sysid, v.t_s)
     enc = mav2.MAVLink(None, srcSystem=255, srcComponent=190)
     lat, lon = 10.0 + 10.0 / 110_600, 20.0  # ~10 m north
     msg = enc.set_position_target_global_int_encode(0, v.cfg.sysid, 1, M.MAV_FRAME_GLOBAL_INT, 0x0DF8,
@@ -499,7 +530,7 @@ def test_do_reposition_command_int_moves_in_guided():
     v = guided_hover("--home", "10.0,20.0,100,0")
     ep = Endpoint(v, 0)
     sent = []
-    link = __import__("sitl.mavlink", fromlist=["Link"]).Link("test", sent.append, v.cfg.sysid, v.t_s)
+    link = Link("test", sent.append, v.cfg.sysid, v.t_s)
     enc = mav2.MAVLink(None, srcSystem=255, srcComponent=190)
     v.set_mode(CopterMode.LOITER)
     lat = 10.0 - 8.0 / 110_600  # ~8 m south
@@ -567,5 +598,6 @@ def test_truth_log_records_the_simulated_flight(sitl_factory, tmp_path):
     assert t_wall[-1] <= wall_end + 20e9                                  # stamped with the wall clock
     top = max(rows, key=lambda r: r[1]["pos_enu_m"][2])[1]
     assert top["pos_enu_m"][2] == pytest.approx(6.0, abs=0.5) and top["armed"] and top["mode"] == "GUIDED"
+    assert top["alt_amsl_m"] == top["alt_m"] == pytest.approx(30.0 + top["pos_enu_m"][2])  # AMSL = home + up
     enu = geodetic_to_enu(top["lat_deg"], top["lon_deg"], top["alt_m"], Origin(51.5, -0.1, 30.0))
     np.testing.assert_allclose(enu, top["pos_enu_m"], atol=0.01)          # geodetic and local agree

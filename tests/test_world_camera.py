@@ -15,6 +15,7 @@ from rcu.detect import load_truth
 from skynet import frames
 from skynet.site import Cylinder, Site, camera_rotation_enu, facing, project, quat_xyzw_to_matrix
 from sitl import camera as C
+from sitl.cli import add_camera_arguments
 from sitl.world import DefectKind, DefectSpec, World, load_ground_truth
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -139,7 +140,7 @@ def test_camera_from_sitl_arguments_places_the_vehicle_home_in_the_site(tmp_path
     home_enu = np.array([44.0, 40.0, 0.0])
     lat, lon, alt = frames.enu_to_geodetic(home_enu, origin)
     parser = argparse.ArgumentParser()
-    C.add_arguments(parser)
+    add_camera_arguments(parser)
     assert C.camera_from_args(parser.parse_args([]), frames.Origin(lat, lon, alt), 0) is None
     args = parser.parse_args(["--camera-mission", str(MISSION), "--camera-dir", str(tmp_path), "--world-seed", "1"])
     cam = C.camera_from_args(args, frames.Origin(lat, lon, alt), 0)

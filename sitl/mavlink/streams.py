@@ -1,0 +1,71 @@
+"""Telemetry streams: REQUEST_DATA_STREAM groups, MAV_CMD_SET_MESSAGE_INTERVAL, and sending what is due.
+
+Rates are per link (:class:`sitl.mavlink.link.Link`) and reset on reconnect; all times are simulated
+seconds, so a speedup changes nothing but the wall clock.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+from pymavlink.dialects.v20 import ardupilotmega as M
+
+from skynet.ardupilot import MavResult
+from sitl.mavlink.link import DEFAULT_RATES_HZ, Link
+from sitl.mavlink.telemetry import Telemetry
+from sitl.mavlink.wire import US_PER_S
+
+#: REQUEST_DATA_STREAM groups (ArduPilot's GCS_MAVLink stream membership, reduced to what we send)
+STREAMS = {
+    M.MAV_DATA_STREAM_EXTENDED_STATUS: (M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_GPS_RAW_INT),
+    M.MAV_DATA_STREAM_POSITION: (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
+    M.MAV_DATA_STREAM_EXTRA1: (M.MAVLINK_MSG_ID_ATTITUDE,),
+    M.MAV_DATA_STREAM_EXTRA2: (M.MAVLINK_MSG_ID_VFR_HUD,),
+    M.MAV_DATA_STREAM_EXTRA3: (M.MAVLINK_MSG_ID_BATTERY_STATUS, M.MAVLINK_MSG_ID_EKF_STATUS_REPORT,
+                               M.MAVLINK_MSG_ID_SYSTEM_TIME),
+}
+
+#: What MAV_CMD_SET_MESSAGE_INTERVAL may stream
+STREAMABLE = {M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+              M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_GPS_RAW_INT,
+              M.MAVLINK_MSG_ID_VFR_HUD, M.MAVLINK_MSG_ID_BATTERY_STATUS, M.MAVLINK_MSG_ID_EKF_STATUS_REPORT,
+              M.MAVLINK_MSG_ID_SYSTEM_TIME, M.MAVLINK_MSG_ID_HOME_POSITION, M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN}
+
+#: Slack on "is this message due", s of simulated time
+DUE_EPSILON_S = 1e-9
+
+
+def request_data_stream(link: Link, msg, now_s: float) -> None:
+    """REQUEST_DATA_STREAM: start (at req_message_rate Hz) or stop a group, or all of them."""
+    if msg.req_stream_id == M.MAV_DATA_STREAM_ALL:
+        ids = [i for group in STREAMS.values() for i in group]
+    else:
+        ids = STREAMS.get(msg.req_stream_id, ())
+    hz = float(msg.req_message_rate) if msg.start_stop else 0.0
+    for mid in ids:
+        link.set_rate(mid, hz, now_s)
+
+
+def set_message_interval(link: Link, msgid: int, interval_us: float, now_s: float) -> MavResult:
+    """MAV_CMD_SET_MESSAGE_INTERVAL: interval in us; 0 restores the default rate, < 0 stops it."""
+    if msgid not in STREAMABLE:
+        return MavResult.FAILED
+    if interval_us == 0:
+        link.set_rate(msgid, DEFAULT_RATES_HZ.get(msgid, 0.0), now_s)
+    else:
+        link.set_rate(msgid, 0.0 if interval_us < 0 else US_PER_S / interval_us, now_s)
+    return MavResult.ACCEPTED
+
+
+def send_due(links: Iterable[Link], tel: Telemetry, now_s: float) -> None:
+    """Send every link the streamed messages due at ``now_s`` (each message built once for all links)."""
+    cache: dict = {}
+    for link in list(links):
+        for mid, interval in list(link.interval_s.items()):
+            due = link.due_s.get(mid, now_s)
+            if now_s + DUE_EPSILON_S >= due:
+                if mid not in cache:
+                    cache[mid] = tel.build(mid)
+                link.send(cache[mid])
+                # keep the phase; skip missed slots instead of bursting
+                link.due_s[mid] = due + interval if due + interval > now_s else now_s + interval
