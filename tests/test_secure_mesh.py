@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import pathlib
+import subprocess
 import sys
 import time
 
@@ -329,6 +330,24 @@ async def test_skynet_mesh_opens_with_a_secure_config(tmp_path):
                     raise
 
 
+async def test_a_node_refuses_to_start_beside_the_ca_key(tmp_path):
+    # a site made by the CLI, then the CA key copied back beside the node keys
+    from skynet.mesh import Mesh, MeshConfig, MeshOpenError
+
+    d = tmp_path / "certs"
+    r = subprocess.run([sys.executable, "-m", "skynet", "certs", "init", str(d), "--site", SITE, "--uavs", "1"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert not (d / "ca.key").exists()
+    f_uav = secure.secure_config("uav1", d, "peer", ["tls/127.0.0.1:1"], [], SITE, tmp_path)
+    (d / "ca.key").write_bytes((tmp_path / "certs-ca-private" / "ca.key").read_bytes())
+    with pytest.raises(MeshOpenError, match="ca.key"):
+        async with Mesh.open(MeshConfig(zenoh_config=f_uav)):
+            pass
+    with pytest.raises(secure.SecureConfigError, match="ca.key"):
+        secure.secure_config("uav1", d, "peer", ["tls/127.0.0.1:1"], [], SITE, tmp_path)
+
+
 # --------------------------------------------------------------------------- ACL and configs
 
 
@@ -368,6 +387,7 @@ def test_secure_config_rejects_plain_endpoints_and_unknown_roles(tmp_path):
     p = secure.secure_config("uav2", s.dir, "peer", ["tls/127.0.0.1:1"], [], SITE, tmp_path)
     conf = json.loads(p.read_text())
     assert conf["transport"]["link"]["tls"]["enable_mtls"] is True
+    assert conf["transport"]["link"]["tls"]["close_link_on_expiration"] is True  # no link outlives its certificate
     assert conf["transport"]["link"]["protocols"] == ["tls"]  # never dials a plain tcp/ locator
     assert {x["id"] for x in conf["access_control"]["subjects"]} == {"uav1", "uav2", "gateway", "rcu", "gcs"}
     zenoh.Config.from_file(str(p))

@@ -26,6 +26,7 @@ from typing import Any
 
 import zenoh
 
+from skynet.certs import CertError, check_node_files
 from skynet.wire import PHOTO_LIMIT
 
 from .errors import InsecureEndpoint, MeshOpenError
@@ -98,7 +99,8 @@ class MeshConfig:
             raise ValueError("open_timeout_s and close_timeout_s must be positive")
 
     def to_zenoh(self) -> zenoh.Config:
-        """The ``zenoh.Config`` for this configuration."""
+        """The ``zenoh.Config`` for this configuration. Raises MeshOpenError if
+        a ``ca.key`` sits beside the TLS files (skynet.certs.check_node_files)."""
         file = self.zenoh_config is not None
         if file:
             try:
@@ -128,6 +130,11 @@ class MeshConfig:
         ins("transport/link/tx/keep_alive", self.keep_alive, 4)
         ins("transport/shared_memory/enabled", self.shared_memory, False)
         conf.insert_json5("transport/link/rx/max_message_size", json.dumps(MAX_MESSAGE_BYTES))
+        try:
+            # a node holding the site's CA key could mint any role's certificate
+            check_node_files(json.loads(conf.get_json("transport/link/tls")))
+        except CertError as exc:
+            raise MeshOpenError(str(exc)) from None
         problems = insecure_endpoints(conf)
         if problems and not self.allow_insecure:
             raise InsecureEndpoint(
