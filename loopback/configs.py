@@ -102,7 +102,8 @@ class RunConfigs:
         return {"zenoh_config": str(path)}
 
     def create_certs(self) -> None:
-        """The site CA and every role's certificate in OUT/certs (replacing a previous run's)."""
+        """The site CA and every role's certificate in OUT/certs, the CA key in
+        OUT/certs-ca-private (replacing a previous run's)."""
         certs.create_site(self.out / "certs", self.site, max(self.ids), overwrite=True)
 
     def write_site(self, gw_ep: str, gw_port: int, emulate_4g: bool) -> tuple[pathlib.Path, str]:
