@@ -23,6 +23,8 @@ from skynet import frames, messages
 
 from .autopilot.base import PhotoCaptured
 
+EXIF_IMAGE_DESCRIPTION = 0x010E  # the EXIF (TIFF) ImageDescription tag
+
 
 def capture_path(file_url: str) -> pathlib.Path:
     """``file:///a/b.jpg`` or ``/a/b.jpg`` -> a local path."""
@@ -36,7 +38,7 @@ def read_meta(path: pathlib.Path, jpeg: bytes) -> dict:
     if side.exists():
         return json.loads(side.read_text())
     with Image.open(io.BytesIO(jpeg)) as im:
-        desc = im.getexif().get(0x010E)
+        desc = im.getexif().get(EXIF_IMAGE_DESCRIPTION)
     if not desc:
         raise ValueError(f"{path}: no sidecar {side.name} and no camera pose in the EXIF")
     return json.loads(desc)

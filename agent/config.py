@@ -60,12 +60,13 @@ class OnStop(enum.Enum):
 
 
 class VehicleFailsafe(enum.Enum):
-    """The autopilot's own companion-link failsafe (FS_GCS_ENABLE) set at start."""
+    """The autopilot's own companion-link failsafe (FS_GCS_ENABLE) set at start;
+    the parameter values are agent.vehicle.FsGcsEnable."""
 
     KEEP = "keep"      # leave the vehicle's parameter alone
-    BRAKE = "brake"    # 7: brake, or land if brake is not possible
-    LAND = "land"      # 5
-    RTL = "rtl"        # 1
+    BRAKE = "brake"    # FS_GCS_ENABLE 7: brake, or land if brake is not possible
+    LAND = "land"      # FS_GCS_ENABLE 5
+    RTL = "rtl"        # FS_GCS_ENABLE 1
 
 
 @dataclasses.dataclass(frozen=True, slots=True)

@@ -33,6 +33,31 @@ class Verdict:
     dropped: tuple[int, ...]     # members given up on (policy "continue")
 
 
+def is_stale(seen_s: float | None, now_s: float, stale_s: float) -> bool:
+    """Whether a member last heard at ``seen_s`` (monotonic s; None: never) is
+    stale at ``now_s``: the one staleness rule of the agent."""
+    return seen_s is None or now_s - seen_s > stale_s
+
+
+def is_lost(seen_s: float | None, alive: bool, now_s: float, stale_s: float) -> bool:
+    """A member is lost when its state is stale or its liveliness token is gone."""
+    return is_stale(seen_s, now_s, stale_s) or not alive
+
+
+def update_lost_since(lost_since_s: dict[int, float], *, now_s: float, members: tuple[int, ...], self_id: int,
+                      last_seen_s: dict[int, float], alive: dict[int, bool], stale_s: float) -> dict[int, float]:
+    """When each lost member was first seen lost (s), for :func:`evaluate`:
+    members lost now keep their first time (or get ``now_s``), the others leave."""
+    out = {}
+    for m in members:
+        if m == self_id:
+            continue
+        seen = last_seen_s.get(m)
+        if is_lost(seen, alive.get(m, seen is not None), now_s, stale_s):
+            out[m] = lost_since_s.get(m, now_s)
+    return out
+
+
 def evaluate(*, now_s: float, members: tuple[int, ...], self_id: int, last_seen_s: dict[int, float],
              alive: dict[int, bool], lost_since_s: dict[int, float], battery_pct: float,
              pos_enu_m, bounds_min, bounds_max, cfg: FailsafeConfig) -> Verdict:
@@ -47,8 +72,7 @@ def evaluate(*, now_s: float, members: tuple[int, ...], self_id: int, last_seen_
         if m == self_id:
             continue
         seen = last_seen_s.get(m)
-        stale = seen is None or now_s - seen > cfg.stale_s
-        if stale or not alive.get(m, seen is not None):
+        if is_lost(seen, alive.get(m, seen is not None), now_s, cfg.stale_s):
             since = lost_since_s.get(m, now_s)
             if now_s - since >= cfg.hold_timeout_s and cfg.after_hold is AfterHold.CONTINUE:
                 dropped.append(m)

@@ -1,4 +1,4 @@
-"""Store-and-forward of photos to the RCU (issue 5, "Photos").
+"""Store-and-forward of photos to the RCU.
 
 :class:`PhotoQueue` is an on-disk queue bounded in bytes that survives a
 restart: each photo is one file, written to a temporary name, fsynced, then
@@ -27,6 +27,7 @@ import time
 
 from skynet import keys, messages
 from skynet.fsio import TMP_SUFFIX, atomic_write, fsync_dir
+from skynet.mesh import MeshError, QoS
 
 log = logging.getLogger(__name__)
 
@@ -121,8 +122,6 @@ class Forwarder:
         self.last_error = ""
 
     async def run(self) -> None:
-        from skynet.mesh import MeshError, QoS  # the mesh is an edge dependency
-
         while True:
             entries = self.queue.pending()
             if not entries:

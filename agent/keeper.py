@@ -79,7 +79,7 @@ class KeeperParams:
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
-class Command:
+class VelocityCommand:
     """What to send the autopilot: position and velocity targets (ENU)."""
 
     pos_enu_m: np.ndarray
@@ -136,7 +136,7 @@ def _clip_norm(v: np.ndarray, max_len: float) -> np.ndarray:
     return v if n <= max_len or n == 0.0 else v * (max_len / n)
 
 
-def correct(ref_pos_enu_m, ref_vel_enu_mps, pos_enu_m, rate: float, p: KeeperParams) -> Command:
+def correct(ref_pos_enu_m, ref_vel_enu_mps, pos_enu_m, rate: float, p: KeeperParams) -> VelocityCommand:
     """Bounded correction of the inertial error e_n = P_n,d - P_n (5.16).
 
     The reference velocity is scaled by the progress ``rate`` (the reference
@@ -145,7 +145,7 @@ def correct(ref_pos_enu_m, ref_vel_enu_mps, pos_enu_m, rate: float, p: KeeperPar
     err = formation.error_inertial(ref, np.asarray(pos_enu_m, float))
     pos_cmd = ref + _clip_norm(p.k_pos * err, p.max_pos_corr_m)
     vel_cmd = rate * np.asarray(ref_vel_enu_mps, float) + _clip_norm(p.k_vel * err, p.max_vel_corr_mps)
-    return Command(pos_cmd, vel_cmd, err, rate)
+    return VelocityCommand(pos_cmd, vel_cmd, err, rate)
 
 
 def formation_frame_error(err_enu_m, members_enu_m, offsets, yaw_hint_rad: float) -> np.ndarray:

@@ -2,7 +2,7 @@
 
 import pytest
 
-from agent import failsafe, mission
+from agent import failsafe, phases
 from agent.config import AfterHold, FailsafeConfig
 from skynet.messages import Phase
 
@@ -38,13 +38,13 @@ def test_low_battery_lands_and_bounds_hold():
 
 
 def test_phase_machine_hold_resume_and_refusals():
-    m = mission.PhaseMachine()
+    m = phases.PhaseMachine()
     m.go(Phase.TAKEOFF, 0, "t")
     m.go(Phase.INITIALISE, 1, "i")
     m.go(Phase.FORMATION, 2, "f")
     m.go(Phase.HOLD, 3, "lost")
     assert m.resume(4, "back").new is Phase.FORMATION
-    with pytest.raises(mission.PhaseError):
+    with pytest.raises(phases.PhaseError):
         m.go(Phase.TAKEOFF, 5, "nope")
     m.go(Phase.LAND, 6, "end")
     m.go(Phase.DONE, 7, "down")

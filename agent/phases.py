@@ -15,10 +15,12 @@ from skynet.messages import Phase
 
 P = Phase
 
-#: Allowed transitions. HOLD, LAND and ABORT can be entered from any airborne phase.
+#: Allowed transitions. HOLD, LAND and ABORT can be entered from any airborne
+#: phase; TAKEOFF falls back to PREFLIGHT when the autopilot refuses to arm or
+#: take off.
 ALLOWED: dict[Phase, frozenset[Phase]] = {
     P.PREFLIGHT: frozenset({P.TAKEOFF, P.INITIALISE, P.FORMATION, P.HOLD, P.LAND, P.ABORT, P.DONE}),
-    P.TAKEOFF: frozenset({P.INITIALISE, P.HOLD, P.LAND, P.ABORT}),
+    P.TAKEOFF: frozenset({P.PREFLIGHT, P.INITIALISE, P.HOLD, P.LAND, P.ABORT}),
     P.INITIALISE: frozenset({P.FORMATION, P.HOLD, P.LAND, P.ABORT}),
     P.FORMATION: frozenset({P.HOLD, P.LAND, P.ABORT}),
     P.HOLD: frozenset({P.TAKEOFF, P.INITIALISE, P.FORMATION, P.LAND, P.ABORT}),
@@ -72,3 +74,14 @@ class PhaseMachine:
             return None
         target, self.resume_to = self.resume_to, None
         return self.go(target, t_s, reason)
+
+    def rejoin(self, t_s: float, reason: str) -> Transition:
+        """A (re)started agent whose vehicle is already in the air: PREFLIGHT ->
+        HOLD, with TAKEOFF as the phase to resume (the vehicle is airborne, so a
+        resume climbs to the take-off altitude it already has, then initialises)."""
+        if self.phase is not P.PREFLIGHT:
+            raise PhaseError(f"cannot rejoin from {self.phase.value} ({reason})")
+        tr = self.go(P.HOLD, t_s, reason)
+        assert tr is not None
+        self.resume_to = P.TAKEOFF
+        return tr

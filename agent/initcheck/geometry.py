@@ -1,0 +1,137 @@
+"""Geometry of transfer routes (pure numpy): distances between segments and
+polylines, lengths, points along a route, the remaining route from a position.
+
+Positions in the site ENU frame, metres; a route is a (K, 3) polyline.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+_EPS = 1e-12  # squared lengths below this are degenerate (a segment that is a point)
+#: positions closer than this to two route segments count as on both; the later one is taken, m
+NEAR_TIE_M = 1e-6
+
+
+def seg_seg_dist(p1: np.ndarray, q1: np.ndarray, p2: np.ndarray, q2: np.ndarray) -> np.ndarray:
+    """Distance (m) between segments [p1,q1] and [p2,q2], broadcast over leading axes.
+
+    Degenerate segments (p == q) are points. Closest points of two segments
+    (Ericson, Real-Time Collision Detection, 5.1.9).
+    """
+    d1 = q1 - p1
+    d2 = q2 - p2
+    r = p1 - p2
+    a = (d1 * d1).sum(-1)
+    e = (d2 * d2).sum(-1)
+    f = (d2 * r).sum(-1)
+    c = (d1 * r).sum(-1)
+    b = (d1 * d2).sum(-1)
+    a_ok = a > _EPS
+    e_ok = e > _EPS
+    a_s = np.where(a_ok, a, 1.0)
+    e_s = np.where(e_ok, e, 1.0)
+    denom = a * e - b * b
+    s = np.where(denom > _EPS * np.maximum(a * e, _EPS),
+                 np.clip((b * f - c * e) / np.where(denom > 0, denom, 1.0), 0.0, 1.0), 0.0)
+    t = (b * s + f) / e_s
+    s = np.where(t < 0.0, np.clip(-c / a_s, 0.0, 1.0),
+                 np.where(t > 1.0, np.clip((b - c) / a_s, 0.0, 1.0), s))
+    t = np.clip(t, 0.0, 1.0)
+    # first segment a point: closest point on the second to it
+    s = np.where(a_ok, s, 0.0)
+    t = np.where(a_ok, t, np.clip(f / e_s, 0.0, 1.0))
+    # second segment a point: closest point on the first to it
+    t = np.where(e_ok, t, 0.0)
+    s = np.where(e_ok, s, np.where(a_ok, np.clip(-c / a_s, 0.0, 1.0), 0.0))
+    diff = (p1 + d1 * s[..., None]) - (p2 + d2 * t[..., None])
+    return np.sqrt((diff * diff).sum(-1))
+
+
+def _segments(polys: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Stack polylines into segments (M,3),(M,3) and the start index of each polyline's run."""
+    ps, qs, starts = [], [], []
+    for poly in polys:
+        starts.append(sum(len(x) for x in ps))
+        if len(poly) == 1:
+            ps.append(poly[:1])
+            qs.append(poly[:1])
+        else:
+            ps.append(poly[:-1])
+            qs.append(poly[1:])
+    return np.concatenate(ps), np.concatenate(qs), np.asarray(starts)
+
+
+def polyline_dist_matrix(a: Sequence[np.ndarray], b: Sequence[np.ndarray]) -> np.ndarray:
+    """(len(a), len(b)) matrix of distances (m) between polylines (a point is a 1-vertex polyline)."""
+    pa, qa, sa = _segments(a)
+    pb, qb, sb = _segments(b)
+    d = seg_seg_dist(pa[:, None, :], qa[:, None, :], pb[None, :, :], qb[None, :, :])
+    d = np.minimum.reduceat(d, sa, axis=0)
+    return np.minimum.reduceat(d, sb, axis=1)
+
+
+def route_length_m(route: np.ndarray) -> float:
+    """Length (m) of a polyline."""
+    return float(np.linalg.norm(np.diff(route, axis=0), axis=1).sum())
+
+
+def point_along(route: np.ndarray, s_m: float) -> np.ndarray:
+    """Point (m) at arc length s_m along a polyline (clamped to its ends)."""
+    seg = np.diff(route, axis=0)
+    lens = np.linalg.norm(seg, axis=1)
+    for k, length in enumerate(lens):
+        if s_m <= length and length > _EPS:
+            return route[k] + seg[k] * (s_m / length)
+        s_m -= length
+    return route[-1].copy()
+
+
+def remaining_route(route: np.ndarray, pos_enu_m: np.ndarray, tol_m: float = NEAR_TIE_M) -> np.ndarray:
+    """Remaining polyline from pos (projected onto the route) to its end.
+
+    The segment nearest to pos is taken; among near-ties (within tol_m) the
+    later one, since progress along a transfer route only increases.
+    """
+    if len(route) == 1:
+        return np.vstack([pos_enu_m, route[-1]])
+    d = seg_seg_dist(route[:-1], route[1:], pos_enu_m[None, :], pos_enu_m[None, :])
+    k = int(np.nonzero(d <= d.min() + tol_m)[0].max())
+    return np.vstack([pos_enu_m[None, :], route[k + 1:]])
+
+
+def _remaining_routes(routes: list[np.ndarray], pos: np.ndarray, done: np.ndarray,
+                      tol_m: float = NEAR_TIE_M) -> list[np.ndarray]:
+    """:func:`remaining_route` for every UAV in one vectorised distance call (arrived: the slot)."""
+    multi = [i for i, r in enumerate(routes) if len(r) > 1 and not done[i]]
+    out = [routes[i][-1:] if done[i] else np.vstack([pos[i], routes[i][-1]]) for i in range(len(routes))]
+    if not multi:
+        return out
+    p = np.concatenate([routes[i][:-1] for i in multi])
+    q = np.concatenate([routes[i][1:] for i in multi])
+    owner = np.concatenate([[i] * (len(routes[i]) - 1) for i in multi])
+    d = seg_seg_dist(p, q, pos[owner], pos[owner])
+    start = 0
+    for i in multi:
+        di = d[start:start + len(routes[i]) - 1]
+        start += len(routes[i]) - 1
+        k = int(np.nonzero(di <= di.min() + tol_m)[0].max())
+        out[i] = np.vstack([pos[i][None, :], routes[i][k + 1:]])
+    return out
+
+
+def route_piece(rem: np.ndarray, length_m: float) -> np.ndarray:
+    """The first length_m metres of a polyline, as a polyline."""
+    pts = [rem[0]]
+    left = length_m
+    for a, b in zip(rem[:-1], rem[1:]):
+        seg = float(np.linalg.norm(b - a))
+        if seg >= left:
+            pts.append(a + (b - a) * (left / seg) if seg > _EPS else b)
+            return np.asarray(pts)
+        pts.append(b)
+        left -= seg
+    return np.asarray(pts)
+

@@ -1,0 +1,56 @@
+"""The handler of ``skynet agent``: load the config, apply the command-line
+overrides, set up logging and run the agent until it is stopped."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import dataclasses
+import logging
+import pathlib
+import sys
+
+from skynet.config import ConfigError
+
+from . import config as agent_config
+from .config import AgentConfig, Backend
+from .service import Agent
+
+#: exit codes: a bad config file, and an agent that failed to start or fly
+EXIT_CONFIG = 2
+EXIT_FAILED = 1
+
+
+def configure(args: argparse.Namespace) -> AgentConfig:
+    """The agent config of ``--config``, with the command line's overrides."""
+    cfg = agent_config.load(args.config)
+    ap = cfg.autopilot
+    if args.autopilot:
+        ap = dataclasses.replace(ap, url=args.autopilot)
+    if args.backend:
+        ap = dataclasses.replace(ap, backend=Backend(args.backend))
+    cfg = dataclasses.replace(cfg, autopilot=ap)
+    if args.plan:
+        cfg = dataclasses.replace(cfg, plan_file=pathlib.Path(args.plan))
+    if args.autostart:
+        cfg = dataclasses.replace(cfg, flight=dataclasses.replace(cfg.flight, autostart=True))
+    return cfg
+
+
+def main(cfg: AgentConfig) -> int:
+    logging.basicConfig(level=getattr(logging, cfg.log.level.upper(), logging.INFO), stream=sys.stderr,
+                        format=f"%(asctime)s uav{cfg.uav_id} %(name)s %(levelname)s %(message)s")
+    return asyncio.run(Agent(cfg).run())
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        cfg = configure(args)
+    except ConfigError as exc:
+        print(f"skynet agent: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
+    try:
+        return main(cfg)
+    except (OSError, RuntimeError, ValueError) as exc:
+        print(f"skynet agent uav{cfg.uav_id}: {exc}", file=sys.stderr)
+        return EXIT_FAILED

@@ -1,0 +1,129 @@
+"""The other members as this agent hears them: their newest state and
+status, their liveliness, and what was refused on the way.
+
+:class:`Neighbours` is the table (pure) plus the three mesh subscriptions
+that fill it (:meth:`run_states`, :meth:`run_status`, :meth:`run_alive`).
+Every accepted message is checked first: a malformed one is refused unread
+(``Message.plausible`` on Zenoh's thread) or counted in ``bad_input``; one
+whose key, ``uav_id`` and ``sender`` disagree is counted in ``forged``.
+:meth:`picture` gives the flight policy its plain view (agent/policy), with
+freshness decided by the failsafe's one staleness rule.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import AsyncIterator, Callable
+
+from skynet import keys, messages
+from skynet.mcaplog import McapLog
+from skynet.mesh import Mesh, QoS, Subscription
+
+from .failsafe import is_stale
+from .steps import MemberView, Picture
+
+
+@dataclasses.dataclass(slots=True)
+class Neighbour:
+    state: messages.UavState | None = None
+    seen_s: float | None = None          # monotonic time the newest state arrived
+    status: messages.UavStatus | None = None
+    status_seen_s: float | None = None
+    alive: bool = False                  # its liveliness token is up
+
+
+class Neighbours:
+    """The member table of one agent (``self_id`` is never in it)."""
+
+    def __init__(self, site: str, self_id: int, *, clock: Callable[[], float], mcap: McapLog | None = None,
+                 event: Callable[..., None] | None = None) -> None:
+        self.site = site
+        self.self_id = self_id
+        self.clock = clock
+        self.mcap = mcap
+        self.event = event or (lambda topic, **fields: None)
+        self.table: dict[int, Neighbour] = {}
+        self.bad_input = 0
+        self.forged = 0
+        self._subs: list[Subscription] = []
+
+    # ----------------------------------------------------------------- table
+    def entry(self, uav_id: int) -> Neighbour:
+        return self.table.setdefault(uav_id, Neighbour())
+
+    def on_state(self, msg: messages.UavState, now_s: float) -> bool:
+        """Take a member's state unless it is replayed or reordered; whether it was taken."""
+        n = self.entry(msg.uav_id)
+        if n.state is not None and msg.seq <= n.state.seq and msg.t_ns <= n.state.t_ns:
+            return False
+        n.state, n.seen_s = msg, now_s
+        return True
+
+    def on_status(self, msg: messages.UavStatus, now_s: float) -> None:
+        n = self.entry(msg.uav_id)
+        n.status, n.status_seen_s = msg, now_s
+
+    def on_alive(self, uav_id: int, alive: bool) -> None:
+        self.entry(uav_id).alive = alive
+
+    def drops(self) -> int:
+        """Mesh input dropped: malformed (refused before or at decoding) and forged."""
+        return self.bad_input + self.forged + sum(sub.rejected for sub in self._subs)
+
+    def picture(self, now_s: float, stale_s: float) -> Picture:
+        """The members heard within ``stale_s`` (s), with every member's last-seen time and liveliness."""
+        fresh = {}
+        for m, n in self.table.items():
+            if n.state is None or is_stale(n.seen_s, now_s, stale_s):
+                continue
+            st = n.status
+            fresh[m] = MemberView(
+                pos_enu_m=n.state.pos_enu_m, progress_s=n.state.progress_s, age_s=now_s - n.seen_s,
+                phase=st.phase if st is not None else None, c_i=st.c_i if st is not None else 0,
+                at_slot=st.at_slot if st is not None else False)
+        return Picture(fresh=fresh,
+                       last_seen_s={m: n.seen_s for m, n in self.table.items() if n.seen_s is not None},
+                       alive={m: n.alive for m, n in self.table.items()})
+
+    # ------------------------------------------------------------------ mesh
+    async def _member_msgs(self, mesh: Mesh, key: str, qos: QoS, cls) -> AsyncIterator:
+        """The other members' messages of one kind, checked (see the module
+        docstring); every accepted one is logged raw."""
+        # plausible(): garbage is refused on Zenoh's thread, so that a flood on a
+        # member's key cannot displace its real state pending there (newest only)
+        async with mesh.subscribe(key, qos, prefilter=cls.plausible) as sub:
+            self._subs.append(sub)
+            async for s in sub:
+                try:
+                    k = keys.parse(s.key)
+                    msg = cls.decode(s.payload)
+                except (messages.WireError, keys.KeyExprError):
+                    self.bad_input += 1
+                    continue
+                if k.uav_id != msg.uav_id or msg.sender != f"uav{msg.uav_id}":
+                    self.forged += 1
+                    continue
+                if msg.uav_id == self.self_id:
+                    continue
+                if self.mcap is not None:
+                    self.mcap.raw(s.key, s.payload, s.t_ns)
+                yield msg
+
+    async def run_states(self, mesh: Mesh) -> None:
+        async for msg in self._member_msgs(mesh, keys.uav_state_all(self.site), QoS.STATE, messages.UavState):
+            self.on_state(msg, self.clock())
+
+    async def run_status(self, mesh: Mesh) -> None:
+        async for msg in self._member_msgs(mesh, keys.uav_status_all(self.site), QoS.CONTROL, messages.UavStatus):
+            self.on_status(msg, self.clock())
+
+    async def run_alive(self, mesh: Mesh) -> None:
+        async for ev in mesh.liveliness(keys.alive_all(self.site, "uav")):
+            try:
+                uid = int(keys.parse(ev.key).ident)
+            except (keys.KeyExprError, ValueError, TypeError):
+                continue
+            if uid == self.self_id:
+                continue
+            self.on_alive(uid, ev.alive)
+            self.event("liveliness", uav=uid, alive=ev.alive)

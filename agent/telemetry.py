@@ -1,0 +1,80 @@
+"""This vehicle's telemetry: the newest autopilot state, its position in the
+site's ENU frame, and the UavState published on ``skynet/{site}/uav/{id}/state``
+at [flight] state_rate_hz (best effort, QoS.STATE).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from skynet import frames, keys, messages
+from skynet.mcaplog import McapLog
+from skynet.mesh import Mesh, QoS
+
+from .autopilot.base import VehicleState
+from .steps import OwnState
+from .vehicle import enu_of
+
+#: a state arriving this fraction of the period early is published: telemetry jitter must not halve the rate
+RATE_JITTER_FRACTION = 0.8
+#: UavState.battery_pct below this is "unknown"
+BATTERY_UNKNOWN_PCT = -1.0
+
+
+class Telemetry:
+    """The newest vehicle state (``state``; None until the first) and its ENU position and velocity."""
+
+    def __init__(self, site: str, uav_id: int, origin: frames.Origin, *, rate_hz: float,
+                 progress: Callable[[], float], header: Callable[[], dict], mcap: McapLog | None = None) -> None:
+        self.site = site
+        self.id = uav_id
+        self.origin = origin
+        self.period_s = 1.0 / rate_hz
+        self.progress = progress
+        self.header = header
+        self.mcap = mcap
+        self.state: VehicleState | None = None
+        self.pos_enu_m: np.ndarray = np.full(3, np.nan)
+        self.vel_enu_mps: np.ndarray = np.zeros(3)
+
+    def own(self) -> OwnState | None:
+        """This vehicle for the flight policy (None before the first telemetry)."""
+        st = self.state
+        if st is None:
+            return None
+        return OwnState(pos_enu_m=self.pos_enu_m, t_meas_s=st.t_mono_ns / 1e9, rel_alt_m=st.rel_alt_m,
+                        armed=st.armed, mode=st.mode, battery_pct=st.battery_pct)
+
+    def attitude(self) -> tuple[float, float, float]:
+        return self.state.att_rpy_rad if self.state is not None else (0.0, 0.0, 0.0)
+
+    async def run(self, ap, mesh: Mesh) -> None:
+        """Follow the autopilot's telemetry and publish UavState (runs until cancelled)."""
+        key = keys.uav_state(self.site, self.id)
+        pub = mesh.publisher(key, QoS.STATE)
+        last = 0.0
+        async for st in ap.telemetry():
+            self.state = st
+            if not math.isfinite(st.lat_deg):
+                continue
+            self.pos_enu_m = enu_of(st, self.origin)
+            self.vel_enu_mps = frames.ned_to_enu(st.vel_ned_mps)
+            now = time.monotonic()
+            if now - last < RATE_JITTER_FRACTION * self.period_s:
+                continue
+            last = now
+            msg = messages.UavState(
+                **self.header(), uav_id=self.id, pos_enu_m=tuple(float(x) for x in self.pos_enu_m),
+                lat_deg=st.lat_deg, lon_deg=st.lon_deg, alt_m=st.alt_m,
+                vel_enu_mps=tuple(float(x) for x in self.vel_enu_mps), att_rpy_rad=st.att_rpy_rad,
+                mode=st.mode, armed=st.armed, battery_pct=max(st.battery_pct, BATTERY_UNKNOWN_PCT),
+                battery_v=st.battery_v, progress_s=self.progress(), mono_ns=time.monotonic_ns())
+            data = msg.encode()
+            pub.put(data)
+            if self.mcap is not None:
+                self.mcap.raw(key, data, msg.t_ns)
+                self.mcap.location_fix(f"/uav{self.id}/fix", msg.t_ns, st.lat_deg, st.lon_deg, st.alt_m)
