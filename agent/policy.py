@@ -127,7 +127,7 @@ class FlightPolicy:
         return tr
 
     def start_formation(self, now_s: float, reason: str, step: Step | None = None) -> Step:
-        step = step or Step()
+        step = Step() if step is None else step
         self.s = 0.0
         self.s_hist.clear()
         self.rate = 0.0  # the reference accelerates from rest (keeper rate slew)

@@ -260,7 +260,7 @@ def test_agent_parser_is_not_locked_out_by_a_forged_future_timestamp():
 
 def test_agent_config_key_goes_to_pymavlink_and_is_refused_for_mavsdk(tmp_path):
     from agent import config as agent_config
-    from agent.service import make_autopilot
+    from agent.vehicle import make_autopilot
     from skynet.config import ConfigError
     from skynet.secrets import SecretFileError
 
