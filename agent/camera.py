@@ -17,7 +17,10 @@ import json
 import pathlib
 import urllib.parse
 
-from PIL import Image
+try:  # Pillow reads the pose from the EXIF when a camera writes no sidecar; a drone may omit it
+    from PIL import Image
+except ImportError:
+    Image = None
 
 from skynet import frames, messages
 
@@ -37,6 +40,9 @@ def read_meta(path: pathlib.Path, jpeg: bytes) -> dict:
     side = path.with_suffix(".json")
     if side.exists():
         return json.loads(side.read_text())
+    if Image is None:
+        raise ValueError(f"{path}: no sidecar {side.name}, and reading the camera pose from the EXIF "
+                         "needs Pillow: pip install pillow")
     with Image.open(io.BytesIO(jpeg)) as im:
         desc = im.getexif().get(EXIF_IMAGE_DESCRIPTION)
     if not desc:
@@ -50,11 +56,11 @@ def photo_from_capture(cap: PhotoCaptured, *, uav_id: int, mission_id: str, orig
     path = capture_path(cap.file_url)
     jpeg = path.read_bytes()
     meta = read_meta(path, jpeg)
-    pos = frames.geodetic_to_enu(cap.lat_deg, cap.lon_deg, cap.alt_m, origin)
+    pos = frames.geodetic_to_enu(cap.lat_deg, cap.lon_deg, cap.alt_amsl_m, origin)
     return messages.Photo(
         **header, uav_id=uav_id, photo_seq=cap.index, photo_id=f"{mission_id}/{uav_id}/{cap.index}",
         mission_id=mission_id, capture_t_ns=int(meta.get("t_ns", cap.t_utc_ns)),
-        lat_deg=cap.lat_deg, lon_deg=cap.lon_deg, alt_m=cap.alt_m,
+        lat_deg=cap.lat_deg, lon_deg=cap.lon_deg, alt_amsl_m=cap.alt_amsl_m,
         pos_enu_m=tuple(float(x) for x in pos), att_rpy_rad=tuple(float(x) for x in att_rpy_rad),
         cam_pos_enu_m=tuple(float(x) for x in meta["cam_pos_enu_m"]),
         cam_quat_xyzw=tuple(float(x) for x in meta["cam_quat_xyzw"]),

@@ -81,11 +81,11 @@ class Commands:
         a, ph, pol = cmd.action, self.policy.phase, self.policy
         if a is CommandAction.TAKEOFF:
             pol.require(ph in (Phase.PREFLIGHT, Phase.DONE), "takeoff")
-            await self.takeoff(cmd.alt_m or None)
-            return f"airborne to {pol.takeoff_alt_m:.1f} m"
+            await self.takeoff(cmd.alt_rel_m or None)
+            return f"airborne to {pol.takeoff_alt_rel_m:.1f} m"
         if a is CommandAction.START:
             if ph is Phase.PREFLIGHT:
-                await self.takeoff(cmd.alt_m or None)
+                await self.takeoff(cmd.alt_rel_m or None)
                 return "taking off; formation starts when all members are at their slots"
             pol.require(ph is Phase.INITIALISE, "start")
             await self.apply(pol.start_formation(self.clock(), "start command"))
@@ -109,19 +109,19 @@ class Commands:
             return "aborted: landing"
         raise PhaseError(f"unknown action {a}")
 
-    async def takeoff(self, alt_m: float | None = None) -> None:
-        """Arm and climb: to ``alt_m``, else [flight] takeoff_alt_m, else this
+    async def takeoff(self, alt_rel_m: float | None = None) -> None:
+        """Arm and climb: to ``alt_rel_m`` (above home), else [flight] takeoff_alt_m, else this
         UAV's transfer altitude layer (agent/transfer), at least MIN_TAKEOFF_ALT_M."""
         cfg, pol = self.cfg, self.policy
         layer = pol.transfer.route(self.id)[0]
         st = await self.ap.wait_ready(cfg.autopilot.ready_timeout_s)
         ground = enu_of(st, self.origin)
-        alt = alt_m or cfg.flight.takeoff_alt_m or float(layer[2] - ground[2])
+        alt = alt_rel_m or cfg.flight.takeoff_alt_m or float(layer[2] - ground[2])
         await self.apply(pol.begin_takeoff(self.clock(), max(alt, MIN_TAKEOFF_ALT_M)))
         try:
             await self.ap.arm(cfg.autopilot.arm_timeout_s)
-            await self.ap.takeoff(pol.takeoff_alt_m)  # within DISARM_DELAY of arming
+            await self.ap.takeoff(pol.takeoff_alt_rel_m)  # within DISARM_DELAY of arming
         except AutopilotError:
             await self.apply(pol.takeoff_refused(self.clock()))
             raise
-        self.event("takeoff", alt_m=pol.takeoff_alt_m)
+        self.event("takeoff", alt_rel_m=pol.takeoff_alt_rel_m)

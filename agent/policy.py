@@ -71,7 +71,7 @@ class FlightPolicy:
         self.hold_point: np.ndarray | None = None
         self.hold_cause: HoldCause | None = None
         self.rejoin_since_s = 0.0
-        self.takeoff_alt_m = 0.0
+        self.takeoff_alt_rel_m = 0.0
         self.landing_sent = False
         self.next_trigger = 0
         self.dropped: set[int] = set()
@@ -140,9 +140,9 @@ class FlightPolicy:
         if not allowed:
             raise PhaseError(f"{what} refused in phase {self.phase.value}")
 
-    def begin_takeoff(self, now_s: float, alt_m: float) -> Step:
+    def begin_takeoff(self, now_s: float, alt_rel_m: float) -> Step:
         step = Step()
-        self.takeoff_alt_m = alt_m
+        self.takeoff_alt_rel_m = alt_rel_m
         self._go(step, Phase.TAKEOFF, now_s, "takeoff")
         return step
 
@@ -174,11 +174,11 @@ class FlightPolicy:
         self._go(step, phase, now_s, reason)
         return step
 
-    def rejoin(self, now_s: float, pos_enu_m: np.ndarray, rel_alt_m: float) -> Step:
+    def rejoin(self, now_s: float, pos_enu_m: np.ndarray, alt_rel_m: float) -> Step:
         """Restarted over a vehicle in the air: hold where it is until the mesh
         tells which phase and progress to resume (see :meth:`_rejoin_tick`)."""
         step = Step()
-        self.takeoff_alt_m = rel_alt_m
+        self.takeoff_alt_rel_m = alt_rel_m
         self.hold_point = np.array(pos_enu_m, float)
         self.hold_cause = HoldCause.REJOIN
         self.rejoin_since_s = now_s
@@ -195,8 +195,8 @@ class FlightPolicy:
         self._failsafes(step, now_s, own, picture)
         ph = self.phase
         if ph is Phase.TAKEOFF:
-            if own.rel_alt_m >= self.takeoff_alt_m - TAKEOFF_REACHED_TOL_M:
-                self._go(step, Phase.INITIALISE, now_s, f"reached {own.rel_alt_m:.1f} m")
+            if own.alt_rel_m >= self.takeoff_alt_rel_m - TAKEOFF_REACHED_TOL_M:
+                self._go(step, Phase.INITIALISE, now_s, f"reached {own.alt_rel_m:.1f} m")
         elif ph is Phase.INITIALISE:
             self._initialise(step, now_s, own, picture)
         elif ph is Phase.FORMATION:

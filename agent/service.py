@@ -198,7 +198,7 @@ class Agent:
         log.info("autopilot link up on %s", cfg.autopilot.url)
         await set_start_params(self.ap, cfg)
         st = await self._first_fix(FIRST_FIX_TIMEOUT_S)
-        if st is not None and st.armed and st.rel_alt_m > AIRBORNE_REL_ALT_M:
+        if st is not None and st.armed and st.alt_rel_m > AIRBORNE_REL_ALT_M:
             await self._rejoin(st)
 
     async def _first_fix(self, timeout_s: float) -> VehicleState | None:
@@ -206,7 +206,7 @@ class Agent:
         deadline = mono_s() + timeout_s
         while mono_s() < deadline:
             st = self.ap.state
-            if st is not None and math.isfinite(st.lat_deg) and math.isfinite(st.rel_alt_m):
+            if st is not None and math.isfinite(st.lat_deg) and math.isfinite(st.alt_rel_m):
                 return st
             await asyncio.sleep(FIRST_FIX_POLL_S)
         return self.ap.state
@@ -217,7 +217,7 @@ class Agent:
         if st.mode != GUIDED_MODE:
             await guided(self.ap)
         self.rejoined = True
-        await self.apply(self.policy.rejoin(mono_s(), enu_of(st, self.origin), st.rel_alt_m))
+        await self.apply(self.policy.rejoin(mono_s(), enu_of(st, self.origin), st.alt_rel_m))
 
     async def _fetch_plan(self) -> Plan:
         if self.cfg.plan_file is not None:

@@ -54,7 +54,7 @@ class OwnState:
 
     pos_enu_m: np.ndarray
     t_meas_s: float           # monotonic time the position was measured
-    rel_alt_m: float
+    alt_rel_m: float
     armed: bool
     mode: str
     battery_pct: float

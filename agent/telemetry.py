@@ -46,7 +46,7 @@ class Telemetry:
         st = self.state
         if st is None:
             return None
-        return OwnState(pos_enu_m=self.pos_enu_m, t_meas_s=st.t_mono_ns / 1e9, rel_alt_m=st.rel_alt_m,
+        return OwnState(pos_enu_m=self.pos_enu_m, t_meas_s=st.t_mono_ns / 1e9, alt_rel_m=st.alt_rel_m,
                         armed=st.armed, mode=st.mode, battery_pct=st.battery_pct)
 
     def attitude(self) -> tuple[float, float, float]:
@@ -69,7 +69,7 @@ class Telemetry:
             last = now
             msg = messages.UavState(
                 **self.header(), uav_id=self.id, pos_enu_m=tuple(float(x) for x in self.pos_enu_m),
-                lat_deg=st.lat_deg, lon_deg=st.lon_deg, alt_m=st.alt_m,
+                lat_deg=st.lat_deg, lon_deg=st.lon_deg, alt_amsl_m=st.alt_amsl_m,
                 vel_enu_mps=tuple(float(x) for x in self.vel_enu_mps), att_rpy_rad=st.att_rpy_rad,
                 mode=st.mode, armed=st.armed, battery_pct=max(st.battery_pct, BATTERY_UNKNOWN_PCT),
                 battery_v=st.battery_v, progress_s=self.progress(), mono_ns=time.monotonic_ns())
@@ -77,4 +77,4 @@ class Telemetry:
             pub.put(data)
             if self.mcap is not None:
                 self.mcap.raw(key, data, msg.t_ns)
-                self.mcap.location_fix(f"/uav{self.id}/fix", msg.t_ns, st.lat_deg, st.lon_deg, st.alt_m)
+                self.mcap.location_fix(f"/uav{self.id}/fix", msg.t_ns, st.lat_deg, st.lon_deg, st.alt_amsl_m)

@@ -87,7 +87,7 @@ async def guided(ap) -> None:
 
 def enu_of(st: VehicleState, origin: frames.Origin) -> np.ndarray:
     """The vehicle's position in the site's ENU frame (m)."""
-    return frames.geodetic_to_enu(st.lat_deg, st.lon_deg, st.alt_m, origin)
+    return frames.geodetic_to_enu(st.lat_deg, st.lon_deg, st.alt_amsl_m, origin)
 
 
 async def send_target(ap, st: VehicleState | None, origin: frames.Origin, target: Target) -> None:

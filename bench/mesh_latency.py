@@ -44,7 +44,7 @@ def make_state(uid: int, seq: int):
     from skynet.messages import UavState
 
     return UavState(sender=f"uav{uid}", seq=seq, t_ns=time.time_ns(), uav_id=uid,
-                    pos_enu_m=(12.5, -3.25, 30.0), lat_deg=45.06, lon_deg=7.66, alt_m=310.0,
+                    pos_enu_m=(12.5, -3.25, 30.0), lat_deg=45.06, lon_deg=7.66, alt_amsl_m=310.0,
                     vel_enu_mps=(1.5, 0.2, -0.1), att_rpy_rad=(0.01, -0.02, 1.2), mode="GUIDED",
                     armed=True, battery_pct=87.5, battery_v=16.2, progress_s=42.0,
                     mono_ns=time.monotonic_ns())

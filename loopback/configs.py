@@ -132,13 +132,17 @@ class RunConfigs:
 
     def sitl_argv(self, uid: int, port: int, home_lat_lon_alt: tuple[float, float, float]) -> list[str]:
         """``skynet sitl`` for UAV ``uid``: MAVLink on ``port``, at its home
-        (deg, deg, m), its camera and truth log in the run directory."""
+        (deg, deg, m AMSL), its camera and truth log in the run directory; its
+        GNSS reports the mission's geoid separation where the mission gives one."""
         lat, lon, alt = home_lat_lon_alt
-        return ["sitl", "-I", str(uid - 1), "--port", str(port), "--speedup", str(self.speedup),
+        argv = ["sitl", "-I", str(uid - 1), "--port", str(port), "--speedup", str(self.speedup),
                 f"--home={lat:.9f},{lon:.9f},{alt:.3f},0", "--seed", str(self.seed + uid),
                 "--camera-mission", str(self.mission_file),
                 "--camera-dir", str(self.out / "photos" / f"uav{uid}"), "--world-seed", str(self.seed),
                 "--truth-log", str(self.out / "logs" / f"sitl-uav{uid}.mcap")]
+        if self.mission.site.geoid_separation_m is not None:
+            argv += ["--geoid-separation-m", f"{self.mission.site.geoid_separation_m:g}"]
+        return argv
 
     def agent_mesh(self, k: int, agent_ports: list[int], gw_port: int) -> tuple[list[str], list[str], str]:
         """The ``k``-th agent's listen and connect endpoints, and where this

@@ -34,11 +34,13 @@ from typing import Any
 from skynet import messages
 from skynet.fsio import atomic_write, fsync_dir
 
-SCHEMA_VERSION = 1
+#: 2: the photo's altitude column is named by its datum (alt_amsl_m); a version-1 index is
+#: migrated in place on open (one column rename, in one transaction).
+SCHEMA_VERSION = 2
 
 _PHOTO_COLUMNS = (
     "photo_id", "sender", "seq", "t_ns", "uav_id", "photo_seq", "mission_id", "capture_t_ns", "received_t_ns",
-    "lat_deg", "lon_deg", "alt_m", "pos_e_m", "pos_n_m", "pos_u_m", "roll_rad", "pitch_rad", "yaw_rad",
+    "lat_deg", "lon_deg", "alt_amsl_m", "pos_e_m", "pos_n_m", "pos_u_m", "roll_rad", "pitch_rad", "yaw_rad",
     "cam_e_m", "cam_n_m", "cam_u_m", "cam_qx", "cam_qy", "cam_qz", "cam_qw", "fx_px", "fy_px", "cx_px", "cy_px",
     "width", "height", "sha256", "size_bytes")
 
@@ -98,7 +100,7 @@ class PhotoRecord:
     received_t_ns: int
     lat_deg: float
     lon_deg: float
-    alt_m: float
+    alt_amsl_m: float
     pos_enu_m: tuple[float, float, float]
     att_rpy_rad: tuple[float, float, float]
     cam_pos_enu_m: tuple[float, float, float]
@@ -127,6 +129,24 @@ class VerifyReport:
         return not (self.missing or self.corrupt)
 
 
+def _migrate(db: sqlite3.Connection) -> None:
+    """Bring an older index to SCHEMA_VERSION in place, keeping every row."""
+    has_meta = db.execute("SELECT name FROM sqlite_master WHERE type='table' AND name='meta'").fetchone()
+    if not has_meta:
+        return                                        # a new store
+    row = db.execute("SELECT value FROM meta WHERE key='schema'").fetchone()
+    if row is None or row[0] != "1":
+        return
+    db.execute("BEGIN IMMEDIATE")
+    try:
+        db.execute("ALTER TABLE photo RENAME COLUMN alt_m TO alt_amsl_m")
+        db.execute("UPDATE meta SET value='2' WHERE key='schema'")
+        db.execute("COMMIT")
+    except sqlite3.Error:
+        db.execute("ROLLBACK")
+        raise
+
+
 class PhotoStore:
     """Content-addressed photo store with an SQLite index in ``root``."""
 
@@ -143,6 +163,7 @@ class PhotoStore:
                                        isolation_level=None, timeout=30.0)
             self._db.execute("PRAGMA journal_mode=WAL")
             self._db.execute("PRAGMA synchronous=FULL")
+            _migrate(self._db)
             self._db.executescript(_SCHEMA)
             self._db.execute("INSERT OR IGNORE INTO meta VALUES ('schema', ?)", (str(SCHEMA_VERSION),))
             v = self._db.execute("SELECT value FROM meta WHERE key='schema'").fetchone()[0]
@@ -189,7 +210,7 @@ class PhotoStore:
                 vals = (photo.photo_id, photo.sender, photo.seq, photo.t_ns, photo.uav_id, photo.photo_seq,
                         photo.mission_id, photo.capture_t_ns,
                         time.time_ns() if received_t_ns is None else int(received_t_ns),
-                        photo.lat_deg, photo.lon_deg, photo.alt_m, *photo.pos_enu_m, *photo.att_rpy_rad,
+                        photo.lat_deg, photo.lon_deg, photo.alt_amsl_m, *photo.pos_enu_m, *photo.att_rpy_rad,
                         *photo.cam_pos_enu_m, *photo.cam_quat_xyzw, *photo.intrinsics, photo.width, photo.height,
                         sha, len(photo.jpeg))
                 self._db.execute("BEGIN IMMEDIATE")
@@ -269,7 +290,7 @@ class PhotoStore:
         return messages.Photo(
             sender=c["sender"], seq=c["seq"], t_ns=c["t_ns"], uav_id=c["uav_id"], photo_seq=c["photo_seq"],
             photo_id=c["photo_id"], mission_id=c["mission_id"], capture_t_ns=c["capture_t_ns"],
-            lat_deg=c["lat_deg"], lon_deg=c["lon_deg"], alt_m=c["alt_m"],
+            lat_deg=c["lat_deg"], lon_deg=c["lon_deg"], alt_amsl_m=c["alt_amsl_m"],
             pos_enu_m=(c["pos_e_m"], c["pos_n_m"], c["pos_u_m"]),
             att_rpy_rad=(c["roll_rad"], c["pitch_rad"], c["yaw_rad"]),
             cam_pos_enu_m=(c["cam_e_m"], c["cam_n_m"], c["cam_u_m"]),
@@ -331,7 +352,7 @@ def _record(r: tuple) -> PhotoRecord:
     c = dict(zip(("n", *_PHOTO_COLUMNS), r))
     return PhotoRecord(
         c["n"], c["photo_id"], c["uav_id"], c["photo_seq"], c["mission_id"], c["capture_t_ns"], c["received_t_ns"],
-        c["lat_deg"], c["lon_deg"], c["alt_m"], (c["pos_e_m"], c["pos_n_m"], c["pos_u_m"]),
+        c["lat_deg"], c["lon_deg"], c["alt_amsl_m"], (c["pos_e_m"], c["pos_n_m"], c["pos_u_m"]),
         (c["roll_rad"], c["pitch_rad"], c["yaw_rad"]), (c["cam_e_m"], c["cam_n_m"], c["cam_u_m"]),
         (c["cam_qx"], c["cam_qy"], c["cam_qz"], c["cam_qw"]), (c["fx_px"], c["fy_px"], c["cx_px"], c["cy_px"]),
         c["width"], c["height"], c["sha256"], c["size_bytes"])

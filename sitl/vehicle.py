@@ -380,7 +380,7 @@ class Vehicle:
     @property
     def home_alt_amsl_m(self) -> float:
         """Home's altitude above mean sea level, m."""
-        return self.home.alt_m
+        return self.home.alt_amsl_m
 
     @property
     def geoid_separation_m(self) -> float:

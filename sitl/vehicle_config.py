@@ -14,7 +14,7 @@ from sitl.defaults import DEFAULT_GEOID_SEPARATION_M
 class VehicleConfig:
     """Identity and start-up behaviour (times in simulated seconds).
 
-    ``home``: WGS84 latitude and longitude (deg) and altitude AMSL (m; ``home.alt_m`` is AMSL, and the
+    ``home``: WGS84 latitude and longitude (deg) and altitude AMSL (m; ``home.alt_amsl_m``, and the
     local ENU frame is converted about this point); ``geoid_separation_m``: N, the height of the geoid
     above the WGS84 ellipsoid there (m), so ellipsoid height = AMSL + N."""
 

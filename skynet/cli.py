@@ -66,8 +66,8 @@ def build_parser() -> argparse.ArgumentParser:
         try:
             mod = importlib.import_module(modname)
         except ModuleNotFoundError as exc:
-            if exc.name == modname:  # the package has no CLI (yet)
-                continue
+            if exc.name and (modname == exc.name or modname.startswith(exc.name + ".")):
+                continue  # that package is not installed here (a drone has no RCU or SITL)
             raise
         mod.register(sub)
     return parser

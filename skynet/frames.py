@@ -6,6 +6,15 @@ a WGS84 point of the site; z up is height above the origin. MAVLink uses
 NED and WGS84. Geodetic conversion is pymap3d's (WGS84 ellipsoid), not
 hand-rolled trigonometry. Functions take scalars or numpy arrays.
 
+Altitude datums: SkyNet's wire datum is height above mean sea level (AMSL,
+``_amsl_m``), what MAVLink's GLOBAL_POSITION_INT gives; ``_rel_m`` is above
+home, ``_ellipsoid_m`` above the WGS84 ellipsoid. The ellipsoid height is
+AMSL plus the geoid separation N (``ellipsoid_from_amsl``; N is about +22 m
+near Sydney). The ENU conversions here take AMSL heights for both the point
+and the origin: over a site of a few km the geoid is parallel to the
+ellipsoid to millimetres, so the up coordinate is exact and the horizontal
+scale errs by N / R_earth (3 ppm, 3 mm per km), far below GNSS noise.
+
 Yaw conventions: ENU yaw is measured from east, counter-clockwise (rad);
 NED/compass heading from north, clockwise. ``yaw_enu = pi/2 - heading``.
 """
@@ -22,16 +31,16 @@ import pymap3d
 @dataclasses.dataclass(frozen=True, slots=True)
 class Origin:
     """The WGS84 point of the local ENU origin: latitude, longitude (deg) and
-    height above the WGS84 ellipsoid (m)."""
+    altitude above mean sea level (m)."""
 
     lat_deg: float
     lon_deg: float
-    alt_m: float
+    alt_amsl_m: float
 
     def __post_init__(self) -> None:
         if not (-90.0 <= self.lat_deg <= 90.0 and -180.0 <= self.lon_deg <= 180.0):
             raise ValueError(f"origin ({self.lat_deg}, {self.lon_deg}) is not a WGS84 lat/lon in degrees")
-        if not math.isfinite(self.alt_m):
+        if not math.isfinite(self.alt_amsl_m):
             raise ValueError("origin altitude is not finite")
 
     @classmethod
@@ -40,27 +49,28 @@ class Origin:
         return cls(lat, lon, alt)
 
 
-def geodetic_to_enu(lat_deg, lon_deg, alt_m, origin: Origin) -> np.ndarray:
+def geodetic_to_enu(lat_deg, lon_deg, alt_amsl_m, origin: Origin) -> np.ndarray:
     """WGS84 (deg, deg, m) -> local ENU (m). Returns shape (..., 3)."""
-    e, n, u = pymap3d.geodetic2enu(lat_deg, lon_deg, alt_m, origin.lat_deg, origin.lon_deg, origin.alt_m)
+    e, n, u = pymap3d.geodetic2enu(lat_deg, lon_deg, alt_amsl_m, origin.lat_deg, origin.lon_deg,
+                                origin.alt_amsl_m)
     return np.stack([np.asarray(e, float), np.asarray(n, float), np.asarray(u, float)], axis=-1)
 
 
 def enu_to_geodetic(pos_enu_m, origin: Origin) -> np.ndarray:
-    """Local ENU (..., 3) in m -> WGS84 (lat deg, lon deg, alt m), shape (..., 3)."""
+    """Local ENU (..., 3) in m -> WGS84 (lat deg, lon deg, alt AMSL m), shape (..., 3)."""
     p = np.asarray(pos_enu_m, float)
     lat, lon, alt = pymap3d.enu2geodetic(p[..., 0], p[..., 1], p[..., 2],
-                                         origin.lat_deg, origin.lon_deg, origin.alt_m)
+                                         origin.lat_deg, origin.lon_deg, origin.alt_amsl_m)
     return np.stack([np.asarray(lat, float), np.asarray(lon, float), np.asarray(alt, float)], axis=-1)
 
 
-def geodetic_to_ned(lat_deg, lon_deg, alt_m, origin: Origin) -> np.ndarray:
+def geodetic_to_ned(lat_deg, lon_deg, alt_amsl_m, origin: Origin) -> np.ndarray:
     """WGS84 -> NED (m) about ``origin``. Returns shape (..., 3)."""
-    return enu_to_ned(geodetic_to_enu(lat_deg, lon_deg, alt_m, origin))
+    return enu_to_ned(geodetic_to_enu(lat_deg, lon_deg, alt_amsl_m, origin))
 
 
 def ned_to_geodetic(pos_ned_m, origin: Origin) -> np.ndarray:
-    """NED (m) about ``origin`` -> WGS84 (lat deg, lon deg, alt m)."""
+    """NED (m) about ``origin`` -> WGS84 (lat deg, lon deg, alt AMSL m)."""
     return enu_to_geodetic(ned_to_enu(pos_ned_m), origin)
 
 
@@ -90,3 +100,13 @@ def wrap_pi(a):
     """Wrap angle(s) to (-pi, pi]."""
     a = np.asarray(a, float)
     return np.pi - np.mod(np.pi - a, 2 * np.pi)
+
+
+def ellipsoid_from_amsl(alt_amsl_m, geoid_separation_m):
+    """Height above the WGS84 ellipsoid (m) of an AMSL altitude, with the geoid separation N (m)."""
+    return np.asarray(alt_amsl_m, float) + geoid_separation_m
+
+
+def amsl_from_ellipsoid(alt_ellipsoid_m, geoid_separation_m):
+    """AMSL altitude (m) of a height above the WGS84 ellipsoid, with the geoid separation N (m)."""
+    return np.asarray(alt_ellipsoid_m, float) - geoid_separation_m

@@ -48,8 +48,9 @@ class CommandAction(enum.Enum):
 class UavState(Message):
     """Fast state of one UAV, 20-50 Hz on ``skynet/{site}/uav/{id}/state``.
 
-    Positions in the site's local ENU frame (m) and WGS84 (deg, m above the
-    ellipsoid); velocity in ENU (m/s); attitude roll, pitch, yaw (rad, yaw
+    Positions in the site's local ENU frame (m) and WGS84 latitude and
+    longitude (deg) with the altitude above mean sea level (``alt_amsl_m``,
+    m: MAVLink's datum); velocity in ENU (m/s); attitude roll, pitch, yaw (rad, yaw
     ENU: 0 = east, counter-clockwise). ``progress_s`` is the agent's path
     progress along the formation reference (s, see agent/keeper).
     """
@@ -60,7 +61,7 @@ class UavState(Message):
     pos_enu_m: Vec3 = field(lo=-1e6, hi=1e6)
     lat_deg: float = field(lo=-90.0, hi=90.0)
     lon_deg: float = field(lo=-180.0, hi=180.0)
-    alt_m: float = field(lo=-1000.0, hi=20000.0)
+    alt_amsl_m: float = field(lo=-1000.0, hi=20000.0)
     vel_enu_mps: Vec3 = field(lo=-200.0, hi=200.0)
     att_rpy_rad: Vec3 = field(lo=-10.0, hi=10.0)
     mode: str = field(maxlen=32)
@@ -95,13 +96,14 @@ class UavStatus(Message):
 
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
 class Command(Message):
-    """A request on ``skynet/{site}/uav/{id}/cmd``; the reply is a CommandReply."""
+    """A request on ``skynet/{site}/uav/{id}/cmd``; the reply is a CommandReply.
+    ``alt_rel_m``: a takeoff's altitude above home (m; 0 = the agent's own choice)."""
 
     KIND: ClassVar[str] = "command"
 
     uav_id: int = field(lo=1, hi=MAX_ID)
     action: CommandAction = field()
-    alt_m: float = field(lo=0.0, hi=500.0, default=0.0)
+    alt_rel_m: float = field(lo=0.0, hi=500.0, default=0.0)
     mission_id: str = field(maxlen=128, default="")
 
 
@@ -127,7 +129,9 @@ class Photo(Message):
     delivery idempotent. Camera pose: position in ENU (m) and orientation as
     a quaternion (x, y, z, w) rotating camera-frame vectors (x right, y down,
     z forward along the optical axis) into ENU. Intrinsics fx, fy, cx, cy in
-    pixels for a width x height image.
+    pixels for a width x height image. The capture position is WGS84
+    latitude and longitude (deg) with the altitude above mean sea level
+    (``alt_amsl_m``, m).
     """
 
     KIND: ClassVar[str] = "photo"
@@ -140,7 +144,7 @@ class Photo(Message):
     capture_t_ns: int = field(lo=0, hi=2**63 - 1)
     lat_deg: float = field(lo=-90.0, hi=90.0)
     lon_deg: float = field(lo=-180.0, hi=180.0)
-    alt_m: float = field(lo=-1000.0, hi=20000.0)
+    alt_amsl_m: float = field(lo=-1000.0, hi=20000.0)
     pos_enu_m: Vec3 = field(lo=-1e6, hi=1e6)
     att_rpy_rad: Vec3 = field(lo=-10.0, hi=10.0)
     cam_pos_enu_m: Vec3 = field(lo=-1e6, hi=1e6)

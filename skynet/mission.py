@@ -15,6 +15,7 @@ formation frame of skynet/formation.py (x right, y forward, z up).
 from __future__ import annotations
 
 import dataclasses
+import enum
 import math
 import pathlib
 from typing import Any
@@ -24,7 +25,7 @@ import numpy as np
 from skynet import mission_limits
 from skynet.config import ConfigError, build, read_toml
 from skynet.formation import max_pair_distance, min_pair_distance
-from skynet.frames import Origin
+from skynet.frames import Origin, amsl_from_ellipsoid
 
 ALGORITHMS = ("theta-pso", "pso", "ga", "tlbo", "de")
 SHAPES = ("shrink", "alignment", "rotation")
@@ -38,14 +39,28 @@ class MissionError(ConfigError):
     A ``ValueError`` (via :class:`skynet.config.ConfigError`)."""
 
 
+class AltitudeDatum(enum.Enum):
+    """What an altitude is measured from."""
+
+    AMSL = "amsl"              # mean sea level (the geoid): MAVLink's and SkyNet's wire datum
+    ELLIPSOID = "ellipsoid"    # the WGS84 ellipsoid (what a GNSS receiver computes)
+
+
 @dataclasses.dataclass(frozen=True, slots=True)
 class SiteSpec:
-    """``[site]``: name, WGS84 origin of the local ENU frame, and the bounds (ENU m)."""
+    """``[site]``: name, WGS84 origin of the local ENU frame [lat deg, lon deg,
+    alt m], ``origin_datum`` (what that altitude is measured from: "amsl", the
+    default, or "ellipsoid"), ``geoid_separation_m`` (N, the geoid's height
+    above the ellipsoid at the site, m; needed with an ellipsoidal origin, and
+    given to the simulated vehicles' GNSS), and the bounds (ENU m). After
+    loading, ``origin`` is always AMSL (the loader converts an ellipsoidal one)."""
 
     name: str
     origin: Vec3
     bounds_min: Vec3
     bounds_max: Vec3
+    origin_datum: AltitudeDatum = AltitudeDatum.AMSL
+    geoid_separation_m: float | None = None
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -258,7 +273,16 @@ def parse_mission(data: dict[str, Any], *, file: str | None = None, default_id: 
         raise
     except ConfigError as exc:
         raise MissionError(exc.file, exc.key, exc.problem) from None
-    m = Mission(id=raw.mission.id or default_id, file=file or "", site=raw.site, leg=raw.mission,
+    site = raw.site
+    if site.origin_datum is AltitudeDatum.ELLIPSOID:
+        if site.geoid_separation_m is None:
+            raise MissionError(file, "site.geoid_separation_m",
+                               "an origin given above the ellipsoid needs the geoid separation N (m) "
+                               "to convert it to the AMSL datum SkyNet flies on")
+        lat, lon, alt = site.origin
+        site = dataclasses.replace(site, origin=(lat, lon, float(amsl_from_ellipsoid(alt, site.geoid_separation_m))),
+                                   origin_datum=AltitudeDatum.AMSL)
+    m = Mission(id=raw.mission.id or default_id, file=file or "", site=site, leg=raw.mission,
                 obstacles=raw.obstacle, formation=raw.formation, planner=raw.planner,
                 inspection=raw.inspection, camera=raw.camera, reconfiguration=raw.reconfiguration)
     _validate(m)

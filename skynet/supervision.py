@@ -32,6 +32,9 @@ class GaveUp(RuntimeError):
     """A supervised task failed and its policy gave up; ``__cause__`` is the last error."""
 
 
+_MAX_EXPONENT = 64   # 2 ** 64 times any first delay is beyond any cap
+
+
 def backoff(first_s: float = 0.25, factor: float = 2.0, max_s: float = 5.0,
             max_attempts: int | None = None) -> Policy:
     """Exponential backoff: ``first_s``, ``first_s·factor``, ... capped at
@@ -43,7 +46,8 @@ def backoff(first_s: float = 0.25, factor: float = 2.0, max_s: float = 5.0,
     def policy(attempt: int, error: BaseException) -> float | None:
         if max_attempts is not None and attempt > max_attempts:
             return None
-        return min(first_s * factor ** (attempt - 1), max_s)
+        # the exponent is capped: factor ** 1024 overflows a float after hours of failures
+        return min(first_s * factor ** min(attempt - 1, _MAX_EXPONENT), max_s)
 
     return policy
 

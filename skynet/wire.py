@@ -23,7 +23,8 @@ from typing import Any, ClassVar, Self
 
 import msgpack
 
-SCHEMA_VERSION = 1
+#: 2: altitudes named by datum (alt_amsl_m, alt_rel_m); a version-1 peer is refused by name.
+SCHEMA_VERSION = 2
 SMALL_LIMIT = 64 * 1024  # bytes: every message but Photo
 PHOTO_LIMIT = 32 * 1024 * 1024 + 64 * 1024  # 32 MiB of JPEG plus metadata
 

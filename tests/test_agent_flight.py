@@ -208,7 +208,7 @@ async def test_kill_restart_garbage_and_rcu_late(spawn, free_ports, tmp_path, pl
 
         async def garbage():
             forged = messages.UavState(sender="uav3", seq=1, t_ns=time.time_ns(), uav_id=3, pos_enu_m=(0, 0, 0),
-                                       lat_deg=0, lon_deg=0, alt_m=0, vel_enu_mps=(0, 0, 0), att_rpy_rad=(0, 0, 0),
+                                       lat_deg=0, lon_deg=0, alt_amsl_m=0, vel_enu_mps=(0, 0, 0), att_rpy_rad=(0, 0, 0),
                                        mode="GUIDED", armed=True, battery_pct=50, battery_v=15).encode()
             while not stop_garbage.is_set() and not mesh.closed:
                 mesh.put(keys.uav_state(plan.site, 2), b"\x93\x01garbage", QoS.STATE)

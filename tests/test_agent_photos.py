@@ -23,7 +23,7 @@ def capture(tmp_path, index: int) -> PhotoCaptured:
     jpg.with_suffix(".json").write_text(json.dumps({
         "cam_pos_enu_m": [1.0, 2.0, 10.0], "cam_quat_xyzw": [0.0, 0.0, 0.0, 1.0],
         "intrinsics": [30.0, 30.0, 16.0, 12.0], "width": 32, "height": 24, "t_ns": 123}))
-    return PhotoCaptured(index=index, t_utc_ns=1, lat_deg=47.0, lon_deg=8.0, alt_m=410.0, rel_alt_m=10.0,
+    return PhotoCaptured(index=index, t_utc_ns=1, lat_deg=47.0, lon_deg=8.0, alt_amsl_m=410.0, alt_rel_m=10.0,
                          quat_wxyz=(1.0, 0.0, 0.0, 0.0), file_url=f"file://{jpg}", ok=True)
 
 

@@ -109,7 +109,7 @@ def test_pose_and_image_size_must_agree():
 
 def test_camera_pose_from_a_photo_message():
     p = messages.Photo(sender="uav1", seq=1, t_ns=1, uav_id=1, photo_seq=1, photo_id="m/1/1", mission_id="m",
-                       capture_t_ns=1, lat_deg=0.0, lon_deg=0.0, alt_m=0.0, pos_enu_m=(0.0, 0.0, 0.0),
+                       capture_t_ns=1, lat_deg=0.0, lon_deg=0.0, alt_amsl_m=0.0, pos_enu_m=(0.0, 0.0, 0.0),
                        att_rpy_rad=(0.0, 0.0, 0.0), cam_pos_enu_m=(1.0, 2.0, 3.0), cam_quat_xyzw=(0.0, 0.0, 0.0, 1.0),
                        intrinsics=(300.0, 301.0, 320.0, 240.0), width=640, height=480, jpeg=b"")
     pose = D.CameraPose.of(p)

@@ -17,7 +17,7 @@ from skynet import messages
 def photo(seq: int = 1, jpeg: bytes = b"\xff\xd8 fake jpeg \xff\xd9", uav: int = 2, **kw) -> messages.Photo:
     base = dict(sender=f"uav{uav}", seq=seq, t_ns=1_700_000_000_000_000_000 + seq, uav_id=uav, photo_seq=seq,
                 photo_id=f"m1/{uav}/{seq}", mission_id="m1", capture_t_ns=1_700_000_000_000_000_000,
-                lat_deg=-33.87, lon_deg=151.19, alt_m=35.0, pos_enu_m=(1.0, 2.0, 10.0),
+                lat_deg=-33.87, lon_deg=151.19, alt_amsl_m=35.0, pos_enu_m=(1.0, 2.0, 10.0),
                 att_rpy_rad=(0.0, 0.01, 1.5), cam_pos_enu_m=(46.1, 70.0, 9.9), cam_quat_xyzw=(0.5, -0.5, 0.5, -0.5),
                 intrinsics=(303.0, 337.0, 320.0, 240.0), width=640, height=480, jpeg=jpeg)
     base.update(kw)
@@ -65,7 +65,7 @@ def test_get_returns_the_photo_as_it_arrived_and_index_fields(tmp_path):
         assert st.get(p.photo_id) == p
         rec = st.record(p.photo_id)
         assert rec.cam_pos_enu_m == p.cam_pos_enu_m and rec.cam_quat_xyzw == p.cam_quat_xyzw
-        assert rec.intrinsics == p.intrinsics and (rec.lat_deg, rec.lon_deg, rec.alt_m) == (-33.87, 151.19, 35.0)
+        assert rec.intrinsics == p.intrinsics and (rec.lat_deg, rec.lon_deg, rec.alt_amsl_m) == (-33.87, 151.19, 35.0)
         assert rec.mission_id == "m1" and rec.uav_id == 2 and rec.received_t_ns == 123
         assert p.photo_id in st and "nope" not in st
         with pytest.raises(KeyError):
@@ -153,3 +153,26 @@ def test_an_unwritable_root_is_a_store_error(tmp_path):
     f.write_text("not a directory")
     with pytest.raises(StoreError):
         PhotoStore(f / "store")
+
+
+def test_a_version_1_index_is_migrated_keeping_every_photo(tmp_path):
+    """A store written before altitudes were named by datum (column alt_m) opens
+    with its rows intact under the new name (alt_amsl_m)."""
+    import sqlite3
+
+    from rcu.intake import SCHEMA_VERSION, PhotoStore
+
+    p = photo(1)
+    store = PhotoStore(tmp_path / "s")
+    store.put(p)
+    store.close()
+    db = sqlite3.connect(tmp_path / "s" / "index.sqlite")
+    db.execute("ALTER TABLE photo RENAME COLUMN alt_amsl_m TO alt_m")   # as version 1 wrote it
+    db.execute("UPDATE meta SET value='1' WHERE key='schema'")
+    db.commit()
+    db.close()
+    again = PhotoStore(tmp_path / "s")
+    (rec,) = again.records()
+    assert rec.photo_id == p.photo_id and rec.alt_amsl_m == p.alt_amsl_m
+    v = again._db.execute("SELECT value FROM meta WHERE key='schema'").fetchone()[0]
+    assert v == str(SCHEMA_VERSION) == "2"

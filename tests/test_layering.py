@@ -144,6 +144,9 @@ def test_agent_starts_without_rcu_sitl_matplotlib_or_pillow(spawn, free_ports, t
     agent.wait_line("agent uav1 ready", 90)
     agent.signal(signal.SIGTERM)
     assert agent.popen.wait(30) == 0, "".join(agent._err[-20:])
-    tried = blocked_log.read_text().split() if blocked_log.exists() else []
-    assert not tried, f"the agent tried to import {tried}"
+    tried = set(blocked_log.read_text().split()) if blocked_log.exists() else set()
+    # what the agent may try and do without: `skynet`'s command table probing for the other
+    # packages' CLIs (absent here, so their commands are not offered), and Pillow, which only
+    # reads a camera pose from EXIF when a camera writes no sidecar file
+    assert tried <= {"rcu", "sitl", "loopback", "PIL"}, f"the agent needed {sorted(tried)}"
     assert list((tmp_path / "logs").glob("agent-uav1-*.mcap")), "the agent wrote no log"

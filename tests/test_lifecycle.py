@@ -18,6 +18,8 @@ def test_backoff_doubles_to_its_cap_and_gives_up():
     assert [p(a, err) for a in range(1, 7)] == [0.5, 1.0, 2.0, 3.0, 3.0, None]
     with pytest.raises(ValueError):
         backoff(first_s=2.0, max_s=1.0)
+    # a policy that never gives up keeps answering after days of failures (no float overflow)
+    assert backoff(first_s=1.0, max_s=30.0)(100_000, OSError("x")) == 30.0
 
 
 async def test_supervise_retries_then_returns():

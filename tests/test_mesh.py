@@ -98,7 +98,7 @@ async def test_prefilter_keeps_a_flood_of_garbage_from_displacing_the_real_state
     from skynet import messages
 
     real = messages.UavState(sender="uav3", seq=7, t_ns=time.time_ns(), uav_id=3, pos_enu_m=(1.0, 2.0, 3.0),
-                             lat_deg=0.0, lon_deg=0.0, alt_m=0.0, vel_enu_mps=(0.0, 0.0, 0.0),
+                             lat_deg=0.0, lon_deg=0.0, alt_amsl_m=0.0, vel_enu_mps=(0.0, 0.0, 0.0),
                              att_rpy_rad=(0.0, 0.0, 0.0), mode="GUIDED", armed=True, battery_pct=50.0,
                              battery_v=16.0).encode()
     rnd = random.Random(3)

@@ -27,7 +27,7 @@ defect = st.builds(m.Defect, kind=st.sampled_from(["crack", "spall"]),
 STRATEGIES = {
     m.UavState: st.builds(m.UavState, **header, uav_id=uid, pos_enu_m=vec3,
                           lat_deg=st.floats(-90, 90), lon_deg=st.floats(-180, 180),
-                          alt_m=st.floats(-100, 1000), vel_enu_mps=vec3.filter(lambda v: max(map(abs, v)) <= 200),
+                          alt_amsl_m=st.floats(-100, 1000), vel_enu_mps=vec3.filter(lambda v: max(map(abs, v)) <= 200),
                           att_rpy_rad=st.tuples(*[st.floats(-3.2, 3.2)] * 3), mode=st.text(max_size=16),
                           armed=st.booleans(), battery_pct=st.floats(0, 100), battery_v=st.floats(0, 30),
                           progress_s=finite, mono_ns=u63),
@@ -38,12 +38,12 @@ STRATEGIES = {
                            progress_s=finite, photos_captured=st.integers(0, 10**6),
                            photos_acked=st.integers(0, 10**6)),
     m.Command: st.builds(m.Command, **header, uav_id=uid, action=st.sampled_from(m.CommandAction),
-                         alt_m=st.floats(0, 500), mission_id=ident),
+                         alt_rel_m=st.floats(0, 500), mission_id=ident),
     m.CommandReply: st.builds(m.CommandReply, **header, uav_id=uid, action=st.sampled_from(m.CommandAction),
                               accepted=st.booleans(), result=st.integers(-1, 255), message=st.text(max_size=100)),
     m.Photo: st.builds(m.Photo, **header, uav_id=uid, photo_seq=st.integers(0, 10**6), photo_id=ident,
                        mission_id=ident, capture_t_ns=u63, lat_deg=st.floats(-90, 90), lon_deg=st.floats(-180, 180),
-                       alt_m=st.floats(-100, 1000), pos_enu_m=vec3, att_rpy_rad=st.tuples(*[st.floats(-3, 3)] * 3),
+                       alt_amsl_m=st.floats(-100, 1000), pos_enu_m=vec3, att_rpy_rad=st.tuples(*[st.floats(-3, 3)] * 3),
                        cam_pos_enu_m=vec3, cam_quat_xyzw=st.tuples(unit, unit, unit, unit), intrinsics=pos4,
                        width=st.integers(1, 4000), height=st.integers(1, 3000), jpeg=st.binary(max_size=2000)),
     m.PhotoAck: st.builds(m.PhotoAck, **header, photo_id=ident, stored=st.booleans(), duplicate=st.booleans(),
@@ -120,7 +120,7 @@ def test_oversized_payloads_are_rejected():
 def test_a_photo_may_carry_32_mib():
     jpeg = bytes(32 * 1024 * 1024)
     p = m.Photo(sender="uav1", seq=1, t_ns=1, uav_id=1, photo_seq=1, photo_id="x/1/1", mission_id="x",
-                capture_t_ns=1, lat_deg=0, lon_deg=0, alt_m=0, pos_enu_m=(0, 0, 0), att_rpy_rad=(0, 0, 0),
+                capture_t_ns=1, lat_deg=0, lon_deg=0, alt_amsl_m=0, pos_enu_m=(0, 0, 0), att_rpy_rad=(0, 0, 0),
                 cam_pos_enu_m=(0, 0, 0), cam_quat_xyzw=(0, 0, 0, 1), intrinsics=(1, 1, 1, 1), width=1, height=1,
                 jpeg=jpeg)
     assert m.Photo.decode(p.encode()).jpeg == jpeg
@@ -128,7 +128,7 @@ def test_a_photo_may_carry_32_mib():
 
 def _state(**kw):
     base = dict(sender="uav1", seq=1, t_ns=5, uav_id=1, pos_enu_m=(1.0, 2.0, 3.0), lat_deg=1.0, lon_deg=2.0,
-                alt_m=3.0, vel_enu_mps=(0.0, 0.0, 0.0), att_rpy_rad=(0.0, 0.0, 0.0), mode="GUIDED", armed=True,
+                alt_amsl_m=3.0, vel_enu_mps=(0.0, 0.0, 0.0), att_rpy_rad=(0.0, 0.0, 0.0), mode="GUIDED", armed=True,
                 battery_pct=90.0, battery_v=16.0)
     base.update(kw)
     return m.UavState(**base)
@@ -138,9 +138,10 @@ def test_unknown_fields_are_ignored_and_wrong_version_rejected():
     obj = _state().to_dict()
     obj["from_the_future"] = [1, 2, 3]
     assert m.UavState.decode(msgpack.packb(obj)) == _state()
-    obj["v"] = 2
-    with pytest.raises(m.FormatError, match="schema version"):
-        m.UavState.decode(msgpack.packb(obj))
+    for other in (m.SCHEMA_VERSION - 1, m.SCHEMA_VERSION + 1):   # an older and a newer peer
+        obj["v"] = other
+        with pytest.raises(m.FormatError, match="schema version"):
+            m.UavState.decode(msgpack.packb(obj))
 
 
 def test_errors_name_the_field():

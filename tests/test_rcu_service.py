@@ -58,7 +58,7 @@ def rendered() -> tuple[messages.Photo, tuple[float, float, float]]:
     assert surf is not None
     photo = messages.Photo(
         sender="uav1", seq=1, t_ns=time.time_ns(), uav_id=1, photo_seq=1, photo_id="bridge-ch6/1/1",
-        mission_id="bridge-ch6", capture_t_ns=time.time_ns(), lat_deg=-33.87, lon_deg=151.19, alt_m=35.0,
+        mission_id="bridge-ch6", capture_t_ns=time.time_ns(), lat_deg=-33.87, lon_deg=151.19, alt_amsl_m=35.0,
         pos_enu_m=tuple(map(float, pos)), att_rpy_rad=(0.0, 0.0, 0.0), cam_pos_enu_m=tuple(map(float, pos)),
         cam_quat_xyzw=matrix_to_quat_xyzw(rot), intrinsics=model.intrinsics, width=model.width_px,
         height=model.height_px, jpeg=buf.getvalue())

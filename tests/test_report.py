@@ -34,7 +34,7 @@ T0 = 1_800_000_000_000_000_000   # ns
 def _state(uid: int, seq: int, t_ns: int, pos) -> messages.UavState:
     return messages.UavState(sender=f"uav{uid}", seq=seq, t_ns=t_ns, uav_id=uid,
                              pos_enu_m=tuple(float(x) for x in pos), lat_deg=-33.87, lon_deg=151.19,
-                             alt_m=35.0, vel_enu_mps=(0.0, 0.0, 0.0), att_rpy_rad=(0.0, 0.0, 0.0),
+                             alt_amsl_m=35.0, vel_enu_mps=(0.0, 0.0, 0.0), att_rpy_rad=(0.0, 0.0, 0.0),
                              mode="GUIDED", armed=True, battery_pct=90.0, battery_v=16.0)
 
 
@@ -44,7 +44,7 @@ def _photo(uid: int, seq: int) -> messages.Photo:
     q = matrix_to_quat_xyzw(camera_rotation_enu(0.0, 0.0))   # looking east at pier 5's west face
     return messages.Photo(sender=f"uav{uid}", seq=seq, t_ns=T0, uav_id=uid, photo_seq=seq,
                           photo_id=f"bridge-ch6/{uid}/{seq}", mission_id="bridge-ch6", capture_t_ns=T0,
-                          lat_deg=-33.87, lon_deg=151.19, alt_m=35.0, pos_enu_m=(45.0, 70.0, 10.0),
+                          lat_deg=-33.87, lon_deg=151.19, alt_amsl_m=35.0, pos_enu_m=(45.0, 70.0, 10.0),
                           att_rpy_rad=(0.0, 0.0, 0.0), cam_pos_enu_m=(45.0, 70.0, 10.0), cam_quat_xyzw=q,
                           intrinsics=(500.0, 500.0, 320.0, 240.0), width=640, height=480, jpeg=b"\xff\xd8fake")
 

@@ -161,7 +161,7 @@ def make_photo(jpeg: bytes, meta: dict, uav_id: int, seq: int, mission: str):
     pos = tuple(meta["cam_pos_enu_m"])
     return Photo(sender=f"uav{uav_id}", seq=seq, t_ns=t, uav_id=uav_id, photo_seq=seq,
                  photo_id=f"{mission}/{uav_id}/{seq}", mission_id=mission, capture_t_ns=t,
-                 lat_deg=45.0, lon_deg=7.6, alt_m=300.0, pos_enu_m=pos, att_rpy_rad=(0.0, 0.0, 0.0),
+                 lat_deg=45.0, lon_deg=7.6, alt_amsl_m=300.0, pos_enu_m=pos, att_rpy_rad=(0.0, 0.0, 0.0),
                  cam_pos_enu_m=pos, cam_quat_xyzw=tuple(meta["cam_quat_xyzw"]),
                  intrinsics=tuple(meta["intrinsics"]), width=meta["width"], height=meta["height"],
                  jpeg=jpeg)

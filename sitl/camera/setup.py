@@ -41,7 +41,7 @@ def camera_from_args(args: argparse.Namespace, home: frames.Origin, instance: in
         return None
     mission = load_mission(path)
     origin = frames.Origin.from_seq(mission.site.origin)
-    home_enu = frames.geodetic_to_enu(home.lat_deg, home.lon_deg, home.alt_m, origin).reshape(3)
+    home_enu = frames.geodetic_to_enu(home.lat_deg, home.lon_deg, home.alt_amsl_m, origin).reshape(3)
     model = CameraModel.from_mission(mission)
     size = _resolution(getattr(args, "camera_resolution", ""))
     if size is not None:

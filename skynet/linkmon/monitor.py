@@ -172,7 +172,7 @@ class LinkMonitor:
                 st = self.stats.get(peer)
                 if st is None:
                     try:
-                        key = _probe_key(self.site, self.me, peer)
+                        _probe_key(self.site, self.me, peer)   # raises for a bad node name
                     except keys.KeyExprError:
                         log.warning("not a node name: %r", peer)
                         continue

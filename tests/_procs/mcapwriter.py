@@ -30,7 +30,7 @@ def main() -> None:
         t_ns = time.time_ns()
         st = UavState(sender="uav1", seq=seq, t_ns=t_ns, uav_id=1,
                       pos_enu_m=(seq * 0.01, 0.0, 10.0),
-                      lat_deg=45.0, lon_deg=7.0, alt_m=300.0, vel_enu_mps=(1.0, 0.0, 0.0),
+                      lat_deg=45.0, lon_deg=7.0, alt_amsl_m=300.0, vel_enu_mps=(1.0, 0.0, 0.0),
                       att_rpy_rad=(0.0, 0.0, 0.0), mode="GUIDED", armed=True,
                       battery_pct=90.0, battery_v=16.0)
         log.raw("skynet/t/uav/1/state", st.encode(), t_ns)

@@ -30,7 +30,7 @@ from skynet.messages import UavState
 
 def state(uid: int, seq: int) -> UavState:
     return UavState(sender=f"uav{uid}", seq=seq, t_ns=time.time_ns(), uav_id=uid,
-                    pos_enu_m=(float(seq), 0.0, 10.0), lat_deg=45.0, lon_deg=7.0, alt_m=300.0,
+                    pos_enu_m=(float(seq), 0.0, 10.0), lat_deg=45.0, lon_deg=7.0, alt_amsl_m=300.0,
                     vel_enu_mps=(1.0, 0.0, 0.0), att_rpy_rad=(0.0, 0.0, 0.5), mode="GUIDED",
                     armed=True, battery_pct=90.0, battery_v=16.0)
 

@@ -40,7 +40,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from skynet.ardupilot import CopterMode, MavResult
 from skynet.supervision import GaveUp, Policy, Supervisor, backoff, supervise
 
-from ..base import BackendBase, CommandRefused, LinkState, NotConnected, VehicleState
+from ..base import BackendBase, CommandRefused, LinkState, NotConnected
 from .commands import MS_PER_S, Exchanges, position_target
 from .link import MavlinkLink, enable_signing
 from .telemetry import DEFAULT_RATES_HZ, TelemetryDecoder, cstr, photo_captured
