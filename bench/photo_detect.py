@@ -38,7 +38,8 @@ def main(argv: list[str] | None = None) -> int:
     from rcu import detect as D
     from rcu.planning.assessment import camera_geometry
     from skynet.mission import load_mission
-    from skynet.site import Site, camera_rotation_enu, inspection_surfaces, matrix_to_quat_xyzw
+    from skynet.site import Site, inspection_surfaces
+    from skynet.pinhole import camera_rotation_enu, matrix_to_quat_xyzw
     from sitl.camera import DEMO_RESOLUTION, CameraModel, SiteCamera
     from sitl.world import World
 

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from skynet.site import quat_xyzw_to_matrix
+from skynet.pinhole import quat_xyzw_to_matrix
 
 
 @dataclasses.dataclass(frozen=True, slots=True)

@@ -40,7 +40,8 @@ from PIL import Image
 from scipy import ndimage
 
 from skynet.messages import Defect
-from skynet.site import Polygon, Site, pixel_rays
+from skynet.site import Polygon, Site
+from skynet.pinhole import pixel_rays
 
 from .camera_pose import CameraPose
 from .findings import Found, MergedDefect, merge

@@ -12,7 +12,9 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from skynet.site import Site, project
+from skynet.site import Site
+
+from skynet.pinhole import project
 
 from .camera_pose import CameraPose
 

@@ -25,7 +25,8 @@ from PIL import Image
 from rcu import detect as D
 from rcu.planning import plan_mission
 from skynet.mission import load_mission
-from skynet.site import Site, project
+from skynet.site import Site
+from skynet.pinhole import project
 from sitl.camera import DEMO_RESOLUTION, CameraModel, SiteCamera
 from sitl.world import World
 
@@ -57,7 +58,7 @@ def shoot(plan, world, model, lag_m: float = 0.0):
             img = cam.render(cam_pos, rot, np.random.default_rng([u.uav_id, k]))
             buf = io.BytesIO()
             Image.fromarray(img, "RGB").save(buf, "JPEG", quality=cam.jpeg_quality)
-            from skynet.site import matrix_to_quat_xyzw
+            from skynet.pinhole import matrix_to_quat_xyzw
             pose = D.CameraPose(tuple(map(float, cam_pos)), matrix_to_quat_xyzw(rot), model.intrinsics,
                                 model.width_px, model.height_px)
             shots.append((f"uav{u.uav_id}/{k}", buf.getvalue(), pose))

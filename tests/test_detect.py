@@ -14,7 +14,8 @@ from PIL import Image
 
 from rcu import detect as D
 from skynet import messages
-from skynet.site import Site, camera_rotation_enu, facing, inspection_surfaces, matrix_to_quat_xyzw
+from skynet.site import Site, facing, inspection_surfaces
+from skynet.pinhole import camera_rotation_enu, matrix_to_quat_xyzw
 from sitl.camera import CameraModel, SiteCamera
 from sitl.world import DefectSpec, World
 

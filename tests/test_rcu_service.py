@@ -41,7 +41,7 @@ def rendered() -> tuple[messages.Photo, tuple[float, float, float]]:
     from skynet.mission import load_mission
     from sitl.camera import CameraModel, SiteCamera
     from sitl.world import World
-    from skynet.site import camera_rotation_enu, matrix_to_quat_xyzw
+    from skynet.pinhole import camera_rotation_enu, matrix_to_quat_xyzw
 
     m = load_mission(MISSION)
     world = World.from_mission(m, seed=3)

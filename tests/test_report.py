@@ -39,7 +39,7 @@ def _state(uid: int, seq: int, t_ns: int, pos) -> messages.UavState:
 
 
 def _photo(uid: int, seq: int) -> messages.Photo:
-    from skynet.site import camera_rotation_enu, matrix_to_quat_xyzw
+    from skynet.pinhole import camera_rotation_enu, matrix_to_quat_xyzw
 
     q = matrix_to_quat_xyzw(camera_rotation_enu(0.0, 0.0))   # looking east at pier 5's west face
     return messages.Photo(sender=f"uav{uid}", seq=seq, t_ns=T0, uav_id=uid, photo_seq=seq,

@@ -10,7 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from skynet.site import (Cylinder, Polygon, Site, SiteError, camera_rotation_enu, facing, matrix_to_quat_xyzw,
+from skynet.site import Cylinder, Polygon, Site, SiteError, facing
+
+from skynet.pinhole import camera_rotation_enu, matrix_to_quat_xyzw
                          pixel_rays, project, quat_xyzw_to_matrix, rectangle)
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]

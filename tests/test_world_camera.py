@@ -13,7 +13,8 @@ from PIL import Image
 
 from rcu.detect import load_truth
 from skynet import frames
-from skynet.site import Cylinder, Site, camera_rotation_enu, facing, project, quat_xyzw_to_matrix
+from skynet.site import Cylinder, Site, facing
+from skynet.pinhole import camera_rotation_enu, project, quat_xyzw_to_matrix
 from sitl import camera as C
 from sitl.cli import add_camera_arguments
 from sitl.world import DefectKind, DefectSpec, World, load_ground_truth

@@ -117,7 +117,8 @@ def make_jpeg(size: str, quality: int) -> tuple[bytes, dict]:
 
     from rcu.planning.assessment import camera_geometry
     from skynet.mission import load_mission
-    from skynet.site import camera_rotation_enu, inspection_surfaces, matrix_to_quat_xyzw
+    from skynet.site import inspection_surfaces
+    from skynet.pinhole import camera_rotation_enu, matrix_to_quat_xyzw
     from sitl.camera import CameraModel, SiteCamera
     from sitl.world import World
 

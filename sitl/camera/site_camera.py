@@ -29,7 +29,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from skynet import frames
-from skynet.site import camera_rotation_enu, matrix_to_quat_xyzw, pixel_rays
+from skynet.pinhole import camera_rotation_enu, matrix_to_quat_xyzw, pixel_rays
 from sitl.camera.capture import Capture, write_capture
 from sitl.camera.model import CameraError, CameraModel
 from sitl.world import World
