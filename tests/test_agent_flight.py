@@ -4,7 +4,8 @@ The bridge-ch6 mission's take-off positions are chosen so that the naive
 straight transfers to the slots cross; the agents' initialisation checks
 (agent/initcheck) must bring every UAV to its slot with separation >= 2 r_Q,
 then the formation flies the plan (with its alignment IWP) and lands.
-Checked from the agents' own MCAP logs, read back after they exit.
+Checked from the agents' own MCAP logs, read back after they exit, and the
+separation of the first flight from the SITLs' ground truth (``--truth-log``).
 """
 
 from __future__ import annotations
@@ -47,15 +48,19 @@ class Fleet:
         self.origin = frames.Origin.from_seq(plan.origin)
         self.extra_agent = extra_agent or {}
         self.agents: dict[int, object] = {}
+        self.sitls: dict[int, object] = {}
         (tmp / "plan.json").write_text(plan.to_json())
 
     def start_sitl(self):
+        """One `skynet sitl` per UAV, its ground truth logged to logs/sitl-uavN.mcap."""
         for k, uid in enumerate(self.ids):
             lat, lon, alt = frames.enu_to_geodetic(self.plan.uav(uid).takeoff, self.origin)
             p = self.spawn(sys.executable, "-m", "skynet", "sitl", "-I", str(50 + k), "--port",
                            str(self.sitl_ports[k]), "--speedup", str(SPEEDUP), "--ekf-delay", "2",
-                           f"--home={lat:.9f},{lon:.9f},{alt:.3f},0", "--seed", str(k))
+                           f"--home={lat:.9f},{lon:.9f},{alt:.3f},0", "--seed", str(k),
+                           "--truth-log", str(self.tmp / "logs" / f"sitl-uav{uid}.mcap"))
             p.wait_line("sitl", 60)
+            self.sitls[uid] = p
 
     def agent_config(self, k: int, uid: int) -> pathlib.Path:
         eps = [f"tcp/127.0.0.1:{p}" for j, p in enumerate(self.agent_ports) if j != k]
@@ -136,6 +141,23 @@ def read_logs(logdir: pathlib.Path):
     return states, errs, phases
 
 
+def read_truth(logdir: pathlib.Path, origin: frames.Origin) -> dict[int, list[tuple[float, np.ndarray]]]:
+    """The simulated vehicles' true positions per uav (wall time s, site ENU m), from
+    each sitl-uavN.mcap's /sitl/truth (WGS84, placed in the site's frame: the truth's
+    pos_enu_m is about each vehicle's own home)."""
+    from skynet.mcaplog import read_messages as iter_mcap
+
+    truth: dict[int, list[tuple[float, np.ndarray]]] = {}
+    for f in sorted(logdir.glob("sitl-uav*.mcap")):
+        uid = int(f.stem.split("-")[1][3:])
+        for topic, _schema, log_time, data in iter_mcap(f):
+            if topic == "/sitl/truth":
+                ev = json.loads(data)
+                pos = frames.geodetic_to_enu(ev["lat_deg"], ev["lon_deg"], ev["alt_m"], origin)
+                truth.setdefault(uid, []).append((log_time / 1e9, np.asarray(pos, float)))
+    return truth
+
+
 def min_separation(states) -> float:
     """Minimum pairwise distance, positions time-aligned by interpolation at 20 Hz."""
     t0 = max(v[0][0] for v in states.values())
@@ -175,9 +197,14 @@ async def test_three_agents_crossing_initialisation_then_formation(spawn, free_p
     for p in fleet.agents.values():
         p.signal(signal.SIGTERM)
         assert p.popen.wait(30) == 0
-    states, errs, phases = read_logs(tmp_path / "logs")
-    r_q = plan.feasibility.get("r_q", 0.5) if isinstance(plan.feasibility, dict) else 0.5
-    assert min_separation(states) >= 2 * 0.5
+    for p in fleet.sitls.values():   # their truth logs closed, not cut at the last chunk
+        p.signal(signal.SIGTERM)
+        assert p.popen.wait(30) == 0
+    _states, errs, phases = read_logs(tmp_path / "logs")
+    # separation as the vehicles flew, from the simulation (not what the agents published)
+    truth = read_truth(tmp_path / "logs", fleet.origin)
+    assert sorted(truth) == fleet.ids and all(len(v) > 100 for v in truth.values())
+    assert min_separation(truth) >= 2 * 0.5
     for uid in fleet.ids:
         assert phases[uid][:4] == ["takeoff", "initialise", "formation", "land"], phases[uid]
     rms = float(np.sqrt(np.mean(np.square(errs))))

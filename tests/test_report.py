@@ -7,10 +7,17 @@ keeper errors 0.1/0.2/0.3 m, UavStates received 5 ms after they were sent,
 LinkReports of 5 ms (UAV-UAV) and 30/40 ms (UAV-RCU), three photos captured
 and two in the RCU store (its log saw one ack), two true defects of which one is found,
 plus one false positive.
+
+The flight metrics get runs of their own (:func:`_fly`): three UAVs flying
+the plan's shape with every keeper saying err_m = 0.0, while the SITLs'
+truth shows what the vehicles really did: one member 1.0 m out of its slot,
+the whole formation 2 s behind its reference, or the reference itself held
+back 3 s.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import pathlib
@@ -50,16 +57,21 @@ def _photo(uid: int, seq: int) -> messages.Photo:
 
 
 @pytest.fixture(scope="module")
-def run_dir(tmp_path_factory) -> pathlib.Path:
-    from rcu.detect import Found
-    from skynet.mission import load_mission
+def plan():
     from rcu.planning.pipeline import plan_mission
+    from skynet.mission import load_mission
+
+    return plan_mission(load_mission(MISSION), particles=10, iterations=5)
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory, plan) -> pathlib.Path:
+    from rcu.detect import Found
     from rcu.service import DetectionIndex
 
     rd = tmp_path_factory.mktemp("run")
     for d in ("plan", "logs", "rcu", "world"):
         (rd / d).mkdir()
-    plan = plan_mission(load_mission(MISSION), particles=10, iterations=5)
     (rd / "plan" / "plan.json").write_text(plan.to_json())
     shutil.copy(MISSION, rd / "plan" / "mission.toml")
 
@@ -131,8 +143,20 @@ def test_summarise_numbers_match_what_was_written(run_dir: pathlib.Path) -> None
     from loopback.report import summarise
 
     s = summarise(run_dir)
-    assert s["formation_rms_m"] == pytest.approx(math.sqrt((0.01 + 0.04 + 0.09) / 3), abs=1e-4)
-    assert s["formation_max_m"] == pytest.approx(0.3)
+    assert s["keeper_rms_m"] == pytest.approx(math.sqrt((0.01 + 0.04 + 0.09) / 3), abs=1e-4)
+    assert s["keeper_max_m"] == pytest.approx(0.3)
+    # the shape error comes from the positions: no SITL truth here, so the UavStates on each
+    # agent's own key. While both keepers run (s = 0, 1, 2 at 0.6..0.8 s: three 10 Hz instants)
+    # uav2 flies 3 m east of uav1 where the plan's offsets (0, 2, 0) and (-2, -1, 0) put it
+    # sqrt(13) m away; fitting two members over translation and yaw leaves half the difference
+    # on each, along their baseline
+    assert s["formation_source"] == "autopilot telemetry" and s["formation_samples"] == 3
+    assert s["formation_rms_m"] == pytest.approx((math.sqrt(13) - 3) / 2, abs=1e-3)
+    assert s["formation_max_m"] == pytest.approx((math.sqrt(13) - 3) / 2, abs=1e-3)
+    # the keepers' s gains 2 s of plan time in 0.2 s (time_scale 1 without an agent config):
+    # the formation is 1.8 s ahead of the plan, and ahead is negative
+    assert s["lag_s"] == pytest.approx(-1.8, abs=1e-3)
+    assert s["tracking_rms_m"] is not None
     assert s["min_separation_m"] == pytest.approx(1.4, abs=1e-3)
     assert s["r_q_m"] == 0.5 and s["separation_ok"] is True
     assert s["min_obstacle_clearance_m"] is not None and s["clearance_ok"] is not None
@@ -227,3 +251,157 @@ def test_report_of_a_missing_dir_exits_2(tmp_path: pathlib.Path) -> None:
     r = subprocess.run([sys.executable, "-m", "skynet", "report", str(tmp_path / "nope")],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "not a directory" in r.stderr
+
+
+# --------------------------------------------------------------------------- flight metrics on truth
+
+#: The synthetic flights' sample period (s of wall time): the SITLs' truth rate, 20 Hz.
+FLY_DT_S = 0.05
+#: FORMATION starts this long after the logs do (s of wall time).
+FLY_START_S = 1.0
+
+
+def _planned(plan, uid: int, s: float) -> np.ndarray:
+    """Where the plan puts ``uid`` at plan time s: T_F*(s) + R_OF(s) ΔT(s) (eq. 5.18), ENU m."""
+    return plan.centroid_reference(s)[0] + plan.r_of(s) @ plan.offset(uid, s)
+
+
+def _fly(rd: pathlib.Path, plan, *, keeper_s, flown_s, end_tau_s: float, speedup: float = 1.0,
+         lift_m: dict[int, float] | None = None, truth: bool = True) -> None:
+    """A run directory of a flight in which nothing is wrong by the keepers' account.
+
+    For every UAV of the plan: an agent log (phases takeoff -> formation at
+    FLY_START_S -> land at the end; ``/agent/keeper`` s = keeper_s(τ) with
+    err_m = 0.0; UavStates on its own key at the plan's position for that s),
+    and with ``truth`` a SITL truth log (20 Hz, t_sim_s = speedup · wall s)
+    at the plan's position for plan time flown_s(s), raised by lift_m[uid].
+    τ is the plan time elapsed since FORMATION started: speedup · wall s.
+    """
+    from skynet import frames
+
+    for d in ("plan", "logs"):
+        (rd / d).mkdir(parents=True, exist_ok=True)
+    (rd / "plan" / "plan.json").write_text(plan.to_json())
+    shutil.copy(MISSION, rd / "plan" / "mission.toml")
+    origin = frames.Origin.from_seq(plan.origin)
+    t_form = T0 + int(FLY_START_S * 1e9)
+    t_land = t_form + int(end_tau_s / speedup * 1e9)
+    n = int((t_land - T0) / 1e9 / FLY_DT_S) + 20
+    for uid in plan.uav_ids:
+        with McapLog(rd / "logs" / f"agent-uav{uid}-20261212T000000.mcap") as log, \
+                McapLog(rd / "logs" / f"sitl-uav{uid}.mcap") if truth else contextlib.nullcontext() as sim:
+            log.event("/agent/phase", {"old": "preflight", "new": "takeoff", "reason": "cmd", "s": 0.0}, T0)
+            log.event("/agent/phase", {"old": "initialise", "new": "formation", "reason": "slots", "s": 0.0},
+                      t_form)
+            log.event("/agent/phase", {"old": "formation", "new": "land", "reason": "end", "s": 0.0}, t_land)
+            for k in range(n):
+                t = T0 + int(round(k * FLY_DT_S * 1e9))
+                tau = max(0.0, (t - t_form) / 1e9 * speedup)
+                s = float(keeper_s(tau))
+                if t_form <= t < t_land:
+                    log.event("/agent/keeper", {"s": s, "rate": 1.0, "err_m": 0.0}, t)
+                log.raw(keys.uav_state(SITE, uid), _state(uid, k, t, _planned(plan, uid, s)).encode(), t)
+                if sim is not None:
+                    pos = _planned(plan, uid, float(flown_s(s))) + [0.0, 0.0, (lift_m or {}).get(uid, 0.0)]
+                    lat, lon, alt = frames.enu_to_geodetic(pos, origin)
+                    sim.event("/sitl/truth", {"t_sim_s": (t - T0) / 1e9 * speedup, "pos_enu_m": pos.tolist(),
+                                              "lat_deg": float(lat), "lon_deg": float(lon), "alt_m": float(alt)}, t)
+
+
+def test_shape_error_shows_one_member_out_of_its_slot_the_keepers_do_not(plan, tmp_path) -> None:
+    from loopback.report import summarise
+
+    # uav2 flies 1.0 m above its slot the whole flight, every keeper says err_m = 0.0.
+    # Fitting the shape over translation and yaw moves the body up by 1/3 m (the mean),
+    # so the residuals are 2/3 m on uav2 and 1/3 m on each other member: RMS sqrt(2/9)
+    # m, max 2/3 m, and the centroid is 1/3 m above the plan's. A vertical lift is used
+    # because a yaw fit cannot absorb any of it. The bounds (1 mm) leave room for the
+    # geodetic round trip of the truth log and float rounding only: the truth's 20 Hz
+    # samples fall on the report's 10 Hz grid, so no interpolation error enters.
+    assert plan.feasible and not plan.iwps  # the premise: the planned shape is the nominal one throughout
+    rd = tmp_path / "run"
+    _fly(rd, plan, keeper_s=lambda tau: min(tau, plan.duration_s), flown_s=lambda s: s,
+         end_tau_s=plan.duration_s, lift_m={2: 1.0})
+    s = summarise(rd)
+    assert s["keeper_rms_m"] == 0.0 and s["keeper_max_m"] == 0.0
+    assert s["formation_source"] == "simulation truth" and s["separation_source"] == "simulation truth"
+    # every 10 Hz instant of FORMATION: [1.0, 1.0 + duration) s
+    assert s["formation_samples"] == pytest.approx(plan.duration_s * 10, abs=1.5)
+    assert s["formation_rms_m"] == pytest.approx(math.sqrt(2 / 9), abs=1e-3)
+    assert s["formation_max_m"] == pytest.approx(2 / 3, abs=1e-3)
+    assert s["tracking_rms_m"] == pytest.approx(1 / 3, abs=1e-3)
+    assert s["lag_s"] == pytest.approx(0.0, abs=1e-3)
+    # without the truth the same metrics use each autopilot's telemetry (here: exactly on plan)
+    for f in (rd / "logs").glob("sitl-uav*.mcap"):
+        f.unlink()
+    s = summarise(rd)
+    assert s["formation_source"] == "autopilot telemetry"
+    assert s["formation_rms_m"] < 1e-3 and s["tracking_rms_m"] < 1e-3
+
+
+def test_whole_formation_behind_its_reference_shows_as_tracking_error_not_shape(plan, tmp_path) -> None:
+    from loopback.report import summarise
+
+    # the vehicles fly the plan's shape exactly, LAG_S behind the keepers' reference (their
+    # s runs at the plan's rate, err_m says 0.0): the centroid is where the plan was LAG_S
+    # earlier. Expected tracking errors from the plan itself, at the report's 10 Hz instants
+    # (plan time 0.1 k); the bound (1 cm) is the float rounding of the shared plan time and
+    # the geodetic round trip, far below the metres of the error.
+    lag_s = 2.0
+    rd = tmp_path / "run"
+    _fly(rd, plan, keeper_s=lambda tau: min(tau, plan.duration_s), flown_s=lambda s: max(s - lag_s, 0.0),
+         end_tau_s=plan.duration_s)
+    s = summarise(rd)
+    taus = np.arange(0.0, plan.duration_s - 1e-6, 0.1)
+    c = lambda x: plan.centroid_reference(x)[0]  # noqa: E731
+    expect = np.array([np.linalg.norm(c(t) - c(max(t - lag_s, 0.0))) for t in taus])
+    assert s["keeper_rms_m"] == 0.0
+    assert s["formation_source"] == "simulation truth"
+    assert s["tracking_max_m"] == pytest.approx(expect.max(), abs=0.01)
+    assert s["tracking_rms_m"] == pytest.approx(math.sqrt(np.mean(expect ** 2)), abs=0.01)
+    # 2 s at the plan's 3 m/s cruise: metres, unmistakably a failed flight
+    assert s["tracking_max_m"] > 0.8 * lag_s * plan.ground_speed_mps
+    # a rigid lag keeps the shape (the yaw fit follows the heading of 2 s earlier): geodetic
+    # round trip and rounding only
+    assert s["formation_max_m"] < 1e-3
+    assert s["lag_s"] == pytest.approx(0.0, abs=1e-3)   # the reference itself kept to the plan's time
+
+
+def test_a_reference_held_back_shows_as_lag_on_the_simulation_clock(plan, tmp_path) -> None:
+    from loopback.report import summarise
+
+    # the keepers stop their reference for HELD_S plan seconds mid-flight (rate 0: what they do
+    # when their vehicles lag) and the vehicles track it exactly: no shape or tracking error, and
+    # every err_m is 0.0, but the formation finishes HELD_S behind the plan. At speedup 2 the
+    # elapsed plan time is the simulation's clock (t_sim_s), not the wall clock; the bound
+    # (0.01 s) is float rounding: the clocks and s are exact at the grid's instants.
+    held_s, t_stop, speedup = 3.0, 5.0, 2.0
+    assert plan.duration_s > t_stop
+    keeper = lambda tau: min(tau if tau < t_stop else max(t_stop, tau - held_s), plan.duration_s)  # noqa: E731
+    rd = tmp_path / "run"
+    _fly(rd, plan, keeper_s=keeper, flown_s=lambda s: s, end_tau_s=plan.duration_s + held_s, speedup=speedup)
+    s = summarise(rd)
+    assert s["keeper_rms_m"] == 0.0
+    assert s["lag_s"] == pytest.approx(held_s, abs=0.01)
+    assert s["formation_max_m"] < 1e-3 and s["tracking_max_m"] < 1e-3
+    # with the autopilots' telemetry instead, the world's clock is wall time times the
+    # agents' time_scale (their configs)
+    for f in (rd / "logs").glob("sitl-uav*.mcap"):
+        f.unlink()
+    (rd / "config").mkdir()
+    (rd / "config" / "agent-uav1.toml").write_text(f"uav_id = 1\n[flight]\ntime_scale = {speedup}\n")
+    s = summarise(rd)
+    assert s["formation_source"] == "autopilot telemetry"
+    assert s["lag_s"] == pytest.approx(held_s, abs=0.01)
+
+
+def test_shape_residuals_ignore_a_rigid_motion_and_keep_a_deformation() -> None:
+    from loopback.report.flight import shape_residuals
+    from skynet.formation import yaw_rotation
+
+    offsets = np.array([[0.0, 2.0, 0.0], [-2.0, -1.0, 0.0], [2.0, -1.0, 0.0]])
+    rigid = np.array([5.0, -3.0, 10.0]) + offsets @ yaw_rotation(0.7).T   # turned and moved
+    bent = rigid + [[0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]]   # one member 1 m up
+    res = shape_residuals(np.stack([rigid, bent]), np.stack([offsets, offsets]))
+    assert res[0] == pytest.approx([0.0, 0.0, 0.0], abs=1e-9)
+    assert res[1] == pytest.approx([1 / 3, 2 / 3, 1 / 3], abs=1e-9)

@@ -1,4 +1,5 @@
-"""The numbers of a run: separation, obstacle clearance, link groups, defect scores, :func:`summarise`.
+"""The numbers of a run: formation shape, tracking and lag (flight.py), separation, obstacle
+clearance, link groups, defect scores, :func:`summarise`.
 
 Times are UTC ns unless named ``_s``; positions in the site's ENU frame (m).
 """
@@ -14,7 +15,8 @@ from rcu.detect import CameraPose, score, visible
 from skynet import messages
 from skynet.site import Site
 
-from .read import Run, load_run
+from .flight import FlightMetrics, evaluate, interp_on, step_on
+from .read import SOURCE_OWN_STATES, SOURCE_SIM_TRUTH, Run, load_run
 
 #: The common time grid the UAVs' tracks are interpolated onto (Hz), and the
 #: longest gap between two samples of a track bridged by interpolation (s).
@@ -23,6 +25,10 @@ MAX_TRACK_GAP_S = 1.0
 #: Percentiles reported for latencies.
 LATENCY_PERCENTILES = (50, 99)
 RCU_NODE = "rcu"
+#: ``formation_source``: the positions the formation is judged on, by the tracks used
+#: (Run.track_source): the simulation's truth, else each autopilot's telemetry as its
+#: agent published it on its own state key.
+FORMATION_SOURCE = {SOURCE_SIM_TRUTH: "simulation truth", SOURCE_OWN_STATES: "autopilot telemetry"}
 
 
 def percentiles(values: list[float] | np.ndarray) -> dict[str, float] | None:
@@ -45,17 +51,50 @@ def aligned_positions(run: Run, rate_hz: float = GRID_RATE_HZ, max_gap_s: float 
     t_lo = min(int(tr.t_ns[0]) for tr in tracks.values())
     t_hi = max(int(tr.t_ns[-1]) for tr in tracks.values())
     grid = np.arange(t_lo, t_hi + 1, int(1e9 / rate_hz), dtype=np.int64)
-    out = {}
-    for uid, tr in tracks.items():
-        t = tr.t_ns.astype(float)
-        p = np.stack([np.interp(grid.astype(float), t, tr.pos_enu_m[:, k], left=np.nan, right=np.nan)
-                      for k in range(3)], axis=1)
-        if len(t) > 1:
-            j = np.clip(np.searchsorted(t, grid, side="right"), 1, len(t) - 1)
-            gap = (t[j] - t[j - 1]) > max_gap_s * 1e9
-            p[gap & (grid > t[0]) & (grid < t[-1])] = np.nan
-        out[uid] = p
-    return grid, out
+    return grid, {uid: interp_on(grid, tr.t_ns, tr.pos_enu_m, max_gap_s) for uid, tr in tracks.items()}
+
+
+def flight_metrics(run: Run) -> FlightMetrics | None:
+    """Shape error, tracking error and lag (flight.py) of the UAVs that flew
+    (a track, an agent log and a slot in the plan), judged on their tracks
+    (:meth:`Run.tracks`: the simulation's truth, else the autopilots'
+    telemetry) on the 10 Hz grid of :func:`aligned_positions`. Each member's
+    plan time is its keeper's ``s`` and its phase its ``/agent/phase``
+    events, over wall time; the world's clock is the simulations' t_sim_s,
+    else wall time times the agents' time_scale. None without a plan or a
+    track."""
+    if run.plan is None:
+        return None
+    grid, pos = aligned_positions(run)
+    ids = tuple(u for u in sorted(pos) if u in run.agents and u in run.plan.uav_ids)
+    if not ids or not len(grid):
+        return None
+    p = np.stack([pos[u] for u in ids], axis=1)
+    s = np.full((len(grid), len(ids)), np.nan)
+    in_formation = np.zeros((len(grid), len(ids)), bool)
+    for n, u in enumerate(ids):
+        a = run.agents[u]
+        k = np.array(sorted((t, sv) for t, _err, sv in a.keeper), float).reshape(-1, 2)
+        if len(k):
+            s[:, n] = interp_on(grid, k[:, 0], k[:, 1], MAX_TRACK_GAP_S)
+        ph = sorted(a.phases)
+        in_formation[:, n] = step_on(grid, [x[0] for x in ph], [x[2] == messages.Phase.FORMATION.value for x in ph])
+    clocks = run.sim_clock if run.track_source == SOURCE_SIM_TRUTH else {}
+    if all(len(clocks.get(u, ())) > 1 for u in ids):
+        clock = np.stack([interp_on(grid, [c[0] for c in clocks[u]], [c[1] for c in clocks[u]], MAX_TRACK_GAP_S)
+                          for u in ids], axis=1)
+    else:
+        clock = np.repeat(((grid - grid[0]) / 1e9 * run.time_scale)[:, None], len(ids), axis=1)
+    return evaluate(grid, p, s, in_formation, clock, run.plan, ids)
+
+
+def _rms_max(values: np.ndarray) -> tuple[float | None, float | None]:
+    """RMS and maximum of the finite values (rounded to 4 decimals), (None, None) without any."""
+    v = np.asarray(values, float).ravel()
+    v = v[np.isfinite(v)]
+    if not v.size:
+        return None, None
+    return round(float(np.sqrt(np.mean(v ** 2))), 4), round(float(v.max()), 4)
 
 
 def pair_distances(run: Run) -> tuple[np.ndarray, dict[tuple[int, int], np.ndarray]]:
@@ -114,8 +153,23 @@ def visible_truth(run: Run) -> list[Any] | None:
 def summarise(run_dir: str | pathlib.Path, run: Run | None = None) -> dict[str, Any]:
     """The numbers of a run (None where the run directory cannot tell):
 
-    * ``formation_rms_m``, ``formation_max_m``: RMS and maximum of the
-      agents' formation error (``/agent/keeper`` err_m, in FORMATION);
+    * ``formation_rms_m``, ``formation_max_m``: the formation's shape
+      error: at each 10 Hz instant with every member in FORMATION, the
+      plan's shape at the shared plan time fitted to the members' positions
+      over translation and yaw; RMS and maximum over members and instants of
+      each member's residual (flight.py);
+    * ``tracking_rms_m``, ``tracking_max_m``: the members' centroid against
+      the plan's at the shared plan time, same instants;
+    * ``lag_s``: at the last of those instants, the time elapsed since the
+      first (the world's clock, in plan seconds) minus the plan time gained
+      since; positive = behind the plan;
+    * ``formation_source``: the positions these are judged on, "simulation
+      truth" (the SITLs' truth logs) or "autopilot telemetry" (each agent's
+      own UavState on its own state key, e.g. ``--autopilot external``);
+      ``formation_samples`` the number of instants;
+    * ``keeper_rms_m``, ``keeper_max_m``: RMS and maximum of the agents' own
+      formation error (``/agent/keeper`` err_m: the distance to a reference
+      the keeper slows when its vehicle lags, so not a measure of the flight);
     * ``min_separation_m``: smallest distance between two UAVs, from their
       tracks (:meth:`Run.tracks`: the SITL's truth, else their own
       UavStates) interpolated onto a 10 Hz grid; ``separation_ok`` is
@@ -142,10 +196,14 @@ def summarise(run_dir: str | pathlib.Path, run: Run | None = None) -> dict[str, 
     """
     run = run or load_run(run_dir)
     out: dict[str, Any] = {}
-    err = np.array([k[1] for a in run.agents.values() for k in a.keeper], float)
-    err = err[np.isfinite(err)]
-    out["formation_rms_m"] = round(float(np.sqrt(np.mean(err ** 2))), 4) if err.size else None
-    out["formation_max_m"] = round(float(err.max()), 4) if err.size else None
+    fm = flight_metrics(run)
+    scored = fm is not None and fm.n_samples > 0
+    out["formation_rms_m"], out["formation_max_m"] = _rms_max(fm.shape_m if scored else [])
+    out["tracking_rms_m"], out["tracking_max_m"] = _rms_max(fm.tracking_m if scored else [])
+    out["lag_s"] = round(float(fm.lag_s[-1]), 3) if scored else None
+    out["formation_source"] = FORMATION_SOURCE.get(run.track_source)
+    out["formation_samples"] = fm.n_samples if fm is not None else 0
+    out["keeper_rms_m"], out["keeper_max_m"] = _rms_max([k[1] for a in run.agents.values() for k in a.keeper])
     _, dists = pair_distances(run)
     mins = [float(np.nanmin(d)) for d in dists.values() if np.isfinite(d).any()]
     out["min_separation_m"] = round(min(mins), 4) if mins else None

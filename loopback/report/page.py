@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from .metrics import percentiles, score_defects, summarise
+from .metrics import flight_metrics, percentiles, score_defects, summarise
 from .plots import PLOTS
 from .read import Run, load_run
 
@@ -74,18 +74,23 @@ def _defect_table(run: Run) -> str:
 
 
 def _uav_table(run: Run) -> str:
-    """Per UAV: log files, states, formation samples, photos captured and acknowledged, last phase."""
+    """Per UAV: log files, states, shape error, keeper samples and error, photos captured and
+    acknowledged, last phase."""
     if not run.agents:
         return ""
+    fm = flight_metrics(run)
+    shape = {u: fm.shape_m[:, n] for n, u in enumerate(fm.uav_ids)} if fm is not None and fm.n_samples else {}
     rows = ["<h2>Per UAV</h2><table><tr><th>UAV</th><th>log files</th><th>own states</th>"
-            "<th>keeper samples</th><th>RMS error (m)</th><th>photos captured</th><th>photos acked</th>"
+            "<th>shape error RMS (m)</th><th>keeper samples</th><th>keeper err_m RMS (m)</th>"
+            "<th>photos captured</th><th>photos acked</th>"
             "<th>ack latency p50 (ms)</th><th>stalls (worst, s)</th><th>last phase</th></tr>"]
     for uid, a in sorted(run.agents.items()):
         err = np.array([k[1] for k in a.keeper], float)
         rms = f"{math.sqrt(float(np.nanmean(err ** 2))):.3f}" if err.size else "—"
+        srms = f"{math.sqrt(float(np.mean(shape[uid] ** 2))):.3f}" if uid in shape else "—"
         lat = percentiles([1e3 * v for v in a.acks.values()])
         last = max(a.phases)[2] if a.phases else "—"
-        rows.append(f"<tr><td>uav{uid}</td><td>{len(a.files)}</td><td>{len(a.own_states)}</td>"
+        rows.append(f"<tr><td>uav{uid}</td><td>{len(a.files)}</td><td>{len(a.own_states)}</td><td>{srms}</td>"
                     f"<td>{len(a.keeper)}</td><td>{rms}</td><td>{len(a.photos)}</td><td>{len(a.acks)}</td>"
                     f"<td>{lat['p50'] if lat else '—'}</td>"
                     f"<td>{len(a.stalls)}{f' ({max(a.stalls):.2f})' if a.stalls else ''}</td>"

@@ -22,7 +22,8 @@ from matplotlib.path import Path as MplPath  # noqa: E402
 
 from skynet.site import pixel_rays, quat_xyzw_to_matrix  # noqa: E402
 
-from .metrics import pair_distances, uav_rcu_links, uav_uav_links  # noqa: E402
+from .metrics import (FORMATION_SOURCE, GRID_RATE_HZ, flight_metrics, pair_distances, uav_rcu_links,  # noqa: E402
+                      uav_uav_links)
 from .read import Run  # noqa: E402
 
 #: The thesis's link delays (Fig. 4.10, section 4.4.5): mean, std in ms.
@@ -133,18 +134,28 @@ def plot_paths_3d(run: Run, out: pathlib.Path) -> tuple[str | None, str | None]:
 
 
 def plot_formation_error(run: Run, out: pathlib.Path) -> tuple[str | None, str | None]:
-    if not any(a.keeper for a in run.agents.values()):
-        return None, "no /agent/keeper events (no UAV reached FORMATION)"
+    """Each member's shape error (metrics.flight_metrics, solid) and its keeper's own err_m (dotted)."""
+    fm = flight_metrics(run)
+    if (fm is None or not fm.n_samples) and not any(a.keeper for a in run.agents.values()):
+        return None, "no instant with every UAV in FORMATION and no /agent/keeper events"
     fig, ax = plt.subplots(figsize=(10, 4))
+    if fm is not None and fm.n_samples:
+        t = _t_s(run, fm.t_ns)
+        for n, uid in enumerate(fm.uav_ids):
+            # NaN where the grid skips an instant outside FORMATION, so the line breaks there
+            e = np.where(np.diff(fm.t_ns, prepend=fm.t_ns[0]) > 2e9 / GRID_RATE_HZ, np.nan, fm.shape_m[:, n])
+            ax.plot(t, e, color=_color(uid), lw=1.2, label=f"uav{uid} shape error")
     for uid, a in sorted(run.agents.items()):
         if a.keeper:
-            k = np.array(a.keeper, float)
-            ax.plot(_t_s(run, k[:, 0]), k[:, 1], color=_color(uid), lw=1, label=f"uav{uid}")
+            k = np.array(sorted(a.keeper), float)
+            ax.plot(_t_s(run, k[:, 0]), k[:, 1], color=_color(uid), lw=0.8, ls=":", label=f"uav{uid} keeper err_m")
     ax.set_xlabel("time (s)")
-    ax.set_ylabel("formation error |p_ref - p| (m)")
+    ax.set_ylabel("error (m)")
+    ax.set_title(f"shape error from the {FORMATION_SOURCE.get(run.track_source, 'no positions')}", fontsize=10)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    return _save(fig, out, "formation_error.png"), None
+    ax.legend(fontsize=7, ncol=2)
+    note = None if fm is not None and fm.n_samples else "no instant with every UAV in FORMATION: keeper err_m only"
+    return _save(fig, out, "formation_error.png"), note
 
 
 def plot_separation(run: Run, out: pathlib.Path) -> tuple[str | None, str | None]:
@@ -358,13 +369,16 @@ def _coverage_triggers(run: Run, out: pathlib.Path) -> tuple[str | None, str | N
 
 #: (section title, intro text, function) in page order.
 PLOTS = (
-    ("Planned vs flown paths (top view)", "Planned per-UAV trajectories (dashed) and the UavState positions "
-     "the agents sent (solid); obstacles in grey, inspected surfaces in brown, IWPs as diamonds.", plot_paths_top),
+    ("Planned vs flown paths (top view)", "Planned per-UAV trajectories (dashed) and the flown positions "
+     "(solid: the simulation's truth when every UAV has one, else the UavStates the agents sent; see "
+     "separation_source); obstacles in grey, inspected surfaces in brown, IWPs as diamonds.", plot_paths_top),
     ("Planned vs flown paths (3D)", "The same in 3D, obstacles as cylinders.", plot_paths_3d),
-    ("Formation error", "Each agent's distance from its reference point in FORMATION (/agent/keeper err_m).",
+    ("Formation error", "Solid: each UAV's shape error while every UAV is in FORMATION, the plan's shape at "
+     "the shared plan time fitted over translation and yaw to the flown positions (formation_source). "
+     "Dotted: each agent's own distance from its reference (/agent/keeper err_m), which it slows when lagging.",
      plot_formation_error),
-    ("Inter-UAV distances", "Pairwise distances from the UAVs' own states on a common 10 Hz grid, against 2 r_Q.",
-     plot_separation),
+    ("Inter-UAV distances", "Pairwise distances of the flown positions (separation_source) on a common 10 Hz "
+     "grid, against 2 r_Q.", plot_separation),
     ("Phase timeline", "Mission phases per UAV; the plan's reconfigurations [t1, t4] placed with each agent's "
      "path progress.", plot_phases),
     ("Link delay and jitter", "Histograms of the link monitor's reports (delay = RTT/2, jitter = std), "

@@ -7,8 +7,10 @@ Layout read (written by ``skynet loopback``; every piece is optional)::
                                          copy, or RUN_DIR/config/rcu.toml's mission_file)
     RUN_DIR/logs/agent-uavN-*.mcap       per agent (a restarted agent writes another file)
     RUN_DIR/logs/sitl-uavN.mcap          the built-in SITL's ground truth (/sitl/truth, sitl/truth.py):
-                                         when every flown UAV has one, separation, clearance and the
-                                         flown paths come from it instead of the agents' own states
+                                         when every flown UAV has one, separation, clearance, the
+                                         formation's shape, tracking and lag and the flown paths come
+                                         from it instead of the agents' own states
+    RUN_DIR/config/agent-uavN.toml       the agents' configs: flight.time_scale (plan s per wall s)
     RUN_DIR/logs/gateway*.mcap           LinkReports on skynet/{site}/link/report/{a}/{b}
     RUN_DIR/logs/rcu*.mcap               photo requests (camera poses) and replies
     RUN_DIR/rcu/                         the RCU store: index.sqlite (photos), detections.sqlite
@@ -41,6 +43,10 @@ from skynet.plan import Plan
 
 #: The shared core's tolerant MCAP reader: (topic, schema name, log time ns, data) per message.
 iter_mcap = read_messages
+
+#: Where :meth:`Run.tracks` come from (``separation_source`` in the summary).
+SOURCE_SIM_TRUTH = "simulation truth"
+SOURCE_OWN_STATES = "agents' own states"
 
 #: Log file names carry the UAV: agent-uav12-20261212T....mcap, sitl-uav12.mcap.
 _UID_IN_NAME = re.compile(r"[a-z]+-uav(\d+)")
@@ -94,6 +100,10 @@ class Run:
     missing: list[str] = dataclasses.field(default_factory=list)
     # the simulation's true states (t_ns, site ENU m) by UAV, from logs/sitl-uavN.mcap
     sim_truth: dict[int, list[tuple[int, tuple[float, float, float]]]] = dataclasses.field(default_factory=dict)
+    # the simulation's clock (t_ns, t_sim_s) by UAV, from the same truth samples
+    sim_clock: dict[int, list[tuple[int, float]]] = dataclasses.field(default_factory=dict)
+    # plan seconds per wall second the agents ran at (config/agent-uavN.toml flight.time_scale)
+    time_scale: float = 1.0
 
     @property
     def r_q_m(self) -> float | None:
@@ -106,15 +116,15 @@ class Run:
         """Where :meth:`tracks` come from: "simulation truth" when every UAV
         with an agent log has a SITL truth log, else "agents' own states"."""
         if self.sim_truth and set(self.sim_truth) >= {u for u, a in self.agents.items() if a.own_states}:
-            return "simulation truth"
-        return "agents' own states" if any(a.own_states for a in self.agents.values()) else None
+            return SOURCE_SIM_TRUTH
+        return SOURCE_OWN_STATES if any(a.own_states for a in self.agents.values()) else None
 
     def tracks(self) -> dict[int, Track]:
         """Each UAV's positions over time: the simulation's truth when there
         is one for every UAV (an agent starved of CPU publishes stale states
         stamped late, which would show the formation closer than it flew),
         else the states each agent published."""
-        if self.track_source == "simulation truth":
+        if self.track_source == SOURCE_SIM_TRUTH:
             rows_of = {uid: sorted(rows) for uid, rows in self.sim_truth.items() if rows}
         else:
             rows_of = {uid: sorted(a.own_states.values()) for uid, a in self.agents.items() if a.own_states}
@@ -157,6 +167,7 @@ def load_run(run_dir: str | pathlib.Path, mission_file: str | pathlib.Path | Non
         _read_agent(f, uid, a, site_hint)
     if not agent_files:
         run.missing.append("logs/agent-uav*.mcap: no agent logs (no flown paths, formation error, phases)")
+    _read_time_scale(run)
     sitl_files = _logs(rd, "sitl-uav*.mcap")
     if sitl_files:
         _read_sim_truth(run, sitl_files)
@@ -245,14 +256,37 @@ def _read_agent(path: pathlib.Path, uid: int, a: AgentLog, site_hint: list[str])
                 with contextlib.suppress(Exception):
                     site_hint.append(keys.parse(topic).site)
             if st.uav_id == uid:
-                # (seq, t_ns): a restarted agent counts seq from 1 again
-                a.own_states.setdefault((st.seq, st.t_ns), (st.t_ns, st.pos_enu_m))
+                # its autopilot's telemetry only on its own state key; (seq, t_ns): a
+                # restarted agent counts seq from 1 again
+                if _state_key_uav(topic) == uid:
+                    a.own_states.setdefault((st.seq, st.t_ns), (st.t_ns, st.pos_enu_m))
             else:
                 a.mesh_latency_ms.append((t - st.t_ns) / 1e6)
 
 
+def _state_key_uav(topic: str) -> int | None:
+    """The UAV whose state key ``topic`` is (its autopilot's telemetry), None for another topic."""
+    try:
+        k = keys.parse(topic)
+    except keys.KeyExprError:
+        return None
+    return k.uav_id if k.kind == "state" else None
+
+
+def _read_time_scale(run: Run) -> None:
+    """flight.time_scale of the agents' configs (they share one); 1 without any."""
+    cfg = run.run_dir / "config"
+    for f in sorted(cfg.glob("agent-uav*.toml")) if cfg.is_dir() else []:
+        with contextlib.suppress(Exception):
+            ts = float(tomllib.loads(f.read_text()).get("flight", {}).get("time_scale", 1.0))
+            if math.isfinite(ts) and ts > 0:
+                run.time_scale = ts
+                return
+
+
 def _read_sim_truth(run: Run, files: list[pathlib.Path]) -> None:
-    """/sitl/truth of each logs/sitl-uavN.mcap, converted to the site's ENU frame."""
+    """/sitl/truth of each logs/sitl-uavN.mcap, converted to the site's ENU
+    frame, and the simulation's clock t_sim_s at each sample."""
     if run.mission is None:
         run.missing.append("logs/sitl-uav*.mcap: no mission, so no site origin to place the truth in")
         return
@@ -262,12 +296,17 @@ def _read_sim_truth(run: Run, files: list[pathlib.Path]) -> None:
         if uid is None:
             continue
         rows: list[tuple[int, tuple[float, float, float]]] = []
+        clock: list[tuple[int, float]] = []
         for topic, _schema, t, data in iter_mcap(f):
             if topic != "/sitl/truth":
                 continue
             with contextlib.suppress(Exception):
                 ev = json.loads(data)
                 rows.append((t, (float(ev["lat_deg"]), float(ev["lon_deg"]), float(ev["alt_m"]))))
+                if "t_sim_s" in ev:
+                    clock.append((t, float(ev["t_sim_s"])))
+        if clock:
+            run.sim_clock[uid] = sorted(clock)
         if rows:
             geo = np.array([r[1] for r in rows], float)
             enu = np.atleast_2d(frames.geodetic_to_enu(geo[:, 0], geo[:, 1], geo[:, 2], origin))
