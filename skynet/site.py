@@ -364,7 +364,3 @@ def site_from_parts(obstacles: Iterable[Obstacle], inspection: Inspection | None
         surfaces.append(poly)
     return Site(tuple(surfaces))
 
-
-# The pinhole camera geometry lives in skynet.pinhole; re-exported for its readers here.
-from skynet.pinhole import (camera_rotation_enu, matrix_to_quat_xyzw, pixel_rays, project,  # noqa: E402,F401
-                            quat_xyzw_to_matrix)

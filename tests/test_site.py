@@ -10,10 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from skynet.site import Cylinder, Polygon, Site, SiteError, facing
-
-from skynet.pinhole import camera_rotation_enu, matrix_to_quat_xyzw
-                         pixel_rays, project, quat_xyzw_to_matrix, rectangle)
+from skynet.pinhole import camera_rotation_enu, matrix_to_quat_xyzw, pixel_rays, project, quat_xyzw_to_matrix
+from skynet.site import Cylinder, Polygon, Site, SiteError, facing, rectangle
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 

@@ -20,7 +20,7 @@ matplotlib.use("Agg")  # files only, no display: before pyplot is imported
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.path import Path as MplPath  # noqa: E402
 
-from skynet.site import pixel_rays, quat_xyzw_to_matrix  # noqa: E402
+from skynet.pinhole import pixel_rays, quat_xyzw_to_matrix  # noqa: E402
 
 from .metrics import (FORMATION_SOURCE, GRID_RATE_HZ, flight_metrics, pair_distances, uav_rcu_links,  # noqa: E402
                       uav_uav_links)
