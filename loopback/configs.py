@@ -93,10 +93,18 @@ class RunConfigs:
     def endpoint(self, host: str, port: int) -> str:
         return f"{'tls' if self.secure else 'tcp'}/{host}:{port}"
 
-    def zenoh(self, role: str, mode: str, listen: list[str], connect: list[str]) -> dict[str, str]:
-        """The [mesh] table entries of a secure role (its JSON5 file), else {}."""
+    @property
+    def emulated_network(self) -> bool:
+        """Some node sits in another network namespace of this machine (a fault
+        test's partition): its plain tcp/ endpoints are off loopback by design."""
+        return bool(self.endpoints) or self.listen_host != LOOPBACK_HOST
+
+    def zenoh(self, role: str, mode: str, listen: list[str], connect: list[str]) -> dict[str, Any]:
+        """The [mesh] table entries of a secure role (its JSON5 file); on an
+        emulated network without TLS, the explicit acceptance of plain
+        endpoints (each process then warns that it is reachable unauthenticated)."""
         if not self.secure:
-            return {}
+            return {"allow_insecure": True} if self.emulated_network else {}
         path = secure_config(role, self.out / "certs", mode, listen, connect, self.site, self.config_dir,
                              uavs=max(self.ids))
         return {"zenoh_config": str(path)}
@@ -177,7 +185,8 @@ class RunConfigs:
         down; plain mesh only)."""
         gcs_ep = self.endpoint(LOOPBACK_HOST, gw_port)
         gcs_file = self.zenoh("gcs", "client", [], [gcs_ep]).get("zenoh_config")
+        insecure = not self.secure and self.emulated_network
         if direct:
-            return MeshConfig(mode=Mode.PEER, connect=(gcs_ep, *agent_eps))
+            return MeshConfig(mode=Mode.PEER, connect=(gcs_ep, *agent_eps), allow_insecure=insecure)
         return MeshConfig(mode=Mode.CLIENT, connect=(gcs_ep,),
-                          zenoh_config=pathlib.Path(gcs_file) if gcs_file else None)
+                          zenoh_config=pathlib.Path(gcs_file) if gcs_file else None, allow_insecure=insecure)

@@ -14,6 +14,8 @@ import hashlib
 import hmac
 import time
 
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
 
 class CopterMode(enum.IntEnum):
     """ArduCopter ``custom_mode`` numbers (ArduCopter/mode.h)."""
@@ -73,6 +75,19 @@ class Severity(enum.IntEnum):
     NOTICE = 5
     INFO = 6
     DEBUG = 7
+
+
+# ---------------------------------------------------------------- position targets
+
+#: SET_POSITION_TARGET_* type_mask groups (POSITION_TARGET_TYPEMASK; a set bit means "ignore").
+TYPEMASK_POSITION_IGNORE = (mavlink.POSITION_TARGET_TYPEMASK_X_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_Y_IGNORE
+                            | mavlink.POSITION_TARGET_TYPEMASK_Z_IGNORE)
+TYPEMASK_VELOCITY_IGNORE = (mavlink.POSITION_TARGET_TYPEMASK_VX_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_VY_IGNORE
+                            | mavlink.POSITION_TARGET_TYPEMASK_VZ_IGNORE)
+TYPEMASK_ACCEL_IGNORE = (mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE
+                         | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE)
+TYPEMASK_YAW_IGNORE = mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+TYPEMASK_YAW_RATE_IGNORE = mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
 
 
 # ---------------------------------------------------------------- MAVLink 2 signing

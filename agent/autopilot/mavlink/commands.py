@@ -18,7 +18,8 @@ from collections.abc import Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from skynet.ardupilot import MavResult
+from skynet.ardupilot import (TYPEMASK_ACCEL_IGNORE, TYPEMASK_VELOCITY_IGNORE, TYPEMASK_YAW_IGNORE,
+                              TYPEMASK_YAW_RATE_IGNORE, MavResult)
 
 from ..base import CommandRefused, CommandTimeout
 from .telemetry import DEGE7_PER_DEG, cstr
@@ -27,13 +28,11 @@ from .telemetry import DEGE7_PER_DEG, cstr
 COMMAND_LONG_PARAMS = 7
 #: The frame of our position targets: lat/lon WGS84, altitude above home.
 TARGET_FRAME = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
-#: SET_POSITION_TARGET type_mask bits (set = ignore that field).
-IGNORE_VEL = (mavlink.POSITION_TARGET_TYPEMASK_VX_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_VY_IGNORE
-              | mavlink.POSITION_TARGET_TYPEMASK_VZ_IGNORE)
-IGNORE_ACC = (mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE
-              | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE)
-IGNORE_YAW = mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
-IGNORE_YAW_RATE = mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+#: SET_POSITION_TARGET type_mask bits (set = ignore that field), from skynet.ardupilot.
+IGNORE_VEL = TYPEMASK_VELOCITY_IGNORE
+IGNORE_ACC = TYPEMASK_ACCEL_IGNORE
+IGNORE_YAW = TYPEMASK_YAW_IGNORE
+IGNORE_YAW_RATE = TYPEMASK_YAW_RATE_IGNORE
 #: time_boot_ms is a uint32 of milliseconds.
 MS_PER_S = 1000
 UINT32_MASK = 0xFFFFFFFF
