@@ -31,20 +31,14 @@ ARDUPILOT_SITL_PORT_STEP = 10
 AUTOPILOT_CONNECT_TIMEOUT_S = 60.0
 #: Without take-off points in the mission: the vehicles stand this far apart
 #: in a row east-west, this far south of the leg's start (m).
-TAKEOFF_SPACING_M = 4.0
-TAKEOFF_SOUTH_OF_START_M = 10.0
 LOOPBACK_HOST = "127.0.0.1"
 ALL_INTERFACES = "0.0.0.0"
 
 
 def takeoff_positions(mission: Mission, n: int) -> np.ndarray:
-    """(n, 3) site ENU m: the formation's take-off points, else a row south of the leg's start."""
-    spec = mission.formation
-    if spec.takeoff is not None:
-        return np.asarray(spec.takeoff, float)[:n]
-    start = np.asarray(mission.leg.start, float)
-    return np.array([[start[0] + TAKEOFF_SPACING_M * k, start[1] - TAKEOFF_SOUTH_OF_START_M, 0.0]
-                     for k in range(n)])
+    """(n, 3) site ENU m: the mission's take-off points (given, or its default row; the planner
+    uses the same ones, so each simulated vehicle starts where its plan does)."""
+    return mission.takeoff[:n]
 
 
 def external_autopilot_url(uid: int) -> str:

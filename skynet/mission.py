@@ -26,6 +26,7 @@ from skynet import mission_limits
 from skynet.config import ConfigError, build, read_toml
 from skynet.formation import max_pair_distance, min_pair_distance
 from skynet.frames import Origin, amsl_from_ellipsoid
+from skynet.takeoff_layout import default_takeoffs
 
 ALGORITHMS = ("theta-pso", "pso", "ga", "tlbo", "de")
 SHAPES = ("shrink", "alignment", "rotation")
@@ -235,9 +236,21 @@ class Mission:
         return np.array(self.formation.offsets, float)
 
     @property
-    def takeoff(self) -> np.ndarray | None:
+    def takeoff(self) -> np.ndarray:
+        """(N, 3) ENU m: ``[formation] takeoff``, or the default row behind the
+        start (skynet/takeoff_layout.py) when the file gives none."""
         t = self.formation.takeoff
-        return None if t is None else np.array(t, float)
+        if t is not None:
+            return np.array(t, float)
+        c, r, _h = self.obstacle_arrays()
+        lo, hi = self.bounds
+        layout = default_takeoffs(self.start, self.target, len(self.formation.offsets),
+                                  self.formation.uav_radius, lo, hi, c, r)
+        if layout is None:
+            raise MissionError(self.file or None, "formation.takeoff",
+                               "not given, and the default row behind the start does not fit inside the "
+                               "bounds clear of the obstacles: give the take-off positions")
+        return layout
 
     def obstacle_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(centres (K, 2), radii (K,), heights (K,)) in m."""
@@ -353,6 +366,8 @@ def _validate(m: Mission) -> None:
         raise _err(m, "formation.transfer_speed_mps", "must be > 0")
     for key, p in (("mission.start", m.start), ("mission.target", m.target)):
         _check_point(m, key, p, r_q, altitude=True)
+    if f.takeoff is None:
+        m.takeoff  # noqa: B018 - the default layout must exist: raises MissionError naming formation.takeoff
     if f.takeoff is not None:
         if len(f.takeoff) != len(off):
             raise _err(m, "formation.takeoff", f"expected {len(off)} positions (one per UAV), got {len(f.takeoff)}")
