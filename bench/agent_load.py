@@ -1,4 +1,4 @@
-"""Agent load benchmark (issue 5): an agent's CPU and memory flying with 3
+"""Agent load benchmark: an agent's CPU and memory flying with 3
 members at 50 Hz, and the state latency while 4 MB photos are in flight.
 
     .venv/bin/python bench/agent_load.py [--hz 50] [--telemetry-hz 100] [--backlog 120]

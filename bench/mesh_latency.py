@@ -1,4 +1,4 @@
-"""Mesh latency benchmark (issue 2): one-way UavState latency over Zenoh peers.
+"""Mesh latency benchmark: one-way UavState latency over Zenoh peers.
 
     .venv/bin/python bench/mesh_latency.py [--seconds 20] [--hz 50] [--procs 3,10]
 

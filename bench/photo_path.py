@@ -1,4 +1,4 @@
-"""Photo path benchmark (issue 6): 12 MP JPEGs from 3 agents to the RCU through the gateway.
+"""Photo path benchmark: 12 MP JPEGs from 3 agents to the RCU through the gateway.
 
     .venv/bin/python bench/photo_path.py [--photos 30] [--size 12mp|demo] [--agents 3]
                                          [--rate 4] [--detect-photos 6] [--quality 97]

@@ -18,7 +18,7 @@ from skynet.wire import (MAX_ID, PHOTO_LIMIT, SCHEMA_VERSION, SMALL_LIMIT, Field
 
 
 class Phase(enum.Enum):
-    """Mission phases of an agent (issue 5)."""
+    """Mission phases of an agent."""
 
     PREFLIGHT = "preflight"
     TAKEOFF = "takeoff"

@@ -1,4 +1,4 @@
-"""One `skynet agent` flying one `skynet sitl`, with each autopilot backend (issue 5).
+"""One `skynet agent` flying one `skynet sitl`, with each autopilot backend.
 
 Real processes, real MAVLink over TCP, real Zenoh: the agent flies the plan of tests/data/mission-solo.toml
 (take off, transfer to the start, the dog-leg around a pole, the target, land) after a takeoff

@@ -1,6 +1,6 @@
 """Offline end to end: the ch6 plan's camera triggers, rendered by the SITL
-camera at the planned poses, give the RCU's detector what issue 6 asks of
-the loopback (recall >= 0.8, precision >= 0.8 on the synthetic defects) and
+camera at the planned poses, give the RCU's detector what the loopback
+needs (recall >= 0.8, precision >= 0.8 on the synthetic defects) and
 cover the inspection surfaces.
 
 Each trigger is rendered the way `skynet sitl` renders a capture: the SITL
