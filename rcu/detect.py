@@ -52,6 +52,16 @@ __all__ = ["CameraPose", "DefectLike", "DetectError", "DetectParams", "Found", "
 
 #: the largest JPEG DCT downscale (1/8) the decoder is asked for
 MAX_DCT_SCALE = 8
+#: the most pixels (width x height, from the header, before decoding) a photo may claim. Our
+#: cameras are 12 MP at most; 50 MP leaves room for a bigger sensor while bounding a decode
+#: (at 1/8 DCT scale, the least the decoder can do, 50 MP is under 1 MP: a few MB of grey)
+#: against a tiny file that claims a huge image (a decompression bomb).
+MAX_PHOTO_PIXELS = 50_000_000
+#: every JPEG starts with SOI and a marker
+JPEG_MAGIC = b"\xff\xd8\xff"
+
+# Pillow's own guard, in this process: it warns above this and refuses twice this in Image.open
+Image.MAX_IMAGE_PIXELS = MAX_PHOTO_PIXELS
 #: a photo with fewer structure pixels than this has nothing to inspect
 MIN_STRUCTURE_PX = 100
 #: a pixel's footprint is divided by the incidence cosine, floored here (grazing views)
@@ -97,9 +107,23 @@ class DetectParams:
 
 def decode_gray(jpeg: bytes, max_width_px: int = 2048) -> np.ndarray:
     """JPEG bytes -> grey float32 image in [0, 1], decoded at 1/2^k scale
-    (JPEG DCT scaling) while wider than ``max_width_px``."""
+    (JPEG DCT scaling) while wider than ``max_width_px``. Only a JPEG is
+    decoded (magic bytes and Pillow's format), and only once its header
+    claims at most MAX_PHOTO_PIXELS: DetectError otherwise, before any pixel
+    is decoded (Image.open reads the header only)."""
+    if not bytes(jpeg[:len(JPEG_MAGIC)]) == JPEG_MAGIC:
+        raise DetectError(f"not a JPEG: starts with {bytes(jpeg[:8]).hex()} (a JPEG starts with ffd8ff)")
     try:
-        im = Image.open(io.BytesIO(jpeg))
+        try:
+            im = Image.open(io.BytesIO(jpeg), formats=("JPEG",))
+        except Image.DecompressionBombError as exc:   # Pillow's guard: over twice MAX_IMAGE_PIXELS
+            raise DetectError(f"JPEG claims more than the {MAX_PHOTO_PIXELS} pixels allowed: not decoded "
+                              f"({exc})") from None
+        if im.format != "JPEG":
+            raise DetectError(f"not a JPEG: Pillow reads it as {im.format}")
+        if im.width * im.height > MAX_PHOTO_PIXELS:
+            raise DetectError(f"JPEG claims {im.width}x{im.height} = {im.width * im.height} pixels, "
+                              f"more than the {MAX_PHOTO_PIXELS} allowed: not decoded")
         if im.width > max_width_px:
             scale = 1
             while im.width / (scale * 2) >= max_width_px * 0.9 and scale < MAX_DCT_SCALE:
@@ -107,6 +131,8 @@ def decode_gray(jpeg: bytes, max_width_px: int = 2048) -> np.ndarray:
             if scale > 1:
                 im.draft("L", (im.width // scale, im.height // scale))
         g = np.asarray(im.convert("L"), dtype=np.float32)
+    except DetectError:
+        raise
     except (OSError, ValueError, Image.DecompressionBombError) as exc:
         raise DetectError(f"cannot decode JPEG: {exc}") from exc
     return g * (1.0 / 255.0)

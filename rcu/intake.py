@@ -6,7 +6,9 @@ Layout of a store directory::
     index.sqlite                         photo metadata, detections (WAL, synchronous=FULL)
 
 :meth:`PhotoStore.put` is idempotent by ``photo_id``: the same photo twice
-is stored once (the second call reports ``duplicate``). It returns only
+is stored once (the second call reports ``duplicate``). The same id with
+other bytes is a ``conflict``: the first photo stays, the second is not
+stored (``stored`` false, so its sender keeps it rather than lose it). It returns only
 after the JPEG is durable (written to a temporary file, fsync, rename,
 fsync of the directory) and the index row is committed, so an
 acknowledgement built from its result (:meth:`StoreResult.ack`) never
@@ -37,6 +39,8 @@ from skynet.fsio import atomic_write, fsync_dir
 #: 2: the photo's altitude column is named by its datum (alt_amsl_m); a version-1 index is
 #: migrated in place on open (one column rename, in one transaction).
 SCHEMA_VERSION = 2
+#: an existing object file is hashed in reads of this size (a photo is at most 32 MiB)
+HASH_CHUNK_BYTES = 1 << 20
 
 _PHOTO_COLUMNS = (
     "photo_id", "sender", "seq", "t_ns", "uav_id", "photo_seq", "mission_id", "capture_t_ns", "received_t_ns",
@@ -68,8 +72,9 @@ class StoreError(RuntimeError):
 class StoreResult:
     """The outcome of :meth:`PhotoStore.put`. ``stored``: the photo is in the
     store (now or from before); ``duplicate``: it was already; ``conflict``:
-    an earlier photo with this id had different bytes (the earlier one is
-    kept); ``path``: the JPEG file."""
+    an earlier photo with this id has other bytes (the earlier one is kept,
+    this one is not stored; ``sha256`` and ``path`` are the earlier one's);
+    ``path``: the JPEG file."""
 
     photo_id: str
     stored: bool
@@ -178,9 +183,16 @@ class PhotoStore:
         return self.objects / sha256[:2] / sha256[2:4] / f"{sha256}.jpg"
 
     def _write_object(self, sha: str, data: bytes) -> pathlib.Path:
+        """The durable file of ``data`` (named ``sha``). An existing file is
+        trusted only when its bytes hash to ``sha`` (then it is fsynced with
+        its directory: a crash may have cut its first write short of that);
+        one with other bytes (corruption) is replaced atomically."""
         path = self.path_of(sha)
-        if path.exists() and path.stat().st_size == len(data):
-            return path                           # same content already stored (content addressing)
+        if _file_sha256(path) == sha:
+            with open(path, "rb") as fh:
+                os.fsync(fh.fileno())
+            fsync_dir(path.parent)
+            return path
         created = []
         for d in (path.parent.parent, path.parent):
             if not d.exists():
@@ -202,8 +214,9 @@ class PhotoStore:
                 if row is not None:
                     old = row[0]
                     if old != sha:
-                        return StoreResult(photo.photo_id, True, True, old, self.path_of(old), conflict=True,
-                                           message=f"photo id already stored with other content (sha256 {old})")
+                        return StoreResult(photo.photo_id, False, False, old, self.path_of(old), conflict=True,
+                                           message=f"conflict: photo id already stored with other content "
+                                                   f"(sha256 {old}); this one (sha256 {sha}) is not stored")
                     # a duplicate whose file was lost (disk trouble) heals from the resent bytes
                     return StoreResult(photo.photo_id, True, True, sha, self._write_object(sha, photo.jpeg))
                 path = self._write_object(sha, photo.jpeg)
@@ -346,6 +359,18 @@ class PhotoStore:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _file_sha256(path: pathlib.Path) -> str | None:
+    """The SHA-256 of the file at ``path`` (hex), None when there is none."""
+    h = hashlib.sha256()
+    try:
+        with open(path, "rb") as fh:
+            while chunk := fh.read(HASH_CHUNK_BYTES):
+                h.update(chunk)
+    except FileNotFoundError:
+        return None
+    return h.hexdigest()
 
 
 def _record(r: tuple) -> PhotoRecord:

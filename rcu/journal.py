@@ -36,6 +36,7 @@ class Counters:
     duplicates: int = 0
     conflicts: int = 0
     bad_photos: int = 0
+    refused: int = 0          # decoded, but its claims disagree with its key or the mission
     store_errors: int = 0
     detected: int = 0
     detect_errors: int = 0
@@ -84,7 +85,8 @@ class Journal:
     def status(self) -> str:
         """One line for systemd's STATUS."""
         n = self.n
-        return (f"photos {n.stored} stored, {n.duplicates} dup, {n.bad_photos} bad; "
+        return (f"photos {n.stored} stored, {n.duplicates} dup, {n.bad_photos} bad, {n.refused} refused, "
+                f"{n.conflicts} conflicts; "
                 f"{n.detected} detected, {n.defects} defects")
 
     def close(self) -> None:
@@ -92,7 +94,8 @@ class Journal:
         n = self.n
         self.log(LogLevel.INFO,
                  f"rcu stopped: plan queries {n.plan_queries}, photo queries {n.photo_queries}, "
-                 f"stored {n.stored}, duplicates {n.duplicates}, bad {n.bad_photos}, "
+                 f"stored {n.stored}, duplicates {n.duplicates}, bad {n.bad_photos}, refused {n.refused}, "
+                 f"conflicts {n.conflicts}, "
                  f"store errors {n.store_errors}, detected {n.detected}, defects {n.defects}")
         if self.mcap is not None:
             self.mcap.event("/rcu/counters", dataclasses.asdict(n))

@@ -2,10 +2,15 @@
 
 A query on ``skynet/{site}/uav/*/photo/*`` carries a Photo. The payload is
 decoded (a bad one gets an error reply naming the field, and is counted);
-the photo is stored by rcu.intake.PhotoStore on the one intake thread
+a photo whose claims disagree with its key or with the RCU's mission
+(rcu.photo_identity) is refused: a PhotoAck with ``stored`` false naming
+the mismatch, logged at WARNING and counted, nothing stored or detected.
+Otherwise the photo is stored by rcu.intake.PhotoStore on the one intake thread
 (blocking I/O and fsync stay off the event loop); the PhotoAck is the reply,
 sent only after the store returned, i.e. after fsync. A newly stored photo
-is handed to ``on_stored`` (the detection queue).
+is handed to ``on_stored`` (the detection queue). A conflict (the photo id
+is stored with other bytes) is not stored: ``stored`` false, so the drone
+keeps its photo queued.
 
 The request is logged without its JPEG unless ``log_photo_jpeg`` (the JPEG
 is in the store, and in the agent's log as an image: the log's queue never
@@ -22,11 +27,12 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from skynet import keys, messages
+from skynet import messages
 from skynet.mcaplog import LogLevel
 
 from .intake import PhotoStore
 from .journal import Journal
+from .photo_identity import PhotoRefused, check_identity, quote_key
 
 #: a malformed photo request is logged cut to this many bytes
 BAD_PAYLOAD_LOG_BYTES = 64 * 1024
@@ -34,29 +40,25 @@ BAD_PAYLOAD_LOG_BYTES = 64 * 1024
 ACK_MESSAGE_MAX_CHARS = 512
 
 
-def decode_photo(key: str, payload: bytes | None) -> messages.Photo:
-    """The Photo of a query on ``key``; ValueError("bad photo: ...") names what is wrong."""
+def decode_photo(payload: bytes | None) -> messages.Photo:
+    """The Photo a query carries; ValueError("bad photo: ...") names what is wrong."""
     if not payload:
         raise ValueError("bad photo: the query carries no payload")
     try:
-        photo = messages.Photo.decode(payload)
+        return messages.Photo.decode(payload)
     except messages.WireError as exc:
         raise ValueError(f"bad photo: {exc}") from None
-    try:
-        k = keys.parse(key)
-    except keys.KeyExprError:
-        return photo
-    if k.uav_id is not None and k.uav_id != photo.uav_id:
-        raise ValueError(f"bad photo: uav_id {photo.uav_id} does not match the key's uav {k.uav_id}")
-    return photo
 
 
 class PhotoIntake:
     """The store of ``store_dir``, its intake thread, and the queryable handler :meth:`on_query`."""
 
-    def __init__(self, store_dir: pathlib.Path, journal: Journal, *, log_photo_jpeg: bool = False) -> None:
+    def __init__(self, store_dir: pathlib.Path, journal: Journal, *, log_photo_jpeg: bool = False,
+                 mission_id: str = "") -> None:
         self.store_dir = store_dir
         self.journal = journal
+        #: photos of another mission are refused ("": any mission)
+        self.mission_id = mission_id
         self.log_photo_jpeg = log_photo_jpeg
         self.store: PhotoStore | None = None
         #: called on the event loop with every photo stored for the first time
@@ -92,10 +94,10 @@ class PhotoIntake:
         n.photo_queries += 1
         t_ns = time.time_ns()
         try:
-            photo = decode_photo(key, payload)
+            photo = decode_photo(payload)
         except ValueError as exc:
             n.bad_photos += 1
-            self.journal.log(LogLevel.WARNING, f"{key}: {exc}")
+            self.journal.log(LogLevel.WARNING, f"{quote_key(key)}: {exc}")
             if payload:
                 self.journal.raw(key, payload[:BAD_PAYLOAD_LOG_BYTES], t_ns, schema="skynet.Photo")
             raise
@@ -103,25 +105,36 @@ class PhotoIntake:
             logged = payload if self.log_photo_jpeg else dataclasses.replace(photo, jpeg=b"").encode()
             self.journal.raw(key, logged, t_ns, schema="skynet.Photo")
         try:
+            check_identity(key, photo, self.mission_id)
+        except PhotoRefused as exc:
+            n.refused += 1
+            self.journal.log(LogLevel.WARNING, f"{quote_key(key)}: photo {photo.photo_id!r} refused: {exc}")
+            ack = self._ack(photo, False, message=f"refused: {exc}")
+        else:
+            ack = await self._store(photo)
+        data = ack.encode()
+        self.journal.raw(f"{key}/reply", data, time.time_ns(), schema="skynet.PhotoAck")
+        return data
+
+    def _ack(self, photo: messages.Photo, stored: bool, **kw: Any) -> messages.PhotoAck:
+        msg = kw.pop("message", "")[:ACK_MESSAGE_MAX_CHARS]
+        return messages.PhotoAck(**self.journal.header(), photo_id=photo.photo_id, stored=stored, message=msg, **kw)
+
+    async def _store(self, photo: messages.Photo) -> messages.PhotoAck:
+        """Put ``photo`` in the store; the ack (stored false on a store error or a conflict)."""
+        n = self.journal.n
+        try:
             res = await self.call(self.store.put, photo)
         except Exception as exc:  # the sender is told, and sends again later
             n.store_errors += 1
             self.journal.log(LogLevel.ERROR, f"{photo.photo_id}: not stored: {type(exc).__name__}: {exc}")
-            ack = messages.PhotoAck(**self.journal.header(), photo_id=photo.photo_id, stored=False,
-                                    message=f"not stored: {type(exc).__name__}: {exc}"[:ACK_MESSAGE_MAX_CHARS])
+            return self._ack(photo, False, message=f"not stored: {type(exc).__name__}: {exc}")
+        if res.conflict:
+            n.conflicts += 1
+            self.journal.log(LogLevel.WARNING, f"{photo.photo_id}: {res.message}")
+        elif res.duplicate:
+            n.duplicates += 1
         else:
-            if res.conflict:
-                n.conflicts += 1
-                self.journal.log(LogLevel.WARNING, f"{photo.photo_id}: {res.message}")
-            if res.duplicate:
-                n.duplicates += 1
-            else:
-                n.stored += 1
-            ack = messages.PhotoAck(**self.journal.header(), photo_id=photo.photo_id, stored=res.stored,
-                                    duplicate=res.duplicate, sha256=res.sha256,
-                                    message=res.message[:ACK_MESSAGE_MAX_CHARS])
-            if not res.duplicate:  # a duplicate was queued when it first came (or is found pending at start)
-                self.on_stored(photo)
-        data = ack.encode()
-        self.journal.raw(f"{key}/reply", data, time.time_ns(), schema="skynet.PhotoAck")
-        return data
+            n.stored += 1
+            self.on_stored(photo)   # a duplicate was queued when it first came (or is found pending at start)
+        return self._ack(photo, res.stored, duplicate=res.duplicate, sha256=res.sha256, message=res.message)

@@ -9,6 +9,8 @@ agents), or computed by ``plan_mission`` in a daemon thread (CPU-bound). The
 queryable ``skynet/{site}/plan/{mission}`` answers ``Plan.to_json()``; a
 query that arrives before the plan is ready waits up to ``plan_wait_s``; a
 failed planning is an error reply, and the daemon keeps taking photos.
+A query's payload (a plan query needs none) is logged cut to
+PLAN_QUERY_LOG_BYTES, with its length.
 """
 
 from __future__ import annotations
@@ -41,6 +43,8 @@ log = logging.getLogger("rcu")
 MISSION_NAME = "mission.toml"
 PLAN_NAME = "plan.json"
 PLAN_MISSION_DIGEST_NAME = "plan.mission.sha256"
+#: a plan query's payload (normally none) is logged cut to this many bytes: a peer cannot grow the log
+PLAN_QUERY_LOG_BYTES = 256
 
 
 class RcuError(RuntimeError):
@@ -168,7 +172,11 @@ class PlanService:
     async def on_query(self, key: str, payload: bytes | None) -> bytes:
         """The plan's JSON, once made (a query waits up to ``plan_wait_s``)."""
         self.journal.n.plan_queries += 1
-        self.journal.raw(key, payload or b"", time.time_ns())
+        query = payload or b""
+        self.journal.raw(key, query[:PLAN_QUERY_LOG_BYTES], time.time_ns())
+        if len(query) > PLAN_QUERY_LOG_BYTES:
+            self.journal.log(LogLevel.WARNING, f"{key}: a plan query carries no payload, this one "
+                                               f"{len(query)} bytes: logged its first {PLAN_QUERY_LOG_BYTES}")
         try:
             data = await asyncio.wait_for(asyncio.shield(self.plan_json), self.cfg.plan_wait_s)
         except TimeoutError:

@@ -90,7 +90,8 @@ class Rcu:
         detection: DetectionPipeline | None = None
         try:
             setup = prepare_mission(cfg, self.store_dir)
-            intake = PhotoIntake(self.store_dir, self.journal, log_photo_jpeg=cfg.log_photo_jpeg)
+            intake = PhotoIntake(self.store_dir, self.journal, log_photo_jpeg=cfg.log_photo_jpeg,
+                                 mission_id=setup.mission_id)
             await intake.open()
             detection = DetectionPipeline(cfg.detect, self.site, setup.mission_id, setup.site,
                                           self.store_dir, intake, self.journal)

@@ -100,6 +100,86 @@ def test_a_large_jpeg_is_decoded_at_reduced_scale():
         D.decode_gray(b"not a jpeg")
 
 
+def png_bomb(side_px: int) -> bytes:
+    """A grey PNG of side_px x side_px black pixels, built row by row (this process never
+    holds the image): zlib packs the rows to a few hundred KB."""
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    z = zlib.compressobj(9)
+    row = b"\x00" * (side_px + 1)                      # filter byte 0, then the row
+    idat = b"".join(z.compress(row) for _ in range(side_px)) + z.flush()
+    ihdr = struct.pack(">IIBBBBB", side_px, side_px, 8, 0, 0, 0, 0)   # 8-bit grey
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", idat) + chunk(b"IEND", b"")
+
+
+def jpeg_claiming(width_px: int, height_px: int) -> bytes:
+    """A real 16x16 JPEG whose frame header (SOF0) is rewritten to claim width x height."""
+    data = bytearray(jpeg(np.full((16, 16), 128, np.uint8)))
+    i = data.index(b"\xff\xc0")                        # SOF0: marker, length(2), precision(1), height, width
+    data[i + 5:i + 9] = height_px.to_bytes(2, "big") + width_px.to_bytes(2, "big")
+    return bytes(data)
+
+
+def _decode_in_child(tmp_path, data: bytes) -> dict:
+    """decode_gray(data) in a fresh interpreter: its error and how much its peak RSS grew (MB)."""
+    import json
+    import subprocess
+    import sys
+
+    f = tmp_path / "payload.bin"
+    f.write_bytes(data)
+    code = f"""
+import json, pathlib, resource
+from rcu import detect
+data = pathlib.Path({str(f)!r}).read_bytes()
+before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+try:
+    detect.decode_gray(data)
+    err = ""
+except detect.DetectError as exc:
+    err = str(exc)
+after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+print(json.dumps({{"error": err, "grew_mb": (after - before) / 1024}}))
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def test_a_png_decompression_bomb_is_refused_before_decoding(tmp_path):
+    bomb = png_bomb(12_000)
+    assert len(bomb) < 400_000            # a tiny file ...
+    got = _decode_in_child(tmp_path, bomb)  # ... that decodes to 144 MB of grey, 576 MB as float32
+    assert "not a JPEG" in got["error"]
+    # a decode of 12000 x 12000 needs at least 144 MB (one byte a pixel): 32 MB is far below that
+    assert got["grew_mb"] < 32, got
+
+
+def test_a_jpeg_header_claiming_too_many_pixels_is_refused_before_decoding(tmp_path):
+    # 60 MP (over our cap, under Pillow's refusal at twice it), 144 MP, the most a JPEG header can say
+    for w, h in ((10_000, 6_000), (12_000, 12_000), (65_000, 65_000)):
+        got = _decode_in_child(tmp_path, jpeg_claiming(w, h))
+        assert "pixels" in got["error"] and "not decoded" in got["error"], got
+        assert got["grew_mb"] < 32, got    # 1/8 of 12000 x 12000 alone is 2.25 MB; nothing was decoded
+        assert str(D.MAX_PHOTO_PIXELS) in got["error"], got
+    # the cap itself: a 12 MP camera's photo is far inside it; Pillow's own guard is set to it
+    assert 4000 * 3000 < D.MAX_PHOTO_PIXELS and Image.MAX_IMAGE_PIXELS == D.MAX_PHOTO_PIXELS
+
+
+def test_only_jpeg_is_decoded():
+    small = np.full((32, 48), 100, np.uint8)
+    for fmt in ("PNG", "BMP", "TIFF", "GIF"):
+        buf = io.BytesIO()
+        Image.fromarray(small).save(buf, fmt)
+        with pytest.raises(D.DetectError, match="not a JPEG"):
+            D.decode_gray(buf.getvalue())
+    assert D.decode_gray(jpeg(small)).shape == (32, 48)
+
+
 def test_pose_and_image_size_must_agree():
     site = Site((facing("wall", (0.0, 5.0, 3.0), (0.0, -1.0, 0.0), 6.0, 5.0),))
     pose = D.CameraPose((0.0, 3.0, 3.0), matrix_to_quat_xyzw(camera_rotation_enu(math.pi / 2, 0.0)),

@@ -39,13 +39,19 @@ def test_same_photo_twice_is_stored_once(tmp_path):
         assert a.path.name == f"{a.sha256}.jpg" and a.path.parent.name == a.sha256[2:4]
 
 
-def test_conflicting_content_keeps_the_first(tmp_path):
+def test_a_conflict_is_not_acknowledged_as_stored_and_keeps_the_first(tmp_path):
+    # same photo_id, other bytes (a second sortie under the old id form, or a forger):
+    # the sender must keep its photo, so the ack must not say stored
     with PhotoStore(tmp_path) as st:
         first = st.put(photo(jpeg=b"first"))
         r = st.put(photo(jpeg=b"second"))
-        assert r.duplicate and r.conflict and r.sha256 == first.sha256
-        assert st.get("m1/2/1").jpeg == b"first"
-        assert "other content" in r.ack("rcu", 1).message
+        assert r.conflict and not r.stored and not r.duplicate
+        assert r.sha256 == first.sha256                      # the kept photo's hash
+        ack = r.ack("rcu", 1)
+        assert not ack.stored and "conflict" in ack.message and "other content" in ack.message
+        assert hashlib.sha256(b"second").hexdigest() in ack.message
+        assert st.get("m1/2/1").jpeg == b"first" and st.count() == 1
+        assert len(list((tmp_path / "objects").rglob("*.jpg"))) == 1   # the second's bytes were not kept
 
 
 def test_identical_bytes_under_two_ids_share_one_file(tmp_path):
@@ -135,6 +141,25 @@ def test_verify_finds_missing_corrupt_and_orphan_files(tmp_path):
         assert st.put(photo(seq=1, jpeg=b"aaaa")).duplicate
         assert st.get("m1/2/1").jpeg == b"aaaa"
         assert st.verify().missing == ()
+
+
+def test_a_same_size_corrupt_object_file_is_replaced_on_put(tmp_path):
+    # the object path exists with the photo's size but other bytes (bit rot, a torn
+    # write): put() must not trust the size, and must leave the photo's own bytes
+    p = photo(seq=4, jpeg=b"\xff\xd8" + bytes(range(256)) * 40 + b"\xff\xd9")
+    sha = hashlib.sha256(p.jpeg).hexdigest()
+    with PhotoStore(tmp_path) as st:
+        path = st.path_of(sha)
+        path.parent.mkdir(parents=True)
+        path.write_bytes(b"\x00" * len(p.jpeg))
+        r = st.put(p)
+        assert r.stored and r.path == path
+        assert hashlib.sha256(path.read_bytes()).hexdigest() == sha
+        assert st.get(p.photo_id).jpeg == p.jpeg and st.verify().ok
+        # a duplicate finding a corrupt file heals it the same way
+        path.write_bytes(b"\x01" * len(p.jpeg))
+        assert st.put(p).duplicate
+        assert hashlib.sha256(path.read_bytes()).hexdigest() == sha
 
 
 def test_detections_are_indexed_and_replaced(tmp_path):
