@@ -3,7 +3,8 @@ that this test process opens on a free port (the gateway's role).
 
 Run 1 (detection off): the plan query is answered; the same photo twice is
 stored once (the second ack says duplicate); a malformed payload gets an
-error reply and the daemon keeps serving; SIGTERM exits 0 with a readable
+error reply, a photo on another UAV's key an ack that refuses it, and the
+daemon keeps serving; SIGTERM exits 0 with a readable
 rcu.mcap. Run 2 on the same store (detection on): the photo is still there
 (a re-send is a duplicate), the photo stored in run 1 but never detected is
 detected now, and three new photos of the rendered defect sent faster than
@@ -132,8 +133,10 @@ async def test_rcu_daemon_plan_intake_restart_detection(spawn, free_port, tmp_pa
 
         with pytest.raises(RemoteError, match="bad photo"):
             await mesh.request(keys.uav_photo(SITE, 2, 5), b"\x93not a photo", timeout=30, qos=QoS.BULK)
-        with pytest.raises(RemoteError, match="bad photo"):   # a valid Photo on another UAV's key
-            await mesh.request(keys.uav_photo(SITE, 2, 1), photo.encode(), timeout=30, qos=QoS.BULK)
+        # a valid Photo on another UAV's key: refused (not stored), the ack names the mismatch
+        refused = messages.PhotoAck.decode(await mesh.request(keys.uav_photo(SITE, 2, 1), photo.encode(),
+                                                              timeout=30, qos=QoS.BULK))
+        assert not refused.stored and "uav_id 1 does not match the key's uav 2" in refused.message
         # still serving
         assert (await _send(mesh, photo)).duplicate
         plan_again = await mesh.request(keys.plan(SITE, "bridge-ch6"), None, timeout=30)
