@@ -2,7 +2,7 @@
 router subprocess) and ``skynet linkmon`` nodes (subprocesses) connected to
 it; link reports on the mesh and in the gateway's MCAP (read back after
 SIGTERM); the emulated 4G uplink (user-space relay here, tc netem where the
-kernel has it); config and the systemd unit."""
+kernel has it); config. The systemd unit: tests/test_systemd_units.py."""
 
 from __future__ import annotations
 
@@ -306,23 +306,3 @@ def test_netem_check_gives_a_reason() -> None:
     with pytest.raises(netem.NetemError, match="loss"):
         netem.NetemLink.create("ok", 1.0, 0.0, 101.0)
     assert "sknchk" not in _netns_list()  # the probe link is gone, whatever the outcome
-
-
-# --------------------------------------------------------------------------- deploy
-
-
-@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze not found")
-def test_systemd_unit_verifies(tmp_path) -> None:
-    unit = (ROOT / "deploy" / "systemd" / "skynet-gateway.service").read_text()
-    assert "Type=notify" in unit and "WatchdogSec=" in unit and "Restart=on-failure" in unit
-    stop_s = int(unit.split("TimeoutStopSec=")[1].split()[0])
-    assert stop_s > 5 + 30  # router close + MCAP drain
-    # verify checks that ExecStart exists: point it at this venv's skynet
-    exe = pathlib.Path(sys.executable).parent / "skynet"
-    if not exe.exists():
-        pytest.skip(f"{exe} not installed")
-    copy = tmp_path / "skynet-gateway.service"
-    copy.write_text(unit.replace("/opt/skynet/.venv/bin/skynet", str(exe)))
-    r = subprocess.run(["systemd-analyze", "verify", str(copy)], capture_output=True, text=True,
-                       timeout=60)
-    assert r.returncode == 0, r.stderr

@@ -112,7 +112,8 @@ def test_json_output_and_files(tmp_path, capsys):
     cap = capsys.readouterr()
     doc = json.loads(cap.out)                     # exactly one JSON object on stdout
     assert set(doc) == JSON_FIELDS
-    assert rc == (0 if doc["feasible"] else 3)
+    # bridge-ch6 with seed 1 and 40 iterations plans a feasible path (the shipped mission flies it)
+    assert rc == 0 and doc["feasible"] is True and doc["worst_violation"] is None
     assert doc["algorithm"] == "theta-pso" and doc["seed"] == 1 and doc["evaluations"] == 100 * 41
     assert doc["centroid_path"][0] == [46.4, 44.0, 10.0]
     assert set(doc["uav_paths"]) == {"1", "2", "3"}
@@ -152,6 +153,7 @@ def test_human_output_with_progress_bar_in_a_real_process(tmp_path):
     path = _write(tmp_path, GOOD)
     r = subprocess.run([sys.executable, "-m", "skynet.cli", "plan", str(path), "--out", str(tmp_path / "o"),
                         "--no-plots"], capture_output=True, text=True, timeout=120)
-    assert r.returncode in (0, 3), r.stderr
+    # GOOD's one mast leaves the yard open: the plan is feasible, exit 0 (the infeasible exit 3 is above)
+    assert r.returncode == 0, r.stderr
     assert "theta-pso seed 3" in r.stdout and "written to" in r.stdout
     assert "it/s" in r.stderr or "%" in r.stderr        # tqdm on stderr

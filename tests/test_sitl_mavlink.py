@@ -418,8 +418,12 @@ def test_rtl_brake_loiter_in_simulated_time():
     assert v.set_mode(CopterMode.GUIDED) == MavResult.ACCEPTED
     assert v.arm() == MavResult.ACCEPTED
     assert v.takeoff(5.0) == MavResult.ACCEPTED
-    assert v.takeoff(5.0) == MavResult.FAILED or v.sim.on_ground  # already flying
     run_for(v, 10)
+    # already flying: ArduCopter refuses a second NAV_TAKEOFF (MAV_RESULT_FAILED) and keeps its target
+    assert not v.sim.on_ground and v.sim.pos_enu_m[2] == pytest.approx(5.0, abs=0.1)
+    assert v.takeoff(12.0) == MavResult.FAILED
+    run_for(v, 2)
+    assert v.sim.shaper.goal_pos[2] == pytest.approx(5.0) and v.sim.pos_enu_m[2] == pytest.approx(5.0, abs=0.1)
     assert v.set_target((30.0, 0.0, 5.0))
     run_for(v, 3)
     moving = v.sim.vel_enu_mps[0]
@@ -506,10 +510,17 @@ def test_global_int_amsl_and_body_frames_through_the_endpoint():
     run_for(v, 10)
     h = math.radians(heading)
     assert math.dist(v.sim.pos_enu_m[:2], (x + 5 * math.sin(h), y + 5 * math.cos(h))) < 0.4
-    # an unsupported frame is ignored, not fatal
+    # an unsupported frame is ignored, not fatal: no target change, no move, and no reply (ArduPilot
+    # acknowledges no SET_POSITION_TARGET_*); a target of (0, 0, 0) in it would have been a descent to home
+    run_for(v, 2)
+    goal, here, n_sent = list(v.sim.shaper.goal_pos), tuple(v.sim.pos_enu_m), len(sent)
     msg = enc.set_position_target_global_int_encode(0, v.cfg.sysid, 1, M.MAV_FRAME_BODY_FRD, 0x0DF8, 0, 0, 0,
                                                     0, 0, 0, 0, 0, 0, 0, 0)
     ep.handle(link, mav2.MAVLink(None).parse_buffer(msg.pack(enc))[0])
+    assert v.sim.shaper.goal_pos == goal and len(sent) == n_sent
+    run_for(v, 5)
+    assert v.mode == CopterMode.GUIDED and v.armed
+    assert math.dist(v.sim.pos_enu_m, here) < 0.1   # hovering where it was (position hold within 10 cm)
 
 
 def test_arming_check_0_still_needs_a_position_and_parametric_vehicle_flies():

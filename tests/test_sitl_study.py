@@ -60,7 +60,7 @@ def test_adtsm_rejects_the_disturbance_better_than_pid_and_smc(study):
     d = study["scenarios"]["disturbance"]
     worst = {k: max(v["sse_deg"].values()) for k, v in d.items()}
     assert worst["adtsm"] < 1.5
-    assert worst["adtsm"] < worst["smc"]
+    assert worst["adtsm"] < worst["smc"] and worst["adtsm"] < worst["pid"]
 
 
 def test_cli_json_contract(cli_run):
