@@ -228,6 +228,31 @@ def assert_pairwise_apart(x):
     assert d.min() >= D
 
 
+def flown_by_commands(routes, speed, c, dt_s, sub_steps):
+    """The test's own kinematics, apart from agent.initcheck: each UAV flies its route (a polyline)
+    at its constant speed during every step whose command c[k, i] is 1 and stands still otherwise,
+    stopping at the route's end. Positions (T·sub_steps + 1, N, 3) sampled ``sub_steps`` times a step."""
+    n = len(routes)
+    cum = [np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(r, axis=0), axis=1))]) for r in routes]
+    frac = np.arange(1, sub_steps + 1) / sub_steps
+    # arc length flown: grows by v·dt·frac within a "go" step, clamped at the route's length
+    go = np.repeat(np.asarray(c, float), sub_steps, axis=0) * np.tile(frac, len(c))[:, None]
+    base = np.vstack([np.zeros((1, n)), np.cumsum(np.asarray(c, float), axis=0)[:-1]]) if len(c) else np.zeros((0, n))
+    arc = (np.repeat(base, sub_steps, axis=0) + go) * np.asarray(speed)[None, :] * dt_s
+    arc = np.vstack([np.zeros((1, n)), arc])
+    out = np.empty(arc.shape + (3,))
+    for i, r in enumerate(routes):
+        s = np.minimum(arc[:, i], cum[i][-1])
+        out[:, i] = np.column_stack([np.interp(s, cum[i], r[:, k]) for k in range(3)]) if len(r) > 1 else r[0]
+    return out
+
+
+def min_pairwise_m(x):
+    """Smallest distance between two UAVs over samples x (T, N, 3)."""
+    iu, ju = np.triu_indices(x.shape[1], 1)
+    return float(np.linalg.norm(x[:, iu] - x[:, ju], axis=2).min())
+
+
 STACKED_SLOTS_CASE = (  # found by hypothesis: slots stacked in z; an arrived UAV sat within
     # arrive_tol above its slot, on the lowest layer's route, when layers were only D apart
     R([[0, 33, 0], [12, 15, 0], [24, 24, 0], [3, 24, 0], [21, 9, 0], [24.66, 3, 0.]]),
@@ -248,7 +273,16 @@ def test_random_layered_transfers_are_safe_and_live(case):
     res = simulate(routes, speed, P, dt_s=dt)
     event(f"precedence edges: {'yes' if prec.any() else 'no'}")
     event(f"UAVs that had to wait: {int((res.c[0] == 0).sum())}")
-    assert res.min_sep_m >= 2 * P.r_q_m              # (6.1)
+    # (6.1) judged outside the module: fly the go/hold commands the checks gave on the routes
+    # they planned with the test's own kinematics, and measure the separation of that flight
+    sub = 100
+    flown = flown_by_commands(routes, speed, res.c, dt, sub)
+    # between samples two UAVs close in by at most (v_i + v_j)·dt/sub: the true minimum of the
+    # continuous flight is at most half that below the sampled one
+    slack_m = float(2 * np.max(speed)) * dt / sub / 2
+    assert min_pairwise_m(flown) - slack_m >= 2 * P.r_q_m   # (6.1): 2 r_Q
+    np.testing.assert_allclose(flown[-1], slots, atol=P.arrive_tol_m)  # the commands do deliver every UAV
+    assert res.min_sep_m >= 2 * P.r_q_m              # the module's own figure agrees
     assert res.min_sep_m >= D - 1e-9                 # the rule keeps the margin too
     assert res.completed                             # every UAV reached its slot ...
     assert res.makespan_s <= bound_s(routes, speed, dt)  # ... within the bound
