@@ -11,6 +11,7 @@ import pathlib
 import sys
 
 from skynet.config import ConfigError
+from skynet.plan import Plan
 
 from . import config as agent_config
 from .config import AgentConfig, Backend
@@ -34,7 +35,20 @@ def configure(args: argparse.Namespace) -> AgentConfig:
         cfg = dataclasses.replace(cfg, plan_file=pathlib.Path(args.plan))
     if args.autostart:
         cfg = dataclasses.replace(cfg, flight=dataclasses.replace(cfg.flight, autostart=True))
+    if cfg.plan_file is not None:
+        check_plan_file(cfg.plan_file, cfg.uav_id)
     return cfg
+
+
+def check_plan_file(path: pathlib.Path, uav_id: int) -> None:
+    """A plan file that is missing, does not parse, or has no plan for this UAV is bad input
+    (a ConfigError naming the file), found before anything starts."""
+    try:
+        Plan.from_json(pathlib.Path(path).read_text()).uav(uav_id)
+    except FileNotFoundError:
+        raise ConfigError(str(path), "plan_file", "file not found") from None
+    except (OSError, ValueError, KeyError, TypeError, IndexError) as exc:
+        raise ConfigError(str(path), "plan_file", f"not a usable plan: {exc}") from None
 
 
 def main(cfg: AgentConfig) -> int:
