@@ -202,7 +202,8 @@ async def test_replayed_vehicle_packets_are_refused_by_the_agent(spawn, free_por
             await asyncio.sleep(0.5)   # the last one's state, had it been taken, is on the mesh by now
             during = [st for t, st in states if t >= t_replay]
             assert len(during) > REPLAYS // 2, "the agent stopped publishing"
-            taken = [(round(st.pos_enu_m[2], 2), st.armed) for st in during if st.pos_enu_m[2] <= FLYING_M or not st.armed]
+            taken = [(round(st.pos_enu_m[2], 2), st.armed) for st in during
+                     if st.pos_enu_m[2] <= FLYING_M or not st.armed]
             assert taken == [], f"replayed ground/disarmed packets were taken (height m, armed): {taken[:5]}"
             # positive control: the same ground position signed afresh (a stream of its own, link 7)
             t_fresh = time.monotonic()
