@@ -5,7 +5,8 @@ across the direction of flight (start to target), spaced ``2 r_Q`` plus a
 margin so that no two UAVs start closer than the separation limit (eq. 6.1)
 with room for take-off drift; it is moved back (then sideways) until every
 position is inside the site bounds and clear of every obstacle cylinder by
-``r_Q`` plus the margin. The planner then assigns positions to formation
+``r_Q`` plus the margin (or, at the site's edge, placed ahead of the start).
+The planner then assigns positions to formation
 slots (rcu/planning/init_assign). Pure: arrays in, arrays out.
 """
 
@@ -16,8 +17,9 @@ import numpy as np
 #: Added to the separation 2 r_Q between neighbours, and to r_Q around obstacles (m): GNSS
 #: drift of a landed multicopter plus its take-off sway.
 TAKEOFF_MARGIN_M = 1.5
-#: Distances behind the start tried for the row, nearest first (m).
-BACK_STEPS_M = (6.0, 10.0, 15.0, 20.0, 30.0, 40.0)
+#: Distances behind the start tried for the row, nearest first (m); negative ones are ahead
+#: of it, for a start at the edge of the site (the UAVs transfer to their slots either way).
+BACK_STEPS_M = (6.0, 10.0, 15.0, 20.0, 30.0, 40.0, 3.0, -6.0, -10.0, -15.0)
 #: Sideways shifts tried at each distance, in units of the row's length.
 SIDE_STEPS = (0.0, 0.5, -0.5, 1.0, -1.0)
 
