@@ -25,7 +25,8 @@ bench: $(STAMP)
 	@for b in bench/*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
 demo: $(STAMP)
-	$(BIN)/skynet loopback deploy/missions/bridge-ch6.toml --out runs/$$(date -u +%Y%m%dT%H%M%SZ)
+	@echo "the live view: http://127.0.0.1:8080/ (Foxglove: ws://127.0.0.1:8765); its URL with the token follows"
+	$(BIN)/skynet loopback deploy/missions/bridge-ch6.toml --view 127.0.0.1:8080 --out runs/$$(date -u +%Y%m%dT%H%M%SZ)
 
 clean:
 	rm -rf $(VENV) .pytest_cache build *.egg-info

@@ -2,6 +2,7 @@
 
     skynet loopback [MISSION.toml] [--uavs N] [--speedup K]
                     [--autopilot builtin|external] [--out DIR] [--json] [--secure]
+                    [--view [HOST:]PORT]
 
 Starts the gateway (a Zenoh router), the RCU (a Zenoh client of the router,
 as over 4G), N ``skynet sitl`` vehicles (unless ``--autopilot external``:
@@ -15,6 +16,10 @@ landed it shuts everything down cleanly and writes the report.
 (skynet.certs), writes each role's secure Zenoh config (skynet.secure:
 gateway, rcu, uavN, gcs for this launcher's session) and runs every link
 over mutual TLS with the ACL of skynet/acl.py.
+
+``--view [HOST:]PORT`` starts ``skynet view`` (the live operator page on
+that address, its Foxglove live connection on 8765, or any free port when
+8765 is taken) as one more child once the agents are up, and prints its URLs.
 
 ``--out`` holds: ``config/`` (every generated config), ``logs/`` (every
 process's MCAP and stderr), ``rcu/`` (the RCU's store), ``plan/``,
@@ -39,7 +44,16 @@ DEFAULT_TIMEOUT_S = 900.0
 #: The description ``skynet loopback --help`` shows under its usage line.
 LOOPBACK_DESCRIPTION = """\
     skynet loopback [MISSION.toml] [--uavs N] [--speedup K]
-                    [--autopilot builtin|external] [--out DIR] [--json] [--secure]"""
+                    [--autopilot builtin|external] [--out DIR] [--json] [--secure]
+                    [--view [HOST:]PORT]"""
+
+
+def _host_port(text: str) -> str:
+    """``[HOST:]PORT`` as given; argparse's error when PORT is not a port number."""
+    port = text.rpartition(":")[2]
+    if not port.isdigit() or not 0 < int(port) <= 65535:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected [HOST:]PORT with PORT in 1..65535")
+    return text if ":" in text else f"127.0.0.1:{text}"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -59,6 +73,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="put the RCU behind an emulated 4G link (tc netem where permitted, else a delaying relay)")
     p.add_argument("--secure", action="store_true",
                    help="site CA and certificates in OUT/certs; every mesh link mutual TLS with the ACL")
+    p.add_argument("--view", type=_host_port, metavar="[HOST:]PORT",
+                   help="also start `skynet view` (the live page) on this address, e.g. 127.0.0.1:8080")
     p.set_defaults(func="loopback.commands:run_loopback")
 
     r = sub.add_parser("report", help="write the mission report (HTML + PNG) of a run directory",

@@ -14,6 +14,7 @@ import asyncio
 import contextlib
 import pathlib
 import signal
+import socket
 import sys
 import time
 from collections.abc import Callable
@@ -26,7 +27,7 @@ from skynet.messages import Phase
 from skynet.mission import load_mission
 from skynet.ports import free_ports
 
-from .configs import RunConfigs, external_autopilot_url, takeoff_positions
+from .configs import LOOPBACK_HOST, RunConfigs, external_autopilot_url, takeoff_positions
 from .processes import Child, Launcher
 
 #: Scheduling priority of the SITL processes (root only; else they run at the default).
@@ -51,6 +52,18 @@ PROGRESS_EVERY_S = 2.0
 RESTART_EXIT_WAIT_S = 30.0
 #: Two found defects closer than this (m) are one defect seen in overlapping photos.
 SAME_DEFECT_M = 0.2
+#: The Foxglove live connection's usual port (Foxglove's "Open connection" default).
+FOXGLOVE_PORT = 8765
+
+
+def foxglove_address(host: str) -> str:
+    """``host:8765`` when that port is free, else ``host:0`` (the view binds any free port and says which)."""
+    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as s:
+        try:
+            s.bind((host, FOXGLOVE_PORT))
+        except OSError:
+            return f"{host}:0"
+    return f"{host}:{FOXGLOVE_PORT}"
 
 
 class LoopbackRun:
@@ -201,10 +214,27 @@ class LoopbackRun:
         for uid, toml in zip(ids, agent_tomls):
             await self._start(f"agent-uav{uid}", ["agent", "--config", str(toml)], f"agent uav{uid} ready",
                               timeout=AGENT_READY_TIMEOUT_S)
+        if getattr(args, "view", None):
+            await self._start_view(args.view)
         self.say("all agents up; commanding take-off")
         gcs = cfgs.gcs_mesh(gw_port, list(self.agent_eps.values()), self.gcs_direct)
         self.mesh = await self._stack.enter_async_context(Mesh.open(gcs))
         self._watchers = [asyncio.create_task(self._watch_status()), asyncio.create_task(self._watch_detections())]
+
+    async def _start_view(self, listen: str) -> None:
+        """``skynet view`` on ``listen`` (gcs role, a client of the gateway); its URLs said."""
+        cfgs = self.configs
+        gw = cfgs.endpoint(LOOPBACK_HOST, self.gw_port)
+        argv = ["view", "--site", self.site, "--mission", str(cfgs.mission_file), "--connect", gw,
+                "--listen", listen, "--foxglove", foxglove_address(listen.rpartition(":")[0] or LOOPBACK_HOST),
+                "--log-dir", str(self.out / "logs")]
+        zenoh_file = cfgs.zenoh("gcs", "client", [], [gw]).get("zenoh_config")
+        if zenoh_file:
+            argv += ["--zenoh-config", str(zenoh_file)]
+        child = await self._start("view", argv, "view ready")
+        ready = next(line for line in child.lines if line.startswith("view ready"))
+        url, _, fox = ready.removeprefix("view ready ").partition(" foxglove ")
+        self.say(f"view: {url}  (Foxglove: {fox})")
 
     async def _watch_status(self) -> None:
         async with self.mesh.subscribe(keys.uav_status_all(self.site), QoS.CONTROL) as sub:

@@ -24,14 +24,14 @@ from collections.abc import Callable, Sequence
 #: A module that does not exist yet is skipped.
 MODULES: tuple[str, ...] = (
     "agent.cli", "gateway.cli", "rcu.cli", "rcu.planning.cli", "sitl.cli", "loopback.cli", "skynet.logcli",
-    "skynet.certs_cli",
+    "skynet.certs_cli", "view.cli",
 )
 
 
 #: Third-party modules of the optional extras, and the extra that installs each.
 EXTRA_OF_MODULE: dict[str, str] = {
     "scipy": "rcu", "matplotlib": "rcu", "PIL": "rcu", "tqdm": "rcu",
-    "pytest": "dev", "hypothesis": "dev",
+    "pytest": "dev", "hypothesis": "dev", "foxglove": "view", "aiohttp": "view",
 }
 
 
