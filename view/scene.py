@@ -27,7 +27,7 @@ def site_scene(mission: Mission | None, plan: Plan | None) -> dict[str, Any]:
     """The JSON the page draws the site from (an empty site without a mission)."""
     out: dict[str, Any] = {"mission": mission.id if mission else (plan.mission_id if plan else ""),
                            "bounds": None, "obstacles": [], "surfaces": [], "path": [], "uav_paths": {},
-                           "iwps": [], "r_q": None}
+                           "iwps": [], "r_q": None, "camera_px": None}
     if mission is not None:
         lo, hi = mission.bounds
         out["bounds"] = [float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])]
@@ -39,6 +39,8 @@ def site_scene(mission: Mission | None, plan: Plan | None) -> dict[str, Any]:
         out["start"] = list(mission.leg.start[:2])
         out["target"] = list(mission.leg.target[:2])
         out["r_q"] = mission.formation.uav_radius
+        if mission.camera is not None:
+            out["camera_px"] = list(mission.camera.resolution_px)
     if plan is not None:
         out["path"] = _thin(np.asarray(plan.centroid, float))
         out["uav_paths"] = {str(u.uav_id): _thin(np.asarray(u.samples, float)) for u in plan.uavs}

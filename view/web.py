@@ -99,8 +99,8 @@ class WebPage:
                 await resp.write(f"event: frame\ndata: {json.dumps(self.snapshot())}\n\n".encode())
                 next_t += self.period_s
                 await asyncio.sleep(max(0.0, next_t - loop.time()))
-        except (ConnectionResetError, asyncio.CancelledError):
-            pass
+        except ConnectionResetError:
+            pass  # the page went away
         finally:
             self.streams -= 1
         return resp
