@@ -39,8 +39,8 @@ class FormationError(ValueError):
     """A formation-geometry problem (no members to fit, bad shapes)."""
 
 
-class Shape(enum.Enum):
-    """Formation topologies of section 6.2.1 (Fig. 6.1)."""
+class Shape(enum.StrEnum):
+    """Formation topologies of section 6.2.1 (Fig. 6.1); each reads and writes as its value."""
 
     NOMINAL = "nominal"        # the mission's own offsets (a triangle in both examples)
     TRIANGLE = "triangle"      # an equilateral horizontal triangle, UAV 1 forward

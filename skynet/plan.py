@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from skynet.formation import yaw_rotation
+from skynet.formation import Shape, yaw_rotation
 
 SCHEMA = "skynet.plan/1"
 
@@ -39,20 +39,23 @@ def smoothstep(u):
 @dataclasses.dataclass(frozen=True, slots=True, eq=False)
 class Reconfiguration:
     """One IWP as flown: ``position`` (ENU m, z = the centroid's altitude there),
-    ``shape`` ("alignment" | "rotation" | "shrink"), the obstacle pair and gap (m),
+    ``shape`` (a :class:`skynet.formation.Shape`: alignment, rotation or shrink), the obstacle pair and gap (m),
     phase times t1..t4 (s; transformation [t1, t2], hold, reconfiguration back
     [t3, t4], section 6.2.2), new slot offsets per UAV id (formation frame, m), and
     per UAV the extra distances Δd (m) and speed increments ΔV (m/s) over
     [t1, t2] and [t3, t4] (section 6.2.4)."""
 
     position: tuple[float, float, float]
-    shape: str
+    shape: Shape
     obstacles: tuple[str, str]
     gap_m: float
     t: tuple[float, float, float, float]
     offsets: dict[int, tuple[float, float, float]]
     delta_d_m: dict[int, tuple[float, float]]
     delta_v_mps: dict[int, tuple[float, float]]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "shape", Shape(self.shape))   # raises ValueError for an unknown shape
 
 
 @dataclasses.dataclass(frozen=True, slots=True, eq=False)
