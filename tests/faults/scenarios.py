@@ -19,6 +19,7 @@ import argparse
 import asyncio
 import contextlib
 import dataclasses
+import errno
 import json
 import os
 import pathlib
@@ -33,7 +34,9 @@ MISSION = ROOT / "deploy" / "missions" / "bridge-ch6.toml"
 SPEEDUP = 2.0
 R_Q_M = 0.5
 HOLD_TIMEOUT_S = 60.0  # the others hold (not continue) through every fault here
-FAKETIME_LIB = pathlib.Path("/usr/lib/x86_64-linux-gnu/faketime/libfaketime.so.1")
+#: The RCU scenario's disk poll: a queued photo waits at least the RCU's durable store (an fsync)
+#: and a mesh round trip before its ack removes it, so 2 ms sees it
+QUEUE_POLL_S = 0.002
 
 
 class Unavailable(RuntimeError):
@@ -53,6 +56,7 @@ class FaultResult:
     lost: int = 0                           # captured but not stored
     duplicates: int = 0                     # index rows beyond one per photo + orphan files
     store_ok: bool = False                  # PhotoStore.verify(): no missing or corrupt file
+    mesh_p99_ms: float | None = None        # mesh latency p99 (the machine sets it: reported, not bounded)
     phases: dict[int, list[str]] = dataclasses.field(default_factory=dict)
     facts: dict = dataclasses.field(default_factory=dict)
     run_dir: str = ""
@@ -63,7 +67,7 @@ class FaultResult:
             return "-" if v is None else fmt.format(v)
 
         return [self.name, f(self.injected_at_s), f(self.detected_after_s), f(self.recovered_after_s),
-                f(self.min_separation_m, "{:.2f}"), str(self.lost), str(self.duplicates),
+                f(self.min_separation_m, "{:.2f}"), f(self.mesh_p99_ms), str(self.lost), str(self.duplicates),
                 "yes" if self.completed else "NO"]
 
 
@@ -193,6 +197,8 @@ async def fly(name: str, out: pathlib.Path, inject: Inject, *, observer: int | N
             await run.takeoff()
             await inject(run, res, t_takeoff)
             res.completed = await run.wait_done(timeout=300.0)
+            res.facts["status_photos"] = {u: {"captured": m.photos_captured, "acked": m.photos_acked}
+                                          for u, m in sorted(run.statuses.items())}
         finally:
             await run.close()
             res.facts["exit_codes"] = run.summary.get("exit_codes")
@@ -206,6 +212,10 @@ async def fly(name: str, out: pathlib.Path, inject: Inject, *, observer: int | N
     res.facts["lost_ids"] = acc["lost"][:10]
     res.facts["verify"] = dataclasses.asdict(acc["verify"])
     res.min_separation_m = separation(out, observer)
+    from loopback.report import summarise
+
+    lat = summarise(out).get("mesh_latency_ms") or {}
+    res.mesh_p99_ms = lat.get("p99")
     res.phases = agent_phases(out)
     res.duration_s = round(time.monotonic() - t0, 1)
     return res
@@ -278,30 +288,74 @@ async def gateway_restart(out: pathlib.Path) -> FaultResult:
 # --------------------------------------------------------------------------- 2. rcu
 
 
+def queued_on_disk(out: pathlib.Path) -> dict[int, list[pathlib.Path]]:
+    """Each agent's queued photos: the PhotoQueue's files under ``out``/queue/uavN (agent/forwarder)."""
+    q = {}
+    for d in sorted((out / "queue").glob("uav*")):
+        with contextlib.suppress(OSError, ValueError):
+            q[int(d.name[3:])] = sorted(p for p in d.iterdir() if p.suffix == ".photo")
+    return q
+
+
+def photo_ids_of(files: list[pathlib.Path]) -> tuple[list[str], int]:
+    """Photo ids of queued files still there, and how many had gone (acknowledged meanwhile)."""
+    from skynet import messages
+
+    ids, gone = [], 0
+    for f in files:
+        try:
+            ids.append(messages.Photo.decode(f.read_bytes()).photo_id)
+        except FileNotFoundError:
+            gone += 1
+    return ids, gone
+
+
 async def rcu_restart(out: pathlib.Path) -> FaultResult:
-    """The RCU SIGKILLed once it has stored a photo and more are coming
-    (mid-intake), restarted on the same store 4 s later."""
+    """The RCU SIGKILLed mid-intake: once it has stored a photo and the moment
+    an agent's photo queue on disk holds one not yet acknowledged; restarted
+    on the same store 4 s later. Every queued photo then arrives."""
     from rcu.intake import PhotoStore
 
-    async def inject(run, res, t_to):
-        def stored() -> int:
-            try:
-                with PhotoStore(out / "rcu") as ps:
-                    return ps.count()
-            except Exception:  # noqa: BLE001 - not created yet
-                return 0
-
-        await until(run, lambda st: len(st) == 3 and sum(m.photos_captured for m in st.values()) >= 1
-                    and stored() >= 1, 200, "the first photo stored")
-        res.injected_at_s = run.elapsed() - t_to
-        res.facts["stored_at_kill"] = stored()
-        t_kill = time.monotonic()
-        run.kill("rcu")
+    def stored_ids() -> set[str]:
         try:
-            res.detected_after_s = await until(run, lambda st: sum(m.photo_queue for m in st.values()) > 0, 30,
-                                               "photos queue")
-        except AssertionError:
-            res.detected_after_s = None  # no photo came during the outage
+            with PhotoStore(out / "rcu") as ps:
+                return set(ps.photo_ids())
+        except Exception:  # noqa: BLE001 - not created yet
+            return set()
+
+    def kill_when_queued(deadline_s: float) -> dict[int, list[pathlib.Path]] | None:
+        # a thread polling the queue directories, so the kill follows the sight at once
+        end = time.monotonic() + deadline_s
+        while time.monotonic() < end:
+            q = {u: f for u, f in queued_on_disk(out).items() if f}
+            if q:
+                run.kill("rcu")
+                return q
+            time.sleep(QUEUE_POLL_S)
+        return None
+
+    run = None
+
+    async def inject(r, res, t_to):
+        nonlocal run
+        run = r
+        await until(run, lambda st: len(st) == 3 and sum(m.photos_captured for m in st.values()) >= 1
+                    and len(stored_ids()) >= 1, 200, "the first photo stored")
+        at_kill = await asyncio.to_thread(kill_when_queued, 200.0)
+        if at_kill is None:
+            raise AssertionError("no photo was ever queued on disk while the RCU ran")
+        res.injected_at_s = run.elapsed() - t_to
+        t_kill = time.monotonic()
+        in_queue, acked_meanwhile = photo_ids_of([f for fs in at_kill.values() for f in fs])
+        await asyncio.to_thread(run.child("rcu").popen.wait, 10)
+        store_at_kill = stored_ids()
+        res.facts["stored_at_kill"] = len(store_at_kill)
+        res.facts["queue_at_kill"] = {u: len(f) for u, f in at_kill.items()}
+        res.facts["queued_at_kill_ids"] = in_queue
+        res.facts["acked_in_flight_at_kill"] = acked_meanwhile  # ack already on its way when killed
+        res.facts["unstored_at_kill"] = sorted(set(in_queue) - store_at_kill)
+        res.detected_after_s = await until(run, lambda st: sum(m.photo_queue for m in st.values()) > 0, 30,
+                                           "the agents report queued photos")
         await asyncio.sleep(max(0.0, 4.0 - (time.monotonic() - t_kill)))
         res.facts["queue_at_restart"] = sum(m.photo_queue for m in run.statuses.values())
         await run.restart("rcu")
@@ -309,7 +363,10 @@ async def rcu_restart(out: pathlib.Path) -> FaultResult:
         await until(run, _drained, 120, "queues drained after the RCU restart")
         res.recovered_after_s = time.monotonic() - t_up
 
-    return await fly("rcu SIGKILL mid-intake", out, inject)
+    res = await fly("rcu SIGKILL mid-intake", out, inject)
+    final = stored_ids()
+    res.facts["queued_at_kill_missing"] = sorted(set(res.facts.get("queued_at_kill_ids", [])) - final)
+    return res
 
 
 # --------------------------------------------------------------------------- 3. partition
@@ -385,53 +442,84 @@ async def partition(out: pathlib.Path) -> FaultResult:
 # --------------------------------------------------------------------------- 4. agent supervisor
 
 
+def truth(out: pathlib.Path, uid: int) -> list[tuple[int, dict]]:
+    """The SITL's ground truth of ``uid`` (logs/sitl-uavN.mcap, /sitl/truth): (wall t_ns, record)."""
+    from loopback.report import iter_mcap
+
+    rows = []
+    for f in sorted((out / "logs").glob(f"sitl-uav{uid}*.mcap")):
+        for topic, _schema, t, data in iter_mcap(f):
+            if topic == "/sitl/truth":
+                with contextlib.suppress(ValueError):
+                    rows.append((t, json.loads(data)))
+    rows.sort(key=lambda r: r[0])
+    return rows
+
+
 async def agent_restart(out: pathlib.Path) -> FaultResult:
-    """uav2's agent SIGKILLed mid-formation; a supervisor (systemd
-    Restart=always, RestartSec=1) starts it again."""
+    """uav2's agent SIGKILLed mid-formation and supervised by the shipped
+    unit's policy (deploy/systemd/skynet-agent@.service: Restart= and
+    RestartSec= read from the file): restarted only if its exit status
+    qualifies, after RestartSec. The vehicle's drift while its agent was
+    dead is read from the SITL's ground truth."""
+    import numpy as np
+
+    from .unit import read_policy, systemd_running
+
+    policy = read_policy()
+    no_systemd = systemd_running()
+    marks = {}
+
+    async def supervise(run, res, child) -> None:
+        rc = await asyncio.to_thread(child.popen.wait, 30)
+        t_exit = time.monotonic()
+        res.facts["exit_status"] = rc
+        res.facts["exit_class"] = policy.exit_class(rc)
+        res.facts["restarted_by_policy"] = policy.restarts(rc)
+        if not policy.restarts(rc):
+            return
+        await asyncio.sleep(policy.restart_sec_s)
+        res.facts["restart_delay_s"] = round(time.monotonic() - t_exit, 3)
+        marks["restart_ns"] = time.time_ns()
+        await run.restart("agent-uav2")
 
     async def inject(run, res, t_to):
         await until(run, _in_formation(2.0), 120, "formation under way")
         res.injected_at_s = run.elapsed() - t_to
+        res.facts["err_m_at_kill"] = run.statuses[2].formation_err_m
         child = run.child("agent-uav2")
+        marks["kill_ns"] = time.time_ns()
         run.kill("agent-uav2")
         t_kill = time.monotonic()
+        sup = asyncio.create_task(supervise(run, res, child))
         res.detected_after_s = await until(
             run, lambda st: _phase(st, 1) == "hold" and _phase(st, 3) == "hold", 30, "the others hold")
-        # the supervisor: restart when it is seen dead, after RestartSec
-        await asyncio.to_thread(child.popen.wait, 30)
-        await asyncio.sleep(1.0)
+        await sup
+        if not res.facts["restarted_by_policy"]:
+            return
         res.facts["down_s"] = round(time.monotonic() - t_kill, 1)
-        await run.restart("agent-uav2")
         t_up = time.monotonic()
         res.recovered_after_s = await until(
             run, lambda st: _flying_on(st) and all(m.phase.value != "hold" for m in st.values()), 90, "resumed")
         res.facts["restart_to_resume_s"] = round(time.monotonic() - t_up, 1)
 
-    res = await fly("agent SIGKILL + supervisor restart", out, inject)
-    # the vehicle held while its agent was dead: in uav1's log, uav2's last
-    # state before the gap (the dead agent's) and its first after (the
-    # restarted agent's, read from the autopilot) are at the same place
-    import numpy as np
-
-    from loopback.report import iter_mcap
-    from skynet import messages
-
+    res = await fly("agent SIGKILL + unit-policy restart", out, inject)
+    res.facts["unit"] = {"restart": policy.restart, "restart_sec_s": policy.restart_sec_s}
+    res.facts["supervisor"] = ("harness applying the unit's policy: " + no_systemd) if no_systemd else \
+        "harness applying the unit's policy (systemd runs here; systemd-run not used by the loopback)"
     res.facts["agent_mcaps"] = len(list((out / "logs").glob("agent-uav2-*.mcap")))
-    rx = []
-    for f in sorted((out / "logs").glob("agent-uav1-*.mcap")):
-        for tp, _s, t, d in iter_mcap(f):
-            if tp.endswith("/uav/2/state"):
-                with contextlib.suppress(messages.WireError):
-                    rx.append((t, messages.UavState.decode(d)))
-    rx.sort(key=lambda x: x[0])
-    gaps = [(b[0] - a[0], a[1], b[1]) for a, b in zip(rx, rx[1:])]
-    if gaps:
-        gap_ns, before, after = max(gaps, key=lambda g: g[0])
-        res.facts["agent_gap_s"] = round(gap_ns / 1e9, 1)
-        res.facts["drift_while_dead_m"] = round(float(np.linalg.norm(
-            np.subtract(before.pos_enu_m, after.pos_enu_m))), 3)
-        res.facts["speed_before_mps"] = round(float(np.linalg.norm(before.vel_enu_mps)), 2)
-        res.facts["speed_when_back_mps"] = round(float(np.linalg.norm(after.vel_enu_mps)), 2)
+    # the vehicle while its agent was dead, on the simulation's truth: from the kill to the restart
+    rows = truth(out, 2)
+    k0, k1 = marks.get("kill_ns"), marks.get("restart_ns")
+    dead = [r for t, r in rows if k0 is not None and k1 is not None and k0 <= t <= k1]
+    if dead:
+        p0 = np.asarray(dead[0]["pos_enu_m"])
+        res.facts["speed_at_kill_mps"] = round(float(np.linalg.norm(dead[0]["vel_enu_mps"][:2])), 2)
+        res.facts["drift_while_dead_m"] = round(max(float(np.linalg.norm(np.asarray(r["pos_enu_m"]) - p0))
+                                                   for r in dead), 3)
+        res.facts["speed_at_restart_mps"] = round(float(np.linalg.norm(dead[-1]["vel_enu_mps"][:2])), 3)
+        res.facts["dead_sim_s"] = round(dead[-1]["t_sim_s"] - dead[0]["t_sim_s"], 2)
+        res.facts["modes_while_dead"] = sorted({r["mode"] for r in dead})
     return res
 
 
@@ -439,33 +527,53 @@ async def agent_restart(out: pathlib.Path) -> FaultResult:
 
 
 QUEUE_TMPFS = "120k"  # room for two photos (53-57 kB each in 4 kB pages), not three
+QUEUE_BUDGET_BYTES = 120_000  # the byte-budget variant: the same room as the tmpfs
+ENOSPC_TEXT = os.strerror(errno.ENOSPC)  # "No space left on device": what the agent's errors carry
 
 
-async def disk_full(out: pathlib.Path) -> FaultResult:
-    """uav2's photo queue on a 120 kB tmpfs while the RCU is down: the queue
-    fills, capture stops with a status, the agent flies on; the RCU comes
-    back and everything queued arrives."""
-    state = {}
+def mount_of(path: pathlib.Path) -> str | None:
+    """The /proc/self/mounts line of the file system mounted exactly at ``path`` (None if none)."""
+    with contextlib.suppress(OSError):
+        for line in pathlib.Path("/proc/self/mounts").read_text().splitlines():
+            if line.split()[1] == str(path):
+                return line
+    return None
+
+
+async def _disk_full(name: str, out: pathlib.Path, *, tmpfs: bool) -> FaultResult:
+    """uav2's photo queue runs out of room while the RCU is down: on a 120 kB
+    tmpfs (``tmpfs``: the kernel refuses the write, ENOSPC) or under a byte
+    budget of the same size (the agent's own limit). Capture stops with a
+    status, the agent flies on; the RCU comes back and everything queued
+    arrives; the captures refused while full are counted."""
+    qdir = out / "queue" / "uav2"
+    mounted = {}
 
     def setup(o):
-        qdir = o / "queue" / "uav2"
+        if not tmpfs:
+            return
+        if os.geteuid() != 0:
+            raise Unavailable("mounting a tmpfs needs root")
+        if shutil.which("mount") is None:
+            raise Unavailable("no `mount` command")
         qdir.mkdir(parents=True, exist_ok=True)
         r = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={QUEUE_TMPFS}", "tmpfs", str(qdir)],
-                           capture_output=True, text=True)
-        state["tmpfs"] = r.returncode == 0
-        state["why"] = r.stderr.strip()
+                           capture_output=True, text=True, timeout=20)
+        if r.returncode != 0:
+            raise Unavailable(f"the kernel refused the tmpfs: {r.stderr.strip() or r.returncode}")
+        mounted["line"] = mount_of(qdir)
 
     def teardown(o):
-        if state.get("tmpfs"):
-            subprocess.run(["umount", "-l", str(o / "queue" / "uav2")], capture_output=True)
+        if mounted:
+            subprocess.run(["umount", "-l", str(qdir)], capture_output=True, timeout=20)
 
     async def inject(run, res, t_to):
-        res.facts["mechanism"] = "tmpfs" if state["tmpfs"] else f"byte budget (tmpfs refused: {state['why']})"
+        res.facts["mechanism"] = "tmpfs" if tmpfs else "byte budget"
+        res.facts["mount"] = mount_of(qdir)  # what the agent writes to while it runs
         await until(run, lambda st: len(st) == 3 and all(m.phase.value in ("initialise", "formation")
                                                          for m in st.values()), 120, "initialising")
         run.kill("rcu")
         res.injected_at_s = run.elapsed() - t_to
-        t0 = time.monotonic()
         res.detected_after_s = await until(run, lambda st: 2 in st and not st[2].capture_enabled, 150,
                                            "uav2 stops capture")
         res.facts["health"] = run.statuses[2].health
@@ -473,24 +581,31 @@ async def disk_full(out: pathlib.Path) -> FaultResult:
         res.facts["queued_when_full"] = run.statuses[2].photo_queue
         await until(run, lambda st: all(m.phase.value in ("land", "done") for m in st.values()) and len(st) == 3,
                     200, "formation flown")
-        del t0
         await run.restart("rcu")
         t_up = time.monotonic()
         await until(run, _drained, 120, "queues drained")
         res.recovered_after_s = time.monotonic() - t_up
 
-    can_mount = os.geteuid() == 0 and shutil.which("mount") is not None
-    if can_mount:
-        setup(out)
-    if not state.get("tmpfs"):
-        state.setdefault("why", "not root")
-    # without the tmpfs, the fallback: the queue's byte budget at the same size
-    run_kw = {} if state.get("tmpfs") else {"agent_extra": {2: {"photos": {"budget_bytes": 150_000}}}}
-    res = await fly("disk full (uav2 photo queue)", out, inject, teardown=teardown, run_kw=run_kw)
-    skipped = agent_events(out, 2, "/agent/camera")
-    res.facts["triggers_skipped"] = sum(1 for _t, ev in skipped if "skipped" in ev)
-    res.facts["queue_full_events"] = sum(1 for _t, ev in skipped if ev.get("error") == "queue full")
+    run_kw = {} if tmpfs else {"agent_extra": {2: {"photos": {"budget_bytes": QUEUE_BUDGET_BYTES}}}}
+    res = await fly(name, out, inject, setup=setup, teardown=teardown, run_kw=run_kw)
+    cam = agent_events(out, 2, "/agent/camera")
+    res.facts["triggers_skipped"] = sum(1 for _t, ev in cam if "skipped" in ev)
+    res.facts["refused_while_full"] = sum(1 for _t, ev in cam if ev.get("error") == "queue full")
+    res.facts["capture_errors_other"] = sum(1 for _t, ev in cam if ev.get("error") not in (None, "queue full"))
+    res.facts["queued_uav2"] = len({ev.get("photo_id") for _t, ev in agent_events(out, 2, "/agent/photo")})
+    res.facts["camera_jpegs_uav2"] = len(list((out / "photos" / "uav2").glob("*.jp*g")))
+    err = out / "logs" / "agent-uav2.stderr"
+    res.facts["enospc_log_lines"] = (sum(ENOSPC_TEXT in ln for ln in err.read_text(errors="replace").splitlines())
+                                     if err.exists() else 0)
     return res
+
+
+async def disk_full(out: pathlib.Path) -> FaultResult:
+    return await _disk_full("disk full (uav2 queue on a 120 kB tmpfs)", out, tmpfs=True)
+
+
+async def disk_budget(out: pathlib.Path) -> FaultResult:
+    return await _disk_full("queue budget full (uav2, 120 kB)", out, tmpfs=False)
 
 
 # --------------------------------------------------------------------------- 6. flood
@@ -538,6 +653,7 @@ async def flood(out: pathlib.Path) -> FaultResult:
     from loopback.report import summarise
 
     rogue_log = out / "logs" / "rogue.stdout"
+    window = [0, 0]  # wall t_ns of the flood's start and end
 
     async def inject(run, res, t_to):
         eps = [run.gw_ep.replace("0.0.0.0", "127.0.0.1"), *run.agent_eps.values()]
@@ -547,6 +663,7 @@ async def flood(out: pathlib.Path) -> FaultResult:
         proc = subprocess.Popen([sys.executable, "-c", ROGUE, run.site, "10000", "600", *eps],
                                 stdout=fh, stderr=subprocess.STDOUT)
         t0 = time.monotonic()
+        window[0] = time.time_ns()
         try:
             res.detected_after_s = await until(run, lambda st: len(st) == 3 and all(m.drops > 0 for m in st.values()),
                                                60, "drops counted by every agent")
@@ -557,6 +674,7 @@ async def flood(out: pathlib.Path) -> FaultResult:
         finally:
             proc.terminate()
             await asyncio.to_thread(proc.wait, 20)
+            window[1] = time.time_ns()
             fh.close()
         t_stop = time.monotonic()
         await until(run, lambda st: run.done(), 200, "mission done")
@@ -568,98 +686,86 @@ async def flood(out: pathlib.Path) -> FaultResult:
     res.facts["mesh_latency_ms"] = s.get("mesh_latency_ms")
     res.facts["formation_rms_m"] = s.get("formation_rms_m")
     res.facts["rogue"] = rogue_log.read_text().strip().splitlines()[-1:] if rogue_log.exists() else []
+    res.facts["states_during_flood"] = {o: states_received(out, o, window) for o in (1, 2, 3)}
     return res
+
+
+def states_received(out: pathlib.Path, observer: int, window: list[int]) -> dict[int, int]:
+    """Valid UavStates of the other UAVs that ``observer``'s agent logged within ``window`` (wall t_ns)."""
+    from loopback.report import iter_mcap
+    from skynet import messages
+
+    n: dict[int, int] = {}
+    for f in sorted((out / "logs").glob(f"agent-uav{observer}-*.mcap")):
+        for topic, _schema, t, data in iter_mcap(f):
+            if topic.endswith("/state") and window[0] <= t <= window[1]:
+                with contextlib.suppress(messages.WireError, ValueError):
+                    st = messages.UavState.decode(data)
+                    if st.uav_id != observer:
+                        n[st.uav_id] = n.get(st.uav_id, 0) + 1
+    return n
 
 
 # --------------------------------------------------------------------------- 7. wall clock
 
 
-def faketime_works() -> str | None:
-    """None when libfaketime shifts Python's wall clock at run time and
-    leaves the monotonic clock alone; else why not."""
-    if not FAKETIME_LIB.exists():
-        return f"{FAKETIME_LIB} missing (apt-get install faketime)"
-    import tempfile
-
-    with tempfile.TemporaryDirectory() as d:
-        rc = pathlib.Path(d) / "rc"
-        rc.write_text("+100d\n")
-        env = dict(os.environ, LD_PRELOAD=str(FAKETIME_LIB), FAKETIME_TIMESTAMP_FILE=str(rc),
-                   FAKETIME_NO_CACHE="1", FAKETIME_DONT_FAKE_MONOTONIC="1")
-        code = "import time; print(time.time(), time.monotonic())"
-        try:
-            a = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=30)
-            b = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30)
-            (wa, ma), (wb, mb) = (map(float, a.stdout.split())), (map(float, b.stdout.split()))
-        except (ValueError, subprocess.SubprocessError, OSError) as exc:
-            return f"libfaketime with Python failed: {exc}"
-    if abs((wa - wb) - 100 * 86400) > 60:
-        return f"libfaketime did not shift time.time() ({wa - wb:.0f} s)"
-    if abs(ma - mb) > 60:
-        return "libfaketime shifted the monotonic clock too"
-    return None
-
-
-def ensure_faketime() -> str | None:
-    """Install faketime with apt if missing (bounded); None when usable, else why not."""
-    if not FAKETIME_LIB.exists() and shutil.which("apt-get") and os.geteuid() == 0:
-        env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
-        cmd = ["apt-get", "install", "-y", "-qq", "faketime"]
-        try:
-            if subprocess.run(cmd, env=env, capture_output=True, timeout=90).returncode != 0:
-                subprocess.run(["apt-get", "update", "-qq"], env=env, capture_output=True, timeout=90)
-                subprocess.run(cmd, env=env, capture_output=True, timeout=90)
-        except (subprocess.SubprocessError, OSError):
-            pass
-    return faketime_works()
+#: The step, s: five times the failsafe's stale_s (1 s, agent/config.py), so an agent
+#: that judged a neighbour's freshness by the sender's wall time would drop uav2 and HOLD
+CLOCK_STEP_S = 5.0
 
 
 async def clock_jump(out: pathlib.Path) -> FaultResult:
-    """uav2's agent runs under libfaketime (wall clock only): +5 s mid-formation,
-    then -5 s (back, i.e. a 5 s backward step), as an NTP step would do."""
-    why = ensure_faketime()
-    if why:
-        raise Unavailable(why)
-    rc = out / "faketime.rc"
+    """uav2's agent runs with tests/faults/clockshim.c preloaded (wall clock
+    only): +5 s mid-formation, then back to +0 (a 5 s backward step), as an
+    NTP step would do."""
+    from .clock import REREAD_S, ShimUnavailable, build, env_for
+
     out.mkdir(parents=True, exist_ok=True)
-    rc.write_text("+0\n")
-    env = {"agent-uav2": {"LD_PRELOAD": str(FAKETIME_LIB), "FAKETIME_TIMESTAMP_FILE": str(rc),
-                          "FAKETIME_CACHE_DURATION": "1", "FAKETIME_DONT_FAKE_MONOTONIC": "1"}}
+    try:
+        so = build(out / "clockshim")
+    except ShimUnavailable as exc:
+        raise Unavailable(str(exc)) from None
+    off = out / "clock.offset"
+    off.write_text("0\n")
+    env = {"agent-uav2": env_for(so, off)}
 
     async def inject(run, res, t_to):
         await until(run, _in_formation(1.0), 120, "formation under way")
         res.injected_at_s = run.elapsed() - t_to
-        rc.write_text("+5\n")
-        await asyncio.sleep(3.0)
+        off.write_text(f"{CLOCK_STEP_S}\n")
+        # the shim re-reads within REREAD_S; then 2 s more of flight on the stepped clock
+        await asyncio.sleep(REREAD_S + 2.0)
         holds_fwd = sorted(u for u, m in run.statuses.items() if m.phase.value == "hold")
-        rc.write_text("+0\n")   # a 5 s step backwards
-        await asyncio.sleep(3.0)
+        off.write_text("0\n")   # a 5 s step backwards
+        await asyncio.sleep(REREAD_S + 2.0)
         holds_back = sorted(u for u, m in run.statuses.items() if m.phase.value == "hold")
         res.facts["holding_after_+5s"] = holds_fwd
         res.facts["holding_after_-5s"] = holds_back
-        t_end = time.monotonic()
         await until(run, lambda st: run.done(), 200, "mission done")
-        res.recovered_after_s = None
-        del t_end
 
     res = await fly("wall clock +5 s / -5 s (uav2)", out, inject, observer=1, run_kw={"env": env})
-    from loopback.report import summarise
+    from loopback.report import iter_mcap, summarise
+    from skynet import messages
 
     s = summarise(out)
     res.facts["formation_rms_m"] = s.get("formation_rms_m")
     res.facts["agent_stalls"] = s.get("agent_stalls")
-    # the jump took effect: uav2's states, as uav1 logged them, carry sender times
-    # up to 5 s ahead of their arrival
-    from loopback.report import iter_mcap
-    from skynet import messages
-
-    ahead = []
+    # the jump in the faked process itself: the shim's own lines in its stderr, and uav2's
+    # states as uav1 logged them: sender times up to 5 s ahead of their arrival, then a
+    # step back of 5 s from one state to the next
+    err = out / "logs" / "agent-uav2.stderr"
+    res.facts["shim_lines"] = [ln for ln in err.read_text(errors="replace").splitlines()
+                               if ln.startswith("clockshim:")] if err.exists() else []
+    rx = []
     for f in sorted((out / "logs").glob("agent-uav1-*.mcap")):
         for topic, _schema, t, data in iter_mcap(f):
             if topic.endswith("/uav/2/state"):
                 with contextlib.suppress(messages.WireError):
-                    ahead.append((messages.UavState.decode(data).t_ns - t) / 1e9)
-    res.facts["uav2_clock_ahead_max_s"] = round(max(ahead), 2) if ahead else None
+                    rx.append((t, messages.UavState.decode(data).t_ns))
+    rx.sort()
+    res.facts["uav2_clock_ahead_max_s"] = round(max((a - t) / 1e9 for t, a in rx), 2) if rx else None
+    res.facts["uav2_clock_step_back_s"] = (round(min((b[1] - a[1]) / 1e9 for a, b in zip(rx, rx[1:])), 2)
+                                           if len(rx) > 1 else None)
     return res
 
 
@@ -669,6 +775,7 @@ SCENARIOS: dict[str, Callable[[pathlib.Path], Awaitable[FaultResult]]] = {
     "partition": partition,
     "agent": agent_restart,
     "disk": disk_full,
+    "disk_budget": disk_budget,
     "flood": flood,
     "clock": clock_jump,
 }
