@@ -11,6 +11,11 @@ at speed-up 2 with real processes and one fault injected; the columns:
 * recovered after: from the end of the fault (restart, heal, flood stopped)
   until the system was whole again (queues drained, formation re-formed);
 * min separation of any two UAVs (m; must be >= 2 r_Q = 1.0 m);
+* mesh p99 ms: the 99th percentile of a UavState's sender-to-receiver latency
+  over the run (the report's mesh_latency_ms). It is the machine's figure (a
+  2-core machine shared with other runs): reported here, bounded by no test.
+  Under the flood, issue 7 asks < 20 ms; the wall-clock row's figure is the
+  injected step itself (uav2's sender times are 5 s off);
 * photos lost and duplicates (both must be 0); completed.
 
 A baseline row (no fault) is flown first, so the separation and run time of
@@ -34,8 +39,8 @@ sys.path.insert(0, str(ROOT))
 
 from faults.scenarios import SCENARIOS, FaultResult, Unavailable, fly  # noqa: E402
 
-COLS = ["fault", "injected at s", "detected after s", "recovered after s", "min sep m", "photos lost",
-        "duplicates", "completed"]
+COLS = ["fault", "injected at s", "detected after s", "recovered after s", "min sep m", "mesh p99 ms",
+        "photos lost", "duplicates", "completed"]
 
 
 async def baseline(out: pathlib.Path) -> FaultResult:
@@ -61,10 +66,10 @@ async def main_async(args) -> int:
         try:
             res = await fn(out / name)
         except Unavailable as exc:
-            rows.append([name, "-", "-", "-", "-", "-", "-", f"skipped: {exc}"])
+            rows.append([name, "-", "-", "-", "-", "-", "-", "-", f"skipped: {exc}"])
             continue
         except Exception as exc:  # noqa: BLE001 - a failed scenario is a row, not the end of the report
-            rows.append([name, "-", "-", "-", "-", "-", "-", f"FAILED: {type(exc).__name__}: {exc}"[:120]])
+            rows.append([name, "-", "-", "-", "-", "-", "-", "-", f"FAILED: {type(exc).__name__}: {exc}"[:120]])
             continue
         rows.append(res.row())
         results.append(res)

@@ -138,7 +138,8 @@ def test_queue_full_drops_instead_of_blocking(tmp_path: pathlib.Path) -> None:
 def test_sigkilled_writer_leaves_a_readable_file(tmp_path: pathlib.Path, spawn) -> None:
     path = tmp_path / "killed.mcap"
     rate = 200.0  # ticks/s, two records per tick
-    child = spawn(str(PROCS / "mcapwriter.py"), str(path), "--rate", str(rate))
+    chunk_s = 1.0  # the writer's chunk_seconds
+    child = spawn(str(PROCS / "mcapwriter.py"), str(path), "--rate", str(rate), "--chunk-seconds", str(chunk_s))
     line = child.wait_line("PROGRESS", 60)
     while True:  # let it run ~2.5 s of flushed data
         _, enq, written, flushed, t_ns = line.split()
@@ -155,8 +156,14 @@ def test_sigkilled_writer_leaves_a_readable_file(tmp_path: pathlib.Path, spawn) 
     # by then plus the ~0.1 s between the last report and the kill
     assert len(recovered) >= flushed
     assert len(recovered) <= enq + 2 * rate
-    # lost at most the chunk in progress: about chunk_seconds of records (+ slack for load)
-    assert written - len(recovered) <= 2 * rate * (1.0 + 1.0), (written, len(recovered))
+    # lost at most the chunk in progress: the writer closes a chunk once its first record is
+    # chunk_seconds old, so the chunk holds at most what the writer wrote
+    # in chunk_seconds -- read off the child's counters, sampled every 0.1 s (two samples of
+    # slack) -- plus the tick (2 records) that closes it
+    reports = [(int(ln.split()[4]), int(ln.split()[2])) for ln in child.lines if ln.startswith("PROGRESS")]
+    span_ns = int((chunk_s + 2 * 0.1) * 1e9)
+    chunk_max = max(next((w for t, w in reports if t >= t0 + span_ns), reports[-1][1]) - w0 for t0, w0 in reports)
+    assert written - len(recovered) <= chunk_max + 2, (written, len(recovered), chunk_max)
     seqs = [m.log_time for m in recovered]
     assert seqs == sorted(seqs)
 

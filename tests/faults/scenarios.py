@@ -34,6 +34,22 @@ MISSION = ROOT / "deploy" / "missions" / "bridge-ch6.toml"
 SPEEDUP = 2.0
 R_Q_M = 0.5
 HOLD_TIMEOUT_S = 60.0  # the others hold (not continue) through every fault here
+# Deadlines of the waits below. They end a hung run; they bound nothing the system is judged
+# on (bench/faults.py reports the times). Each is at least twice what it covers on this
+# machine: bridge-ch6 at speed-up 2 flies in ~60 s of wall time (~110 s with the start-up).
+#: A phase of the mission begins or resumes (take-off to formation: ~15 s; a restarted agent: ~5 s)
+PHASE_DEADLINE_S = 120.0
+#: The system shows a fault: the others HOLD once a neighbour is stale_s (1 s) silent; a queue
+#: grows at the next photo (a few s apart); drops count at the first rogue sample
+REACT_DEADLINE_S = 30.0
+#: The queues drain after a restart (~10 photos of ~55 kB on loopback)
+DRAIN_DEADLINE_S = 120.0
+#: The rest of the mission is flown (at most the whole flight, ~60 s)
+MISSION_DEADLINE_S = 200.0
+#: From take-off to done (a flight with a fault, its outage and its recovery)
+FLIGHT_DEADLINE_S = 300.0
+#: The loopback's own --timeout (the whole run, start-up included)
+RUN_TIMEOUT_S = 420.0
 #: The RCU scenario's disk poll: a queued photo waits at least the RCU's durable store (an fsync)
 #: and a mesh round trip before its ack removes it, so 2 ms sees it
 QUEUE_POLL_S = 0.002
@@ -73,7 +89,7 @@ class FaultResult:
 
 def make_args(out: pathlib.Path, **kw) -> argparse.Namespace:
     a = dict(mission=str(MISSION), uavs=None, speedup=SPEEDUP, autopilot="builtin", out=str(out), json=True,
-             timeout=420.0, seed=1, no_report=True, emulate_4g=False, secure=False)
+             timeout=RUN_TIMEOUT_S, seed=1, no_report=True, emulate_4g=False, secure=False)
     a.update(kw)
     return argparse.Namespace(**a)
 
@@ -196,7 +212,7 @@ async def fly(name: str, out: pathlib.Path, inject: Inject, *, observer: int | N
             t_takeoff = run.elapsed()
             await run.takeoff()
             await inject(run, res, t_takeoff)
-            res.completed = await run.wait_done(timeout=300.0)
+            res.completed = await run.wait_done(timeout=FLIGHT_DEADLINE_S)
             res.facts["status_photos"] = {u: {"captured": m.photos_captured, "acked": m.photos_acked}
                                           for u, m in sorted(run.statuses.items())}
         finally:
@@ -257,14 +273,16 @@ async def gateway_restart(out: pathlib.Path) -> FaultResult:
     queue (the RCU is behind the router), then drain."""
 
     async def inject(run, res, t_to):
-        await until(run, _in_formation(1.0), 120, "formation under way")
+        await until(run, _in_formation(1.0), PHASE_DEADLINE_S, "formation under way")
         res.injected_at_s = run.elapsed() - t_to
         t_kill = time.monotonic()
         run.kill("gateway")
         peak = 0
         t_detect = None
+        # the outage: 6 s, several photos apart, so photos queue; then, until a queue is seen,
+        # up to REACT_DEADLINE_S more (the gateway stays down until the fault is shown)
         t_end = time.monotonic() + 6.0
-        while time.monotonic() < t_end or t_detect is None and time.monotonic() < t_end + 20:
+        while time.monotonic() < t_end or t_detect is None and time.monotonic() < t_end + REACT_DEADLINE_S:
             q = sum(m.photo_queue for m in run.statuses.values())
             if q > 0 and t_detect is None:
                 t_detect = time.monotonic() - t_kill
@@ -277,7 +295,7 @@ async def gateway_restart(out: pathlib.Path) -> FaultResult:
         res.facts["outage_s"] = round(time.monotonic() - t_kill, 1)
         await run.restart("gateway")
         t_up = time.monotonic()
-        await until(run, lambda st: _drained(st) and sum(m.photos_acked for m in st.values()) > 0, 120,
+        await until(run, lambda st: _drained(st) and sum(m.photos_acked for m in st.values()) > 0, DRAIN_DEADLINE_S,
                     "queues drained after the gateway restart")
         res.recovered_after_s = time.monotonic() - t_up
         res.facts["held_during_outage"] = sorted(res.facts["held_during_outage"])
@@ -340,8 +358,8 @@ async def rcu_restart(out: pathlib.Path) -> FaultResult:
         nonlocal run
         run = r
         await until(run, lambda st: len(st) == 3 and sum(m.photos_captured for m in st.values()) >= 1
-                    and len(stored_ids()) >= 1, 200, "the first photo stored")
-        at_kill = await asyncio.to_thread(kill_when_queued, 200.0)
+                    and len(stored_ids()) >= 1, MISSION_DEADLINE_S, "the first photo stored")
+        at_kill = await asyncio.to_thread(kill_when_queued, MISSION_DEADLINE_S)
         if at_kill is None:
             raise AssertionError("no photo was ever queued on disk while the RCU ran")
         res.injected_at_s = run.elapsed() - t_to
@@ -354,13 +372,13 @@ async def rcu_restart(out: pathlib.Path) -> FaultResult:
         res.facts["queued_at_kill_ids"] = in_queue
         res.facts["acked_in_flight_at_kill"] = acked_meanwhile  # ack already on its way when killed
         res.facts["unstored_at_kill"] = sorted(set(in_queue) - store_at_kill)
-        res.detected_after_s = await until(run, lambda st: sum(m.photo_queue for m in st.values()) > 0, 30,
+        res.detected_after_s = await until(run, lambda st: sum(m.photo_queue for m in st.values()) > 0, REACT_DEADLINE_S,
                                            "the agents report queued photos")
         await asyncio.sleep(max(0.0, 4.0 - (time.monotonic() - t_kill)))
         res.facts["queue_at_restart"] = sum(m.photo_queue for m in run.statuses.values())
         await run.restart("rcu")
         t_up = time.monotonic()
-        await until(run, _drained, 120, "queues drained after the RCU restart")
+        await until(run, _drained, DRAIN_DEADLINE_S, "queues drained after the RCU restart")
         res.recovered_after_s = time.monotonic() - t_up
 
     res = await fly("rcu SIGKILL mid-intake", out, inject)
@@ -412,23 +430,27 @@ async def partition(out: pathlib.Path) -> FaultResult:
     5 s mid-formation by taking its veth link down, then healed."""
 
     async def inject(run, res, t_to):
-        await until(run, _in_formation(1.0), 120, "formation under way")
+        await until(run, _in_formation(1.0), PHASE_DEADLINE_S, "formation under way")
         res.injected_at_s = run.elapsed() - t_to
         _ip("link", "set", VETH_HOST, "down")
         t_cut = time.monotonic()
         res.detected_after_s = await until(
-            run, lambda st: _phase(st, 1) == "hold" and _phase(st, 2) == "hold", 30, "uav1 and uav2 hold")
-        # the holders brake along the path first (keeper brake slew: under 1 s of wall time
-        # at --speedup 2), then their progress stays put
+            run, lambda st: _phase(st, 1) == "hold" and _phase(st, 2) == "hold", REACT_DEADLINE_S, "uav1 and uav2 hold")
+        # the holders brake along the path first: the keeper's rate slews from 1 to 0 at
+        # brake_slew_per_s = 0.6/s, 1.7 s of plan time = 0.83 s of wall time at --speedup 2;
+        # 1.5 s covers it and the 0.5 s status period; then their progress stays put
         await asyncio.sleep(1.5)
         progress = {u: run.statuses[u].progress_s for u in (1, 2)}
         await asyncio.sleep(max(1.5, 5.0 - (time.monotonic() - t_cut)))
+        # frozen: over >= 1.5 s of wall time (3 s of plan time) a progress moving at even 3 %
+        # of the plan's rate would pass 0.1 s; in HOLD the rate is 0
         res.facts["frozen_progress"] = all(abs(run.statuses[u].progress_s - progress[u]) < 0.1 for u in (1, 2))
         _ip("link", "set", VETH_HOST, "up")
         t_heal = time.monotonic()
         res.recovered_after_s = await until(
+            # uav3's status must postdate the heal by one status period (2 Hz): its own, fresh
             run, lambda st: _flying_on(st) and run.status_t.get(3, 0.0) > t_heal + 0.5 and all(
-                m.phase.value != "hold" for m in st.values()), 90, "the formation re-forms")
+                m.phase.value != "hold" for m in st.values()), PHASE_DEADLINE_S, "the formation re-forms")
 
     def setup(o):
         netns_setup(o)
@@ -484,7 +506,7 @@ async def agent_restart(out: pathlib.Path) -> FaultResult:
         await run.restart("agent-uav2")
 
     async def inject(run, res, t_to):
-        await until(run, _in_formation(2.0), 120, "formation under way")
+        await until(run, _in_formation(2.0), PHASE_DEADLINE_S, "formation under way")
         res.injected_at_s = run.elapsed() - t_to
         res.facts["err_m_at_kill"] = run.statuses[2].formation_err_m
         child = run.child("agent-uav2")
@@ -493,14 +515,14 @@ async def agent_restart(out: pathlib.Path) -> FaultResult:
         t_kill = time.monotonic()
         sup = asyncio.create_task(supervise(run, res, child))
         res.detected_after_s = await until(
-            run, lambda st: _phase(st, 1) == "hold" and _phase(st, 3) == "hold", 30, "the others hold")
+            run, lambda st: _phase(st, 1) == "hold" and _phase(st, 3) == "hold", REACT_DEADLINE_S, "the others hold")
         await sup
         if not res.facts["restarted_by_policy"]:
             return
         res.facts["down_s"] = round(time.monotonic() - t_kill, 1)
         t_up = time.monotonic()
         res.recovered_after_s = await until(
-            run, lambda st: _flying_on(st) and all(m.phase.value != "hold" for m in st.values()), 90, "resumed")
+            run, lambda st: _flying_on(st) and all(m.phase.value != "hold" for m in st.values()), PHASE_DEADLINE_S, "resumed")
         res.facts["restart_to_resume_s"] = round(time.monotonic() - t_up, 1)
 
     res = await fly("agent SIGKILL + unit-policy restart", out, inject)
@@ -571,19 +593,19 @@ async def _disk_full(name: str, out: pathlib.Path, *, tmpfs: bool) -> FaultResul
         res.facts["mechanism"] = "tmpfs" if tmpfs else "byte budget"
         res.facts["mount"] = mount_of(qdir)  # what the agent writes to while it runs
         await until(run, lambda st: len(st) == 3 and all(m.phase.value in ("initialise", "formation")
-                                                         for m in st.values()), 120, "initialising")
+                                                         for m in st.values()), PHASE_DEADLINE_S, "initialising")
         run.kill("rcu")
         res.injected_at_s = run.elapsed() - t_to
-        res.detected_after_s = await until(run, lambda st: 2 in st and not st[2].capture_enabled, 150,
+        res.detected_after_s = await until(run, lambda st: 2 in st and not st[2].capture_enabled, MISSION_DEADLINE_S,
                                            "uav2 stops capture")
         res.facts["health"] = run.statuses[2].health
         res.facts["phase_when_full"] = run.statuses[2].phase.value
         res.facts["queued_when_full"] = run.statuses[2].photo_queue
         await until(run, lambda st: all(m.phase.value in ("land", "done") for m in st.values()) and len(st) == 3,
-                    200, "formation flown")
+                    MISSION_DEADLINE_S, "formation flown")
         await run.restart("rcu")
         t_up = time.monotonic()
-        await until(run, _drained, 120, "queues drained")
+        await until(run, _drained, DRAIN_DEADLINE_S, "queues drained")
         res.recovered_after_s = time.monotonic() - t_up
 
     run_kw = {} if tmpfs else {"agent_extra": {2: {"photos": {"budget_bytes": QUEUE_BUDGET_BYTES}}}}
@@ -666,9 +688,9 @@ async def flood(out: pathlib.Path) -> FaultResult:
         window[0] = time.time_ns()
         try:
             res.detected_after_s = await until(run, lambda st: len(st) == 3 and all(m.drops > 0 for m in st.values()),
-                                               60, "drops counted by every agent")
+                                               REACT_DEADLINE_S, "drops counted by every agent")
             await until(run, lambda st: len(st) == 3 and all(m.phase.value in ("land", "done") for m in st.values()),
-                        240, "formation flown under the flood")
+                        MISSION_DEADLINE_S, "formation flown under the flood")
             res.facts["flood_s"] = round(time.monotonic() - t0, 1)
             res.facts["drops"] = {u: m.drops for u, m in run.statuses.items()}
         finally:
@@ -677,7 +699,7 @@ async def flood(out: pathlib.Path) -> FaultResult:
             window[1] = time.time_ns()
             fh.close()
         t_stop = time.monotonic()
-        await until(run, lambda st: run.done(), 200, "mission done")
+        await until(run, lambda st: run.done(), MISSION_DEADLINE_S, "mission done")
         res.recovered_after_s = time.monotonic() - t_stop
         res.facts["holds"] = sorted(u for u, m in run.statuses.items() if m.phase.value == "hold")
 
@@ -730,7 +752,7 @@ async def clock_jump(out: pathlib.Path) -> FaultResult:
     env = {"agent-uav2": env_for(so, off)}
 
     async def inject(run, res, t_to):
-        await until(run, _in_formation(1.0), 120, "formation under way")
+        await until(run, _in_formation(1.0), PHASE_DEADLINE_S, "formation under way")
         res.injected_at_s = run.elapsed() - t_to
         off.write_text(f"{CLOCK_STEP_S}\n")
         # the shim re-reads within REREAD_S; then 2 s more of flight on the stepped clock
@@ -741,7 +763,7 @@ async def clock_jump(out: pathlib.Path) -> FaultResult:
         holds_back = sorted(u for u, m in run.statuses.items() if m.phase.value == "hold")
         res.facts["holding_after_+5s"] = holds_fwd
         res.facts["holding_after_-5s"] = holds_back
-        await until(run, lambda st: run.done(), 200, "mission done")
+        await until(run, lambda st: run.done(), MISSION_DEADLINE_S, "mission done")
 
     res = await fly("wall clock +5 s / -5 s (uav2)", out, inject, observer=1, run_kw={"env": env})
     from loopback.report import iter_mcap, summarise
