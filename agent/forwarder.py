@@ -10,7 +10,12 @@ acknowledged that it stored it durably.
 carrying the Photo on ``skynet/{site}/uav/{id}/photo/{seq}``; the RCU's reply
 (a PhotoAck) is the acknowledgement. The RCU is idempotent by ``photo_id``,
 so a photo whose ack was lost is sent again and stored once: delivery is
-exactly-once in the store. While the RCU is unreachable the queue grows;
+exactly-once in the store. An ack deletes the photo only if it says stored
+and names the photo sent: its ``photo_id`` and ``sha256`` (of the JPEG)
+must match, so that a forged or misrouted ack cannot delete an undelivered
+photo; a mismatch is logged at WARNING, counted in ``mismatched``, and the
+photo stays queued, put back behind the others for :data:`MISMATCH_HOLD_S`.
+While the RCU is unreachable the queue grows;
 when the byte budget is full, :meth:`PhotoQueue.put` raises
 :class:`QueueFull` and the agent stops capturing (nothing is dropped).
 """
@@ -18,7 +23,9 @@ when the byte budget is full, :meth:`PhotoQueue.put` raises
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import dataclasses
+import hashlib
 import logging
 import os
 import pathlib
@@ -32,6 +39,9 @@ from skynet.mesh import MeshError, QoS
 log = logging.getLogger(__name__)
 
 _NAME = re.compile(r"^(\d{10})\.photo$")
+#: a photo whose ack did not match waits this long (s) while the photos behind it are sent: a
+#: forged ack (or an RCU storing other bytes under its id) must not hold up the whole queue
+MISMATCH_HOLD_S = 30.0
 
 
 class QueueFull(RuntimeError):
@@ -107,31 +117,50 @@ class Forwarder:
     """Sends queued photos to the RCU until each is acknowledged."""
 
     def __init__(self, queue: PhotoQueue, mesh, site: str, uav_id: int, *,
-                 timeout_s: float = 30.0, retry_s: float = 1.0, on_ack=None) -> None:
+                 timeout_s: float = 30.0, retry_s: float = 1.0, on_ack=None,
+                 mismatch_hold_s: float = MISMATCH_HOLD_S) -> None:
         self.queue = queue
         self.mesh = mesh
         self.site = site
         self.uav_id = uav_id
         self.timeout_s = timeout_s
         self.retry_s = retry_s
+        self.mismatch_hold_s = mismatch_hold_s
         self.on_ack = on_ack
         self.sent = 0
         self.acked = 0
         self.failures = 0
+        self.mismatched = 0             # acks naming another photo or other bytes: refused
         self.rcu_reachable = True
         self.last_error = ""
+        self._held: dict[int, float] = {}   # queue seq -> monotonic time it may be sent again
+
+    def _next(self) -> tuple[Entry | None, float]:
+        """The oldest photo not held back, else (None, seconds until the first hold ends)."""
+        entries = self.queue.pending()
+        now = time.monotonic()
+        live = {e.seq for e in entries}
+        self._held = {k: t for k, t in self._held.items() if k in live and t > now}
+        for e in entries:
+            if e.seq not in self._held:
+                return e, 0.0
+        return None, (min(self._held.values()) - now) if self._held else 0.0
 
     async def run(self) -> None:
         while True:
-            entries = self.queue.pending()
-            if not entries:
+            e, wait_s = self._next()
+            if e is None:
                 self.queue.changed.clear()
-                await self.queue.changed.wait()
+                if wait_s > 0:
+                    with contextlib.suppress(TimeoutError):
+                        await asyncio.wait_for(self.queue.changed.wait(), wait_s)
+                else:
+                    await self.queue.changed.wait()
                 continue
-            e = entries[0]
             payload = await asyncio.to_thread(self.queue.read, e)
             try:
-                photo_seq = messages.Photo.decode(payload).photo_seq
+                photo = messages.Photo.decode(payload)
+                photo_seq = photo.photo_seq
             except messages.WireError as exc:  # cannot happen for what we wrote; never lose it silently
                 log.error("queued photo %s does not decode (%s); moved aside", e.path, exc)
                 e.path.rename(e.path.with_suffix(".corrupt"))
@@ -156,8 +185,28 @@ class Forwarder:
                 log.warning("RCU did not store %s: %s", ack.photo_id, ack.message)
                 await asyncio.sleep(self.retry_s)
                 continue
+            problem = ack_mismatch(ack, photo)
+            if problem:
+                self.mismatched += 1
+                self.failures += 1
+                self.last_error = f"ack refused: {problem}"
+                log.warning("ack for %s on %s refused (%s); the photo stays queued, retried in %.0f s",
+                            photo.photo_id, key, problem, self.mismatch_hold_s)
+                self._held[e.seq] = time.monotonic() + self.mismatch_hold_s
+                continue
             self.rcu_reachable = True
             self.queue.ack(e)
             self.acked += 1
             if self.on_ack is not None:
                 self.on_ack(ack, time.monotonic() - t0)
+
+
+def ack_mismatch(ack: messages.PhotoAck, photo: messages.Photo) -> str:
+    """Why ``ack`` does not acknowledge ``photo`` ("" when it does): it must
+    name the photo's ``photo_id`` and the SHA-256 of its JPEG."""
+    if ack.photo_id != photo.photo_id:
+        return f"photo_id {ack.photo_id!r} is not {photo.photo_id!r}"
+    sha = hashlib.sha256(photo.jpeg).hexdigest()
+    if ack.sha256 != sha:
+        return f"sha256 {ack.sha256 or '(none)'} is not the photo's {sha}"
+    return ""

@@ -1,8 +1,16 @@
-"""Photo queue: durable, bounded, survives restart; nothing half-written."""
+"""Photo queue: durable, bounded, survives restart; nothing half-written. The forwarder deletes a\nphoto only on an ack that names it (photo_id and sha256), against a fake RCU over real Zenoh."""
+
+import asyncio
+import contextlib
+import hashlib
+import logging
+import time
 
 import pytest
 
-from agent.forwarder import PhotoQueue, QueueFull
+from agent.forwarder import Forwarder, PhotoQueue, QueueFull
+from skynet import keys, messages
+from skynet.mesh import Mesh, MeshConfig
 
 
 def test_fifo_survives_restart(tmp_path):
@@ -34,3 +42,72 @@ def test_interrupted_write_is_discarded(tmp_path):
     q2 = PhotoQueue(tmp_path, 1000)
     assert [q2.read(e) for e in q2.pending()] == [b"ok"]
     assert not list(tmp_path.glob("*.tmp"))
+
+
+# ------------------------------------------------------------------ acks from a fake RCU over real Zenoh
+
+SITE = "s"
+
+
+def photo_payload(seq: int, jpeg: bytes = b"\xff\xd8photo\xff\xd9") -> bytes:
+    return messages.Photo(
+        sender="uav1", seq=seq, t_ns=1, uav_id=1, photo_seq=seq, photo_id=f"m/1/f/{seq}", mission_id="m",
+        capture_t_ns=1, lat_deg=0.0, lon_deg=0.0, alt_amsl_m=0.0, pos_enu_m=(0.0, 0.0, 0.0),
+        att_rpy_rad=(0.0, 0.0, 0.0), cam_pos_enu_m=(0.0, 0.0, 0.0), cam_quat_xyzw=(0.0, 0.0, 0.0, 1.0),
+        intrinsics=(100.0, 100.0, 50.0, 50.0), width=100, height=100, jpeg=jpeg).encode()
+
+
+async def until(pred, timeout_s: float, what: str) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not pred():
+        assert time.monotonic() < deadline, f"{what} not within {timeout_s} s"
+        await asyncio.sleep(0.02)
+
+
+async def test_forged_acks_keep_the_photo_queued_and_only_a_true_ack_deletes_it(tmp_path, free_port, caplog):
+    queue = PhotoQueue(tmp_path / "queue", 1_000_000)
+    entry = queue.put(photo_payload(7))
+    answer = {"mode": "other photo_id"}
+    answered: list[str] = []
+
+    async def fake_rcu(key: str, payload: bytes) -> bytes:
+        """Says "stored" every time; what it names depends on ``answer``."""
+        photo = messages.Photo.decode(payload)
+        sha = hashlib.sha256(photo.jpeg).hexdigest()
+        pid = photo.photo_id
+        if answer["mode"] == "other photo_id":
+            pid = "m/1/f/8"
+        elif answer["mode"] == "other sha256":
+            sha = hashlib.sha256(b"other bytes").hexdigest()
+        answered.append(answer["mode"])
+        return messages.PhotoAck(sender="rcu", seq=len(answered), t_ns=time.time_ns(), photo_id=pid,
+                                 stored=True, sha256=sha).encode()
+
+    ep = f"tcp/127.0.0.1:{free_port}"
+    async with Mesh.open(MeshConfig(listen=(ep,))) as agent_mesh, \
+            Mesh.open(MeshConfig(listen=("tcp/127.0.0.1:0",), connect=(ep,))) as rcu_mesh:
+        rcu_mesh.queryable(keys.uav_photo_all(SITE, 1), fake_rcu)
+        # a short hold so that the refused photo is offered again within the test (default 30 s)
+        fwd = Forwarder(queue, agent_mesh, SITE, 1, timeout_s=2.0, retry_s=0.05, mismatch_hold_s=0.05)
+        task = asyncio.create_task(fwd.run())
+        try:
+            with caplog.at_level(logging.WARNING, logger="agent.forwarder"):
+                for mode in ("other photo_id", "other sha256"):
+                    answer["mode"] = mode
+                    n = answered.count(mode)
+                    # two refused acks of this kind: the photo was offered again after the first
+                    await until(lambda: answered.count(mode) >= n + 2 or not entry.path.exists(), 20,
+                                f"two acks with {mode}")
+                    assert entry.path.exists() and len(queue) == 1, f"an ack with {mode} deleted the photo"
+                    assert queue.read(queue.pending()[0]) == photo_payload(7)
+            assert fwd.mismatched >= 4 and fwd.acked == 0
+            refused = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+            assert any("photo_id 'm/1/f/8'" in m for m in refused), refused
+            assert any("sha256" in m and "is not the photo's" in m for m in refused), refused
+            answer["mode"] = "true"
+            await until(lambda: len(queue) == 0, 20, "the true ack deleting the photo")
+            assert not entry.path.exists() and fwd.acked == 1
+        finally:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
