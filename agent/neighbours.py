@@ -6,6 +6,9 @@ that fill it (:meth:`run_states`, :meth:`run_status`, :meth:`run_alive`).
 Every accepted message is checked first: a malformed one is refused unread
 (``Message.plausible`` on Zenoh's thread) or counted in ``bad_input``; one
 whose key, ``uav_id`` and ``sender`` disagree is counted in ``forged``.
+A state stamped more than :data:`FUTURE_WINDOW_S` ahead of our clock is
+refused and counted in ``implausible`` (see :meth:`Neighbours.on_state` for
+the ordering rule, which one forged state cannot wedge).
 :meth:`picture` gives the flight policy its plain view (agent/policy), with
 freshness decided by the failsafe's one staleness rule.
 """
@@ -13,6 +16,7 @@ freshness decided by the failsafe's one staleness rule.
 from __future__ import annotations
 
 import dataclasses
+import time
 from collections.abc import AsyncIterator, Callable
 
 from skynet import keys, messages
@@ -22,11 +26,18 @@ from skynet.mesh import Mesh, QoS, Subscription
 from .failsafe import is_stale
 from .steps import MemberView, Picture
 
+#: A state stamped further ahead of our clock than this (s) is refused: members' clocks are
+#: disciplined (GPS/NTP) to well under a second, and 5 s still admits a loosely set one, while a
+#: forged stamp far in the future (2^63-1) would otherwise outrank every genuine state after it.
+FUTURE_WINDOW_S = 5.0
+NS_PER_S = 1_000_000_000
+
 
 @dataclasses.dataclass(slots=True)
 class Neighbour:
     state: messages.UavState | None = None
     seen_s: float | None = None          # monotonic time the newest state arrived
+    order_t_ns: int = 0                  # its stamp, but no later than our clock when it came (UTC ns)
     status: messages.UavStatus | None = None
     status_seen_s: float | None = None
     alive: bool = False                  # its liveliness token is up
@@ -36,27 +47,40 @@ class Neighbours:
     """The member table of one agent (``self_id`` is never in it)."""
 
     def __init__(self, site: str, self_id: int, *, clock: Callable[[], float], mcap: McapLog | None = None,
-                 event: Callable[..., None] | None = None) -> None:
+                 event: Callable[..., None] | None = None, wall_ns: Callable[[], int] = time.time_ns) -> None:
         self.site = site
         self.self_id = self_id
         self.clock = clock
+        self.wall_ns = wall_ns
         self.mcap = mcap
         self.event = event or (lambda topic, **fields: None)
         self.table: dict[int, Neighbour] = {}
         self.bad_input = 0
         self.forged = 0
+        self.implausible = 0             # states stamped beyond FUTURE_WINDOW_S ahead of our clock
         self._subs: list[Subscription] = []
 
     # ----------------------------------------------------------------- table
     def entry(self, uav_id: int) -> Neighbour:
         return self.table.setdefault(uav_id, Neighbour())
 
-    def on_state(self, msg: messages.UavState, now_s: float) -> bool:
-        """Take a member's state unless it is replayed or reordered; whether it was taken."""
-        n = self.entry(msg.uav_id)
-        if n.state is not None and msg.seq <= n.state.seq and msg.t_ns <= n.state.t_ns:
+    def on_state(self, msg: messages.UavState, now_s: float, now_ns: int | None = None) -> bool:
+        """Take a member's state unless it is implausible, replayed or reordered; whether it was taken.
+
+        ``now_s`` is the monotonic arrival time, ``now_ns`` our UTC clock (default ``wall_ns()``).
+        Refused: a stamp more than FUTURE_WINDOW_S ahead of ``now_ns``. Taken: a state newer than
+        the last one, by its stamp (also a restarted sender, whose seq starts again) or by its seq
+        (a sender whose clock stepped back). The last state's stamp counts as no later than our
+        clock at its arrival, so a state stamped ahead of us (a fast clock, or a forgery inside the
+        window) holds the genuine states after it back only until their stamps pass that moment."""
+        now_ns = self.wall_ns() if now_ns is None else now_ns
+        if msg.t_ns > now_ns + FUTURE_WINDOW_S * NS_PER_S:
+            self.implausible += 1
             return False
-        n.state, n.seen_s = msg, now_s
+        n = self.entry(msg.uav_id)
+        if n.state is not None and msg.seq <= n.state.seq and msg.t_ns <= n.order_t_ns:
+            return False
+        n.state, n.seen_s, n.order_t_ns = msg, now_s, min(msg.t_ns, now_ns)
         return True
 
     def on_status(self, msg: messages.UavStatus, now_s: float) -> None:
@@ -67,8 +91,8 @@ class Neighbours:
         self.entry(uav_id).alive = alive
 
     def drops(self) -> int:
-        """Mesh input dropped: malformed (refused before or at decoding) and forged."""
-        return self.bad_input + self.forged + sum(sub.rejected for sub in self._subs)
+        """Mesh input dropped: malformed (refused before or at decoding), forged and implausible."""
+        return self.bad_input + self.forged + self.implausible + sum(sub.rejected for sub in self._subs)
 
     def picture(self, now_s: float, stale_s: float) -> Picture:
         """The members heard within ``stale_s`` (s), with every member's last-seen time and liveliness."""

@@ -1,0 +1,101 @@
+"""One forged UavState cannot wedge a member's entry in the neighbour table
+(agent/neighbours): a stamp far in the future is refused, and the ordering
+rule lets a restarted sender (seq from 1 again) and genuine states after a
+forged maximum through. Over a real Zenoh mesh on loopback: the agent's
+Neighbours subscription in one session, the attacker and the genuine uav2
+publishing from another."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import time
+
+import agent.neighbours as neighbours
+from agent.neighbours import Neighbours
+from skynet import keys, messages
+from skynet.mesh import Mesh, MeshConfig, QoS
+
+SITE = "s"
+MAX = 2**63 - 1   # the wire's largest seq and t_ns
+
+
+def state(seq: int, t_ns: int, x: float) -> messages.UavState:
+    return messages.UavState(sender="uav2", seq=seq, t_ns=t_ns, uav_id=2, pos_enu_m=(x, 0.0, 10.0),
+                             lat_deg=45.0, lon_deg=7.0, alt_amsl_m=300.0, vel_enu_mps=(0.0, 0.0, 0.0),
+                             att_rpy_rad=(0.0, 0.0, 0.0), mode="GUIDED", armed=True, battery_pct=90.0,
+                             battery_v=16.0)
+
+
+async def until(pred, timeout_s: float, what: str) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not pred():
+        assert time.monotonic() < deadline, f"{what} not within {timeout_s} s"
+        await asyncio.sleep(0.01)
+
+
+async def test_a_forged_maximum_state_does_not_hold_back_the_genuine_ones(free_port):
+    nb = Neighbours(SITE, 1, clock=time.monotonic)
+    key = keys.uav_state(SITE, 2)
+    ep = f"tcp/127.0.0.1:{free_port}"
+    async with Mesh.open(MeshConfig(listen=(ep,))) as agent_mesh, \
+            Mesh.open(MeshConfig(listen=("tcp/127.0.0.1:0",), connect=(ep,))) as other:
+        task = asyncio.create_task(nb.run_states(agent_mesh))
+        try:
+            def forged_arrived() -> bool:
+                n = nb.table.get(2)
+                return getattr(nb, "implausible", 0) >= 1 or (n is not None and n.state is not None)
+
+            # best effort (STATE): sent until the agent has heard it, refused or taken
+            deadline = time.monotonic() + 10
+            while not forged_arrived():
+                assert time.monotonic() < deadline, "the forged state never reached the agent"
+                other.put(key, state(MAX, MAX, 666.0).encode(), QoS.STATE)
+                await asyncio.sleep(0.05)
+            # the genuine uav2, from seq 1 at 50 Hz, as after its own start
+            sent: list[messages.UavState] = []
+
+            async def genuine() -> None:
+                for seq in range(1, 10_000):
+                    sent.append(state(seq, time.time_ns(), float(seq)))
+                    other.put(key, sent[-1].encode(), QoS.STATE)
+                    await asyncio.sleep(0.02)
+
+            pub = asyncio.create_task(genuine())
+            try:
+                # loopback delivers in milliseconds; 5 s is slack for a loaded CI machine, and a
+                # wedged table would never take one (the old rule: until the agent restarts)
+                await until(lambda: nb.table.get(2) is not None and nb.table[2].state is not None
+                            and nb.table[2].state.pos_enu_m[0] != 666.0, 5.0, "a genuine state in the table")
+                taken = nb.table[2].state.seq
+                # and it follows them: a later genuine state replaces that one
+                await until(lambda: nb.table[2].state.seq > taken, 5.0, "the table following uav2")
+                assert nb.table[2].state.sender == "uav2" and nb.table[2].state.t_ns < MAX
+                assert nb.implausible >= 1 and nb.drops() >= 1
+            finally:
+                pub.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await pub
+        finally:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+
+
+def test_ordering_restart_replay_clock_step_and_future_window():
+    NS_PER_S, FUTURE_WINDOW_S = neighbours.NS_PER_S, neighbours.FUTURE_WINDOW_S
+    now = 1_700_000_000 * NS_PER_S
+    nb = Neighbours(SITE, 1, clock=time.monotonic, wall_ns=lambda: now)
+    ms = 1_000_000
+    assert nb.on_state(state(100, now - 40 * ms, 1.0), 0.0)
+    assert not nb.on_state(state(99, now - 80 * ms, 0.0), 0.0)             # replayed / reordered
+    assert nb.on_state(state(1, now - 20 * ms, 2.0), 0.0)                   # restarted: seq from 1, newer stamp
+    assert nb.on_state(state(2, now - 1000 * ms, 3.0), 0.0)                 # clock stepped back, seq goes on
+    # beyond the window ahead of our clock: refused, counted
+    assert not nb.on_state(state(3, now + int((FUTURE_WINDOW_S + 1) * NS_PER_S), 4.0), 0.0)
+    assert nb.implausible == 1 and nb.table[2].state.pos_enu_m[0] == 3.0
+    # a forged maximum seq stamped inside the window is taken (without --secure anyone may publish),
+    # but the genuine state after it, stamped later than its arrival, replaces it
+    assert nb.on_state(state(MAX, now + 4 * NS_PER_S, 666.0), 0.0)
+    assert nb.on_state(state(3, now + 1 * ms, 5.0), 0.0)
+    assert nb.table[2].state.pos_enu_m[0] == 5.0
