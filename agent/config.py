@@ -25,6 +25,20 @@ Example (deploy/agent-uav1.toml)::
     [failsafe]
     neighbour_lost = "hold"        # after hold_timeout_s: "continue" or "land"
     ...
+
+    [site_limits]                  # what a plan from the RCU may be (skynet.plan.SiteLimits)
+    origin = [-33.87601, 151.191182, 3.0]   # the site's ENU origin: lat deg, lon deg, alt m AMSL
+    max_origin_offset_m = 50.0     # a plan whose origin lies farther from it (m, 3D) is refused
+    bounds_min_enu_m = [0.0, 0.0, 0.0]      # the box (ENU m about origin) that the plan's site
+    bounds_max_enu_m = [101.0, 141.0, 20.0] # bounds and every planned position must stay inside
+
+Every plan (fetched from ``plan/{mission}`` or read from ``plan_file``) is
+checked before the agent flies it (skynet.plan.Plan.validate): schema,
+finite numbers, increasing timestamps, this uav's trajectory present, and
+``[site_limits]``. A refused plan ends ``skynet agent`` with exit code 2 and
+the refused field on stderr (no retry: the same RCU would serve it again).
+Without ``[site_limits]`` the origin and bounds are not checked (logged at
+start).
 """
 
 from __future__ import annotations
@@ -35,6 +49,7 @@ import pathlib
 
 from skynet import config
 from skynet.mesh import MeshConfig
+from skynet.plan import SiteLimits
 
 from .keeper import KeeperParams
 
@@ -139,6 +154,7 @@ class AgentConfig:
     members: tuple[int, ...] = ()    # the formation's uav ids; empty: taken from the plan
     plan_file: pathlib.Path | None = None  # fly this plan instead of asking the RCU
     plan_timeout_s: float = 120.0
+    site_limits: SiteLimits = SiteLimits()  # what a received plan may be (see the module docstring)
 
     def __post_init__(self) -> None:
         if not 1 <= self.uav_id <= 255:

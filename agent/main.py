@@ -11,13 +11,16 @@ import pathlib
 import sys
 
 from skynet.config import ConfigError
+from skynet.plan import PlanError
 
 from . import config as agent_config
 from .config import AgentConfig, Backend
 from .service import Agent
 
-#: exit codes: a bad config file, and an agent that failed to start or fly
+#: exit codes: a bad config file or a refused plan (retrying would not help), and an agent that
+#: failed to start or fly
 EXIT_CONFIG = 2
+EXIT_PLAN_REFUSED = 2
 EXIT_FAILED = 1
 
 
@@ -51,6 +54,9 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_CONFIG
     try:
         return main(cfg)
+    except PlanError as exc:
+        print(f"skynet agent uav{cfg.uav_id}: plan refused: {exc}", file=sys.stderr)
+        return EXIT_PLAN_REFUSED
     except (OSError, RuntimeError, ValueError) as exc:
         print(f"skynet agent uav{cfg.uav_id}: {exc}", file=sys.stderr)
         return EXIT_FAILED

@@ -17,6 +17,7 @@ the tasks stop, the links close and the MCAP log is flushed.
 from __future__ import annotations
 
 import asyncio
+import json
 import logging
 import math
 import pathlib
@@ -26,7 +27,7 @@ from skynet import frames, keys
 from skynet.lifecycle import Lifecycle, install_shutdown
 from skynet.linkmon import LinkMonitor
 from skynet.mcaplog import LogLevel, McapLog
-from skynet.mesh import Mesh, MeshError, QoS
+from skynet.mesh import Mesh, MeshConfig, MeshError, QoS
 from skynet.messages import Phase
 from skynet.plan import Plan
 from skynet.sdnotify import Notifier
@@ -60,6 +61,18 @@ PHOTO_RETRY = backoff(first_s=1.0, factor=2.0, max_s=30.0)
 
 def mono_s() -> float:
     return time.monotonic()
+
+
+def plan_answers_authenticated(mesh: MeshConfig) -> bool:
+    """Whether only the rcu role can answer ``plan/**``: the mesh's Zenoh config has
+    mutual TLS and the ACL (``--secure``; skynet/acl.py grants "answer plan/**" to rcu alone)."""
+    try:
+        conf = mesh.to_zenoh()
+        tls = json.loads(conf.get_json("transport/link/tls"))
+        acl = json.loads(conf.get_json("access_control"))
+    except Exception:  # a config that cannot even be read authenticates nothing
+        return False
+    return bool(acl.get("enabled") and tls.get("enable_mtls") and tls.get("root_ca_certificate"))
 
 
 class Agent:
@@ -179,8 +192,8 @@ class Agent:
         if self.plan is None:
             self.plan = await self._fetch_plan()
         plan = self.plan
-        if self.id not in plan.uav_ids:
-            raise RuntimeError(f"uav{self.id} has no trajectory in plan {plan.mission_id}")
+        # schema (from_json), numbers, times, our uav id and [site_limits]: PlanError -> exit 2
+        plan.validate(cfg.site_limits, self.id)
         self.origin = frames.Origin.from_seq(plan.origin)
         self.policy = FlightPolicy(cfg, plan)
         self.telemetry = Telemetry(self.site, self.id, self.origin, rate_hz=cfg.flight.state_rate_hz,
@@ -220,9 +233,16 @@ class Agent:
         await self.apply(self.policy.rejoin(mono_s(), enu_of(st, self.origin), st.alt_rel_m))
 
     async def _fetch_plan(self) -> Plan:
+        if self.cfg.site_limits.origin is None:
+            log.warning("no [site_limits] in the config: the plan's origin and bounds are not checked")
         if self.cfg.plan_file is not None:
             return Plan.from_json(pathlib.Path(self.cfg.plan_file).read_text())
         key = keys.plan(self.site, self.cfg.mission)
+        # with --secure the ACL lets only the rcu role answer plan/**; without it anyone may
+        if not plan_answers_authenticated(self.cfg.mesh):
+            log.warning("plans on %s are unauthenticated (no mutual TLS + ACL, see docs/security.md): "
+                        "any node on the mesh can answer; each plan is still checked against [site_limits]",
+                        key)
         deadline = mono_s() + self.cfg.plan_timeout_s
         while True:
             try:

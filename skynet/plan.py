@@ -14,7 +14,12 @@ offset is time-varying during a reconfiguration [t1, t4] around an IWP and
 is evaluated analytically by :meth:`Plan.offset`.
 
 ``to_json()`` / ``from_json()`` are lossless (floats are written with
-``repr`` precision, arrays as nested lists).
+``repr`` precision, arrays as nested lists); ``from_json()`` raises
+:class:`PlanError` naming the field for a malformed plan.
+
+:meth:`Plan.validate` is the check an agent runs on a plan it receives: every
+number finite, timestamps increasing, its own uav id present, and the origin
+and bounds inside the :class:`SiteLimits` of the agent's own config.
 """
 
 from __future__ import annotations
@@ -26,8 +31,11 @@ from typing import Any
 import numpy as np
 
 from skynet.formation import yaw_rotation
+from skynet.plan_check import PlanError, SiteLimits, validate
 
 SCHEMA = "skynet.plan/1"
+__all__ = ["SCHEMA", "Plan", "PlanError", "Reconfiguration", "SiteLimits", "Trigger", "UavPlan", "offset_at",
+           "smoothstep"]
 
 
 def smoothstep(u):
@@ -167,6 +175,13 @@ class Plan:
         and back over [t3, t4] (smoothstep)."""
         return offset_at(self.uav(uav_id).offset, [(r.t, r.offsets[uav_id]) for r in self.iwps], t_s)[0]
 
+    # --- validation on receipt --------------------------------------------------------------
+    def validate(self, limits: SiteLimits | None = None, uav_id: int | None = None) -> None:
+        """Raise PlanError (naming the field) unless every number is finite, the
+        timestamps increase, ``uav_id`` has a trajectory, and the origin and every
+        bound and position lie inside ``limits`` (skynet.plan_check)."""
+        validate(self, limits, uav_id)
+
     # --- serialisation ----------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -206,8 +221,20 @@ class Plan:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "Plan":
+        """The plan of a decoded plan.json; PlanError names a missing or malformed field."""
+        if not isinstance(d, dict):
+            raise PlanError("plan", f"expected a JSON object, got {type(d).__name__}")
         if d.get("schema") != SCHEMA:
-            raise ValueError(f"not a {SCHEMA} plan (schema {d.get('schema')!r})")
+            raise PlanError("schema", f"not a {SCHEMA} plan (schema {d.get('schema')!r})")
+        try:
+            return cls._from_dict(d)
+        except KeyError as exc:
+            raise PlanError(str(exc.args[0]), "missing") from None
+        except (TypeError, ValueError, AttributeError, IndexError) as exc:
+            raise PlanError("plan", f"malformed: {exc}") from None
+
+    @classmethod
+    def _from_dict(cls, d: dict[str, Any]) -> "Plan":
         uavs = tuple(UavPlan(
             int(u["id"]), int(u["slot"]), tuple(u["offset"]), np.array(u["samples"], float).reshape(-1, 7),
             None if u["takeoff"] is None else tuple(u["takeoff"]),
@@ -233,7 +260,10 @@ class Plan:
 
     @classmethod
     def from_json(cls, text: str | bytes) -> "Plan":
-        return cls.from_dict(json.loads(text))
+        try:
+            return cls.from_dict(json.loads(text))
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise PlanError("plan", f"not JSON: {exc}") from None
 
 
 def offset_at(nominal, reconfigs, t_s) -> tuple[np.ndarray, np.ndarray]:
