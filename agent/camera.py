@@ -8,6 +8,12 @@ in the JPEG's EXIF ImageDescription (what our SITL camera writes; see
 sitl/camera.py). Positions are in the site's local ENU frame (m); the
 quaternion (x, y, z, w) rotates camera-frame vectors (x right, y down,
 z forward) into ENU.
+
+A photo's ``photo_id`` is "{mission}/{uav}/{flight}/{index}": ``index`` is
+the camera's image index (also ``photo_seq``), which starts again when the
+camera or the autopilot reboots, and ``flight`` (:func:`flight_nonce`) is
+fixed per agent process start, so that a second flight of the same mission
+never reuses the ids of the first at the RCU.
 """
 
 from __future__ import annotations
@@ -15,6 +21,8 @@ from __future__ import annotations
 import io
 import json
 import pathlib
+import secrets
+import time
 import urllib.parse
 
 try:  # Pillow reads the pose from the EXIF when a camera writes no sidecar; a drone may omit it
@@ -27,6 +35,20 @@ from skynet import frames, messages
 from .autopilot.base import PhotoCaptured
 
 EXIF_IMAGE_DESCRIPTION = 0x010E  # the EXIF (TIFF) ImageDescription tag
+#: random bytes in a flight nonce: two agents started in the same second still differ (1 in 65536)
+FLIGHT_NONCE_BYTES = 2
+
+
+def flight_nonce(unix_s: float | None = None) -> str:
+    """The flight part of photo ids: the agent's start as UTC "YYYYmmddTHHMMSSZ",
+    a dash and 4 random hex digits, e.g. "20250612T081502Z-3fa9"."""
+    t = time.time() if unix_s is None else unix_s
+    return time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(t)) + "-" + secrets.token_hex(FLIGHT_NONCE_BYTES)
+
+
+def photo_id(mission_id: str, uav_id: int, flight: str, index: int) -> str:
+    """ "{mission}/{uav}/{flight}/{index}" (see the module docstring)."""
+    return f"{mission_id}/{uav_id}/{flight}/{index}"
 
 
 def capture_path(file_url: str) -> pathlib.Path:
@@ -50,7 +72,7 @@ def read_meta(path: pathlib.Path, jpeg: bytes) -> dict:
     return json.loads(desc)
 
 
-def photo_from_capture(cap: PhotoCaptured, *, uav_id: int, mission_id: str, origin: frames.Origin,
+def photo_from_capture(cap: PhotoCaptured, *, uav_id: int, mission_id: str, flight: str, origin: frames.Origin,
                        header: dict, att_rpy_rad) -> messages.Photo:
     """Build the Photo for one capture (blocking file I/O: run it in a thread)."""
     path = capture_path(cap.file_url)
@@ -58,7 +80,7 @@ def photo_from_capture(cap: PhotoCaptured, *, uav_id: int, mission_id: str, orig
     meta = read_meta(path, jpeg)
     pos = frames.geodetic_to_enu(cap.lat_deg, cap.lon_deg, cap.alt_amsl_m, origin)
     return messages.Photo(
-        **header, uav_id=uav_id, photo_seq=cap.index, photo_id=f"{mission_id}/{uav_id}/{cap.index}",
+        **header, uav_id=uav_id, photo_seq=cap.index, photo_id=photo_id(mission_id, uav_id, flight, cap.index),
         mission_id=mission_id, capture_t_ns=int(meta.get("t_ns", cap.t_utc_ns)),
         lat_deg=cap.lat_deg, lon_deg=cap.lon_deg, alt_amsl_m=cap.alt_amsl_m,
         pos_enu_m=tuple(float(x) for x in pos), att_rpy_rad=tuple(float(x) for x in att_rpy_rad),

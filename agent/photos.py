@@ -33,7 +33,7 @@ CAPTURE_STOPPED = "photo queue full: capture stopped"
 class Photos:
     """Camera triggers, captures and the disk queue of one UAV."""
 
-    def __init__(self, cfg: PhotoConfig, queue: PhotoQueue, ap, *, uav_id: int, mission_id: str,
+    def __init__(self, cfg: PhotoConfig, queue: PhotoQueue, ap, *, uav_id: int, mission_id: str, flight: str,
                  origin: frames.Origin, header: Callable[[], dict],
                  attitude: Callable[[], tuple[float, float, float]], changed: Callable[[], None],
                  mcap: McapLog | None = None, event: Callable[..., None] | None = None) -> None:
@@ -42,6 +42,7 @@ class Photos:
         self.ap = ap
         self.uav_id = uav_id
         self.mission_id = mission_id
+        self.flight = flight              # this agent run's nonce in every photo_id (agent/camera)
         self.origin = origin
         self.header = header
         self.attitude = attitude
@@ -91,8 +92,8 @@ class Photos:
             return
         try:
             photo = await asyncio.to_thread(
-                photo_from_capture, cap, uav_id=self.uav_id, mission_id=self.mission_id, origin=self.origin,
-                header=self.header(), att_rpy_rad=self.attitude())
+                photo_from_capture, cap, uav_id=self.uav_id, mission_id=self.mission_id, flight=self.flight,
+                origin=self.origin, header=self.header(), att_rpy_rad=self.attitude())
         except (OSError, ValueError) as exc:
             log.error("photo %d (%s) unreadable: %s", cap.index, cap.file_url, exc)
             self.event("camera", index=cap.index, error=f"unreadable: {exc}", file=cap.file_url)

@@ -34,6 +34,7 @@ from skynet.sdnotify import Notifier
 from skynet.supervision import Supervisor, backoff, never
 
 from .autopilot.base import AutopilotError, VehicleState
+from .camera import flight_nonce
 from .commands import Commands
 from .config import AgentConfig, OnStop
 from .forwarder import Forwarder, PhotoQueue
@@ -96,6 +97,7 @@ class Agent:
         self.telemetry: Telemetry | None = None
         self.neighbours = Neighbours(cfg.site, cfg.uav_id, clock=mono_s, event=self.event)
         self.origin: frames.Origin | None = None
+        self.flight = flight_nonce()   # fixed for this process: part of every photo_id
         self.rejoined = False
         self._guiding: asyncio.Task | None = None
 
@@ -199,14 +201,16 @@ class Agent:
         self.telemetry = Telemetry(self.site, self.id, self.origin, rate_hz=cfg.flight.state_rate_hz,
                                    progress=self.policy.progress_out, header=self._hdr, mcap=self.mcap)
         self.photos = Photos(cfg.photos, self.queue, self.ap, uav_id=self.id, mission_id=plan.mission_id,
-                             origin=self.origin, header=self._hdr, attitude=self.telemetry.attitude,
+                             flight=self.flight, origin=self.origin, header=self._hdr, attitude=self.telemetry.attitude,
                              changed=self._publish_status, mcap=self.mcap, event=self.event)
         self.forwarder = Forwarder(self.queue, self.mesh, self.site, self.id,
                                    timeout_s=cfg.photos.send_timeout_s, on_ack=self.photos.on_ack)
         self.commands = Commands(cfg, self.ap, self.policy, self.origin, apply=self.apply,
                                  own_pos=lambda: self.telemetry.pos_enu_m.copy(), header=self._hdr, clock=mono_s,
                                  event=self.event)
-        self.event("plan", mission=plan.mission_id, duration_s=plan.duration_s, members=list(plan.uav_ids))
+        self.event("plan", mission=plan.mission_id, duration_s=plan.duration_s, members=list(plan.uav_ids),
+                   flight=self.flight)
+        log.info("flight %s: photo ids %s/%d/%s/N", self.flight, plan.mission_id, self.id, self.flight)
         await self.ap.connect(cfg.autopilot.url, cfg.autopilot.connect_timeout_s)
         log.info("autopilot link up on %s", cfg.autopilot.url)
         await set_start_params(self.ap, cfg)

@@ -125,7 +125,7 @@ class CommandReply(Message):
 class Photo(Message):
     """A geotagged photo on ``skynet/{site}/uav/{id}/photo/{seq}``.
 
-    ``photo_id`` is unique per mission ("{mission}/{uav}/{seq}") and makes
+    ``photo_id`` is unique per mission ("{mission}/{uav}/{flight}/{index}") and makes
     delivery idempotent. Camera pose: position in ENU (m) and orientation as
     a quaternion (x, y, z, w) rotating camera-frame vectors (x right, y down,
     z forward along the optical axis) into ENU. Intrinsics fx, fy, cx, cy in

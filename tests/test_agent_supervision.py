@@ -19,7 +19,7 @@ from skynet.supervision import SupervisorState, backoff
 
 def photo_payload(seq: int) -> bytes:
     return messages.Photo(
-        sender="uav1", seq=seq, t_ns=1, uav_id=1, photo_seq=seq, photo_id=f"m/1/{seq}", mission_id="m",
+        sender="uav1", seq=seq, t_ns=1, uav_id=1, photo_seq=seq, photo_id=f"m/1/20250612T081502Z-3fa9/{seq}", mission_id="m",
         capture_t_ns=1, lat_deg=0.0, lon_deg=0.0, alt_amsl_m=0.0, pos_enu_m=(0.0, 0.0, 0.0), att_rpy_rad=(0.0, 0.0, 0.0),
         cam_pos_enu_m=(0.0, 0.0, 0.0), cam_quat_xyzw=(0.0, 0.0, 0.0, 1.0), intrinsics=(100.0, 100.0, 50.0, 50.0),
         width=100, height=100, jpeg=b"\xff\xd8\xff\xd9").encode()
