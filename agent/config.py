@@ -9,6 +9,7 @@ Example (deploy/agent-uav1.toml)::
     [autopilot]
     url = "tcp:127.0.0.1:5760"
     backend = "pymavlink"          # or "mavsdk"
+    # peer = "192.168.2.1:14550"   # udpin: only: answer only the vehicle's address
 
     [mesh]
     mode = "peer"
@@ -97,10 +98,20 @@ class AutopilotConfig:
     vehicle_failsafe: VehicleFailsafe = VehicleFailsafe.BRAKE
     gcs_timeout_s: float = 5.0
     guided_timeout_s: float = 1.0   # GUID_TIMEOUT set at start: how long a velocity target outlives us
+    #: udpin: only: the vehicle's "HOST:PORT"; we answer only it and drop datagrams from elsewhere.
+    #: Unset: the peer is the source of the latest authentic (parsed, signed if signing is on)
+    #: packet of the vehicle, so pin it when the link is not signed.
+    peer: str | None = None
 
     def __post_init__(self) -> None:
         if not 5.0 <= self.target_rate_hz <= 50.0:
             raise ValueError("autopilot.target_rate_hz must be within 5..50 Hz (GUIDED needs a stream)")
+        if self.peer is not None:
+            if not self.url.startswith("udpin:"):
+                raise ValueError(f"autopilot.peer is for udpin: links only (url is {self.url!r})")
+            host, sep, port = self.peer.rpartition(":")
+            if not (sep and host and port.isdigit() and 0 < int(port) < 65536):
+                raise ValueError(f"autopilot.peer {self.peer!r}: expected HOST:PORT")
 
 
 @dataclasses.dataclass(frozen=True, slots=True)

@@ -58,8 +58,10 @@ def make_autopilot(cfg: AgentConfig):
             raise ConfigError(None, "autopilot.signing_key_file",
                               "backend 'mavsdk' cannot sign MAVLink (MAVSDK 4.1's Python API has no signing); "
                               "use backend 'pymavlink' or remove the key")
+        if a.peer is not None:
+            raise ConfigError(None, "autopilot.peer", "backend 'mavsdk' cannot pin a UDP peer; use 'pymavlink'")
         return MavsdkAutopilot(system_id=a.source_system)
-    return MavlinkAutopilot(source_system=a.source_system, target_system=None, signing_key=key)
+    return MavlinkAutopilot(source_system=a.source_system, target_system=None, signing_key=key, peer=a.peer)
 
 
 async def set_start_params(ap, cfg: AgentConfig) -> None:

@@ -74,12 +74,13 @@ class MavlinkAutopilot(BackendBase):
     """An ArduCopter reached over MAVLink 2 (see module docstring).
 
     ``reconnect`` is the link's policy (default: back off to 5 s, never give
-    up); ``signing_key`` (32 bytes) signs every packet and rejects unsigned ones."""
+    up); ``signing_key`` (32 bytes) signs every packet and rejects unsigned ones;
+    ``peer`` ("HOST:PORT") pins the vehicle's address on a ``udpin:`` link (see .link)."""
 
     def __init__(self, *, source_system: int = 255, source_component: int = 191,
                  target_system: int | None = None, rates_hz: dict[int, float] | None = None,
                  ack_timeout_s: float = 1.0, retries: int = 3, reconnect: Policy | None = None,
-                 signing_key: bytes | None = None) -> None:
+                 signing_key: bytes | None = None, peer: str | None = None) -> None:
         super().__init__()
         self._mav = mavlink.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
         self._mav.robust_parsing = True
@@ -90,9 +91,9 @@ class MavlinkAutopilot(BackendBase):
         self.rates_hz = dict(DEFAULT_RATES_HZ if rates_hz is None else rates_hz)
         self.stream_policy = stream_policy()
         self.mode_events: asyncio.Queue[tuple[str, str]] = asyncio.Queue(maxsize=MODE_EVENTS_LEN)
-        self.stats = {"rx": 0, "tx": 0, "bad": 0, "reconnects": 0}
+        self.stats = {"rx": 0, "tx": 0, "bad": 0, "reconnects": 0, "foreign": 0}
         self._link = MavlinkLink(self._mav, on_data=self._feed, on_state=self._link_changed,
-                                 reconnect=reconnect, stats=self.stats)
+                                 reconnect=reconnect, stats=self.stats, peer=peer, on_datagram=self._feed_datagram)
         self._exchanges = Exchanges(self._mav, self._send, self._target, self._last_text,
                                     ack_timeout_s=ack_timeout_s, retries=retries)
         self._decoder = TelemetryDecoder()
@@ -175,15 +176,28 @@ class MavlinkAutopilot(BackendBase):
                                                          msg_id, US_PER_S / hz, 0, 0, 0, 0, 0))
 
     # --------------------------------------------------------------- receive
-    def _feed(self, data: bytes) -> None:
+    def _feed_datagram(self, data: bytes) -> bool:
+        """One UDP datagram, parsed on its own: a partial packet left by the one
+        before (junk from anyone) must not swallow the start of this one."""
+        self._mav.buf, self._mav.buf_index = bytearray(), 0
+        self._mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+        return self._feed(data)
+
+    def _feed(self, data: bytes) -> bool:
+        """Parse and route ``data``; whether it held an authentic packet of the vehicle
+        (parsed, so signed correctly when signing is on, and from its system id)."""
         try:
             msgs = self._mav.parse_buffer(data) or []
         except mavlink.MAVError:
             self.stats["bad"] += 1
-            return
-        changed = False
+            return False
+        changed = authentic = False
         for msg in msgs:
             self.stats["rx"] += 1
+            # until the system is known, the first vehicle HEARTBEAT names it (in _heartbeat)
+            authentic |= msg.get_type() != "BAD_DATA" and (
+                msg.get_srcSystem() == self.target_system
+                or (self.target_system is None and self._is_vehicle_heartbeat(msg)))
             try:
                 changed |= self._handle(msg)
             except Exception:  # a malformed field must not kill the link
@@ -192,6 +206,7 @@ class MavlinkAutopilot(BackendBase):
         if changed:
             self.state = self._decoder.snapshot()
             self._tele.publish(self.state)
+        return authentic
 
     def _handle(self, msg) -> bool:
         """Route one message; True when a new VehicleState should be published."""
@@ -217,10 +232,15 @@ class MavlinkAutopilot(BackendBase):
             return self._decoder.decode(msg)
         return False
 
+    @staticmethod
+    def _is_vehicle_heartbeat(msg) -> bool:
+        """A HEARTBEAT of an autopilot (not of a GCS or another companion)."""
+        return msg.get_type() == "HEARTBEAT" and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID and \
+            msg.type not in (mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER)
+
     def _heartbeat(self, msg) -> bool:
         """The vehicle's HEARTBEAT (not a GCS's or another companion's): its ids, mode and armed flag."""
-        if msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID or msg.type in (
-                mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER):
+        if not self._is_vehicle_heartbeat(msg):
             return False
         src = msg.get_srcSystem()
         if self.target_system is None:

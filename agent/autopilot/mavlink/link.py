@@ -1,7 +1,16 @@
 """The MAVLink byte link to one autopilot: a small state machine under a supervision policy.
 
-Endpoints are ``tcp:HOST:PORT`` (we connect) or ``udpin:HOST:PORT`` (we listen
-and answer the last sender). One task owns the socket and one method
+Endpoints are ``tcp:HOST:PORT`` (we connect) or ``udpin:HOST:PORT`` (we listen).
+Over UDP the link answers its *peer*: either pinned (``peer``, "HOST:PORT",
+and then datagrams from anywhere else are dropped and counted in
+``stats["foreign"]``) or adopted from the source of a datagram that held an
+authentic packet of the vehicle, as ``on_data`` reports after parsing it
+(from the autopilot's system id; correctly signed when signing is on). A
+junk or wrongly signed datagram therefore cannot redirect our HEARTBEATs
+and commands; without signing, a spoofed packet of the vehicle's system id
+still could, which is what pinning the peer prevents. Each datagram is
+parsed on its own (``on_datagram``), so a junk one's partial header cannot
+swallow the vehicle's next packet. One task owns the socket and one method
 (:meth:`MavlinkLink._set_state`) changes :attr:`MavlinkLink.state`. Each
 connection is one run of :meth:`MavlinkLink._session`: a failed connect or a
 lost connection is a failure that the policy (:mod:`skynet.supervision`)
@@ -11,8 +20,8 @@ says why. The default policy backs off to 5 s and never gives up: a vehicle
 in flight keeps trying to reach its autopilot.
 
 The link sends our HEARTBEAT at 1 Hz while connected. Bytes read go to the
-``on_data`` callback (the pymavlink parser); nothing here blocks the event
-loop.
+``on_data`` callback (the pymavlink parser), which returns whether they held
+an authentic packet of the vehicle; nothing here blocks the event loop.
 
 MAVLink 2 signing (``signing_key``, docs/signing.md): every packet out is
 signed; a packet in is dropped unless correctly signed and fresh. pymavlink's
@@ -28,6 +37,7 @@ import asyncio
 import contextlib
 import enum
 import logging
+import socket
 import types
 from collections.abc import Callable
 from typing import NamedTuple
@@ -68,6 +78,14 @@ class Endpoint(NamedTuple):
     port: int
 
 
+def parse_peer(peer: str) -> tuple[str, int]:
+    """``HOST:PORT`` (``[autopilot] peer``) -> (host, port)."""
+    host, sep, port = peer.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ValueError(f"autopilot peer {peer!r}: expected HOST:PORT")
+    return host.strip("[]"), int(port)
+
+
 def parse_url(url: str) -> Endpoint:
     """``tcp:HOST:PORT`` or ``udpin:HOST:PORT`` -> (scheme, host, port)."""
     try:
@@ -90,8 +108,12 @@ def check_signature(mav, msgbuf: bytearray, src_system: int, src_component: int)
     return True
 
 
-def enable_signing(mav, key: bytes) -> None:
-    """Sign every packet ``mav`` sends with ``key`` and reject every unsigned one it parses."""
+def enable_signing(mav, key: bytes, unix_s: float | None = None) -> None:
+    """Sign every packet ``mav`` sends with ``key`` and reject every unsigned one it parses.
+
+    Our first timestamp is ``unix_s`` (default: now) as a signing timestamp; a board clock
+    before 2015 gives 0, never a negative one (skynet.ardupilot.signing_timestamp_now), and
+    the first authentic packet of the vehicle moves it up to the vehicle's (check_signature)."""
     if len(key) != SIGNING_KEY_BYTES:
         raise ValueError(f"MAVLink signing key must be {SIGNING_KEY_BYTES} bytes")
     mav.check_signature = types.MethodType(check_signature, mav)
@@ -99,7 +121,7 @@ def enable_signing(mav, key: bytes) -> None:
     # reject every unsigned packet, but count it (pymavlink only counts with a callback)
     mav.signing.allow_unsigned_callback = lambda _mav, _msgid: False
     mav.signing.link_id = SIGNING_LINK_ID
-    mav.signing.timestamp = signing_timestamp_now()
+    mav.signing.timestamp = signing_timestamp_now(unix_s)
     mav.signing.sign_outgoing = True
 
 
@@ -108,17 +130,28 @@ class LinkLost(ConnectionError):
 
 
 class _UdpProtocol(asyncio.DatagramProtocol):
-    def __init__(self, on_data: Callable[[bytes], None], on_lost: Callable[[], None]) -> None:
+    """A listening UDP socket answering one peer: pinned, or adopted only from a
+    datagram that ``on_data`` vouches for (see the module docstring)."""
+
+    def __init__(self, on_data: Callable[[bytes], bool], on_lost: Callable[[], None],
+                 pinned: tuple[str, int] | None, stats: dict[str, int]) -> None:
         self.on_data, self.on_lost = on_data, on_lost
-        self.peer = None
+        self.pinned = pinned
+        self.peer = pinned
+        self.stats = stats
         self.transport: asyncio.DatagramTransport | None = None
 
     def connection_made(self, transport):
         self.transport = transport
 
     def datagram_received(self, data, addr):
-        self.peer = addr
-        self.on_data(data)
+        src = (addr[0], addr[1])
+        if self.pinned is not None and src != self.pinned:
+            self.stats["foreign"] = self.stats.get("foreign", 0) + 1
+            return
+        if self.on_data(data) and src != self.peer:
+            log.info("autopilot peer %s:%d (an authentic packet of the vehicle came from there)", *src)
+            self.peer = src
 
     def connection_lost(self, exc):
         self.on_lost()
@@ -132,13 +165,16 @@ class MavlinkLink:
     ``on_state`` hears every state change. ``stats`` counts "tx" and
     "reconnects" (connections lost after they were up)."""
 
-    def __init__(self, mav, *, on_data: Callable[[bytes], None],
+    def __init__(self, mav, *, on_data: Callable[[bytes], bool | None],
                  on_state: Callable[[LinkState], None] = lambda state: None,
-                 reconnect: Policy | None = None, stats: dict[str, int] | None = None) -> None:
+                 reconnect: Policy | None = None, stats: dict[str, int] | None = None,
+                 peer: str | None = None, on_datagram: Callable[[bytes], bool] | None = None) -> None:
         self.mav = mav
         self.url = ""
         self.state = LinkState.DISCONNECTED
-        self.stats = {"tx": 0, "reconnects": 0} if stats is None else stats
+        self.stats = {"tx": 0, "reconnects": 0, "foreign": 0} if stats is None else stats
+        self.peer = None if peer is None else parse_peer(peer)   # pinned UDP peer (host, port)
+        self._on_datagram = on_data if on_datagram is None else on_datagram
         self.supervisor = Supervisor("autopilot link", default_reconnect() if reconnect is None else reconnect)
         self._on_data = on_data
         self._on_state = on_state
@@ -209,8 +245,14 @@ class MavlinkLink:
                                                           OPEN_TIMEOUT_S)
         else:
             lost = asyncio.Event()
-            _transport, self._udp = await asyncio.get_running_loop().create_datagram_endpoint(
-                lambda: _UdpProtocol(self._on_data, lost.set), local_addr=(ep.host, ep.port))
+            loop = asyncio.get_running_loop()
+            pinned = None
+            if self.peer is not None:  # resolved once per session: datagrams name their source by address
+                infos = await loop.getaddrinfo(*self.peer, type=socket.SOCK_DGRAM)
+                pinned = (infos[0][4][0], infos[0][4][1])
+            _transport, self._udp = await loop.create_datagram_endpoint(
+                lambda: _UdpProtocol(self._on_datagram, lost.set, pinned, self.stats),
+                local_addr=(ep.host, ep.port))
         self._set_state(LinkState.CONNECTED)
         try:
             if ep.scheme is Scheme.TCP:
