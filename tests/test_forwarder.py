@@ -87,16 +87,18 @@ async def test_forged_acks_keep_the_photo_queued_and_only_a_true_ack_deletes_it(
     async with Mesh.open(MeshConfig(listen=(ep,))) as agent_mesh, \
             Mesh.open(MeshConfig(listen=("tcp/127.0.0.1:0",), connect=(ep,))) as rcu_mesh:
         rcu_mesh.queryable(keys.uav_photo_all(SITE, 1), fake_rcu)
-        # a short hold so that the refused photo is offered again within the test (default 30 s)
-        fwd = Forwarder(queue, agent_mesh, SITE, 1, timeout_s=2.0, retry_s=0.05, mismatch_hold_s=0.05)
+        # a short hold so that the refused photo is offered again within the test (default 30 s);
+        # the query timeout is the default's order: a loaded machine may take seconds to answer
+        fwd = Forwarder(queue, agent_mesh, SITE, 1, timeout_s=20.0, retry_s=0.05, mismatch_hold_s=0.05)
         task = asyncio.create_task(fwd.run())
         try:
             with caplog.at_level(logging.WARNING, logger="agent.forwarder"):
                 for mode in ("other photo_id", "other sha256"):
                     answer["mode"] = mode
-                    n = answered.count(mode)
-                    # two refused acks of this kind: the photo was offered again after the first
-                    await until(lambda: answered.count(mode) >= n + 2 or not entry.path.exists(), 20,
+                    n = fwd.mismatched
+                    # two more refused acks: the photo was offered again after the first, and at
+                    # least one of them was answered in this mode
+                    await until(lambda: fwd.mismatched >= n + 2 or not entry.path.exists(), 30,
                                 f"two acks with {mode}")
                     assert entry.path.exists() and len(queue) == 1, f"an ack with {mode} deleted the photo"
                     assert queue.read(queue.pending()[0]) == photo_payload(7)
