@@ -9,7 +9,7 @@ Example (deploy/agent-uav1.toml)::
     [autopilot]
     url = "tcp:127.0.0.1:5760"
     backend = "pymavlink"          # or "mavsdk"
-    # peer = "192.168.2.1:14550"   # udpin: only: answer only the vehicle's address
+    # peer = "192.0.2.21:14550"    # udpin: only: answer only the vehicle's address
 
     [mesh]
     mode = "peer"
