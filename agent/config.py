@@ -9,6 +9,7 @@ Example (deploy/agent-uav1.toml)::
     [autopilot]
     url = "tcp:127.0.0.1:5760"
     backend = "pymavlink"          # or "mavsdk"
+    # peer = "192.0.2.21:14550"    # udpin: only: answer only the vehicle's address
 
     [mesh]
     mode = "peer"
@@ -25,6 +26,20 @@ Example (deploy/agent-uav1.toml)::
     [failsafe]
     neighbour_lost = "hold"        # after hold_timeout_s: "continue" or "land"
     ...
+
+    [site_limits]                  # what a plan from the RCU may be (skynet.plan.SiteLimits)
+    origin = [-33.87601, 151.191182, 3.0]   # the site's ENU origin: lat deg, lon deg, alt m AMSL
+    max_origin_offset_m = 50.0     # a plan whose origin lies farther from it (m, 3D) is refused
+    bounds_min_enu_m = [0.0, 0.0, 0.0]      # the box (ENU m about origin) that the plan's site
+    bounds_max_enu_m = [101.0, 141.0, 20.0] # bounds and every planned position must stay inside
+
+Every plan (fetched from ``plan/{mission}`` or read from ``plan_file``) is
+checked before the agent flies it (skynet.plan.Plan.validate): schema,
+finite numbers, increasing timestamps, this uav's trajectory present, and
+``[site_limits]``. A refused plan ends ``skynet agent`` with exit code 2 and
+the refused field on stderr (no retry: the same RCU would serve it again).
+Without ``[site_limits]`` the origin and bounds are not checked (logged at
+start).
 """
 
 from __future__ import annotations
@@ -35,6 +50,7 @@ import pathlib
 
 from skynet import config
 from skynet.mesh import MeshConfig
+from skynet.plan import SiteLimits
 
 from .keeper import KeeperParams
 
@@ -82,10 +98,20 @@ class AutopilotConfig:
     vehicle_failsafe: VehicleFailsafe = VehicleFailsafe.BRAKE
     gcs_timeout_s: float = 5.0
     guided_timeout_s: float = 1.0   # GUID_TIMEOUT set at start: how long a velocity target outlives us
+    #: udpin: only: the vehicle's "HOST:PORT"; we answer only it and drop datagrams from elsewhere.
+    #: Unset: the peer is the source of the latest authentic (parsed, signed if signing is on)
+    #: packet of the vehicle, so pin it when the link is not signed.
+    peer: str | None = None
 
     def __post_init__(self) -> None:
         if not 5.0 <= self.target_rate_hz <= 50.0:
             raise ValueError("autopilot.target_rate_hz must be within 5..50 Hz (GUIDED needs a stream)")
+        if self.peer is not None:
+            if not self.url.startswith("udpin:"):
+                raise ValueError(f"autopilot.peer is for udpin: links only (url is {self.url!r})")
+            host, sep, port = self.peer.rpartition(":")
+            if not (sep and host and port.isdigit() and 0 < int(port) < 65536):
+                raise ValueError(f"autopilot.peer {self.peer!r}: expected HOST:PORT")
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -139,6 +165,7 @@ class AgentConfig:
     members: tuple[int, ...] = ()    # the formation's uav ids; empty: taken from the plan
     plan_file: pathlib.Path | None = None  # fly this plan instead of asking the RCU
     plan_timeout_s: float = 120.0
+    site_limits: SiteLimits = SiteLimits()  # what a received plan may be (see the module docstring)
 
     def __post_init__(self) -> None:
         if not 1 <= self.uav_id <= 255:

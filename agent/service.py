@@ -17,6 +17,7 @@ the tasks stop, the links close and the MCAP log is flushed.
 from __future__ import annotations
 
 import asyncio
+import json
 import logging
 import math
 import pathlib
@@ -26,13 +27,14 @@ from skynet import frames, keys
 from skynet.lifecycle import Lifecycle, install_shutdown
 from skynet.linkmon import LinkMonitor
 from skynet.mcaplog import LogLevel, McapLog
-from skynet.mesh import Mesh, MeshError, QoS
+from skynet.mesh import Mesh, MeshConfig, MeshError, QoS
 from skynet.messages import Phase
 from skynet.plan import Plan
 from skynet.sdnotify import Notifier
 from skynet.supervision import Supervisor, backoff, never
 
 from .autopilot.base import AutopilotError, VehicleState
+from .camera import flight_nonce
 from .commands import Commands
 from .config import AgentConfig, OnStop
 from .forwarder import Forwarder, PhotoQueue
@@ -62,6 +64,18 @@ def mono_s() -> float:
     return time.monotonic()
 
 
+def plan_answers_authenticated(mesh: MeshConfig) -> bool:
+    """Whether only the rcu role can answer ``plan/**``: the mesh's Zenoh config has
+    mutual TLS and the ACL (``--secure``; skynet/acl.py grants "answer plan/**" to rcu alone)."""
+    try:
+        conf = mesh.to_zenoh()
+        tls = json.loads(conf.get_json("transport/link/tls"))
+        acl = json.loads(conf.get_json("access_control"))
+    except Exception:  # a config that cannot even be read authenticates nothing
+        return False
+    return bool(acl.get("enabled") and tls.get("enable_mtls") and tls.get("root_ca_certificate"))
+
+
 class Agent:
     def __init__(self, cfg: AgentConfig, *, plan: Plan | None = None) -> None:
         self.cfg = cfg
@@ -83,6 +97,7 @@ class Agent:
         self.telemetry: Telemetry | None = None
         self.neighbours = Neighbours(cfg.site, cfg.uav_id, clock=mono_s, event=self.event)
         self.origin: frames.Origin | None = None
+        self.flight = flight_nonce()   # fixed for this process: part of every photo_id
         self.rejoined = False
         self._guiding: asyncio.Task | None = None
 
@@ -179,21 +194,23 @@ class Agent:
         if self.plan is None:
             self.plan = await self._fetch_plan()
         plan = self.plan
-        if self.id not in plan.uav_ids:
-            raise RuntimeError(f"uav{self.id} has no trajectory in plan {plan.mission_id}")
+        # schema (from_json), numbers, times, our uav id and [site_limits]: PlanError -> exit 2
+        plan.validate(cfg.site_limits, self.id)
         self.origin = frames.Origin.from_seq(plan.origin)
         self.policy = FlightPolicy(cfg, plan)
         self.telemetry = Telemetry(self.site, self.id, self.origin, rate_hz=cfg.flight.state_rate_hz,
                                    progress=self.policy.progress_out, header=self._hdr, mcap=self.mcap)
         self.photos = Photos(cfg.photos, self.queue, self.ap, uav_id=self.id, mission_id=plan.mission_id,
-                             origin=self.origin, header=self._hdr, attitude=self.telemetry.attitude,
+                             flight=self.flight, origin=self.origin, header=self._hdr, attitude=self.telemetry.attitude,
                              changed=self._publish_status, mcap=self.mcap, event=self.event)
         self.forwarder = Forwarder(self.queue, self.mesh, self.site, self.id,
                                    timeout_s=cfg.photos.send_timeout_s, on_ack=self.photos.on_ack)
         self.commands = Commands(cfg, self.ap, self.policy, self.origin, apply=self.apply,
                                  own_pos=lambda: self.telemetry.pos_enu_m.copy(), header=self._hdr, clock=mono_s,
                                  event=self.event)
-        self.event("plan", mission=plan.mission_id, duration_s=plan.duration_s, members=list(plan.uav_ids))
+        self.event("plan", mission=plan.mission_id, duration_s=plan.duration_s, members=list(plan.uav_ids),
+                   flight=self.flight)
+        log.info("flight %s: photo ids %s/%d/%s/N", self.flight, plan.mission_id, self.id, self.flight)
         await self.ap.connect(cfg.autopilot.url, cfg.autopilot.connect_timeout_s)
         log.info("autopilot link up on %s", cfg.autopilot.url)
         await set_start_params(self.ap, cfg)
@@ -220,9 +237,16 @@ class Agent:
         await self.apply(self.policy.rejoin(mono_s(), enu_of(st, self.origin), st.alt_rel_m))
 
     async def _fetch_plan(self) -> Plan:
+        if self.cfg.site_limits.origin is None:
+            log.warning("no [site_limits] in the config: the plan's origin and bounds are not checked")
         if self.cfg.plan_file is not None:
             return Plan.from_json(pathlib.Path(self.cfg.plan_file).read_text())
         key = keys.plan(self.site, self.cfg.mission)
+        # with --secure the ACL lets only the rcu role answer plan/**; without it anyone may
+        if not plan_answers_authenticated(self.cfg.mesh):
+            log.warning("plans on %s are unauthenticated (no mutual TLS + ACL, see docs/security.md): "
+                        "any node on the mesh can answer; each plan is still checked against [site_limits]",
+                        key)
         deadline = mono_s() + self.cfg.plan_timeout_s
         while True:
             try:
