@@ -76,8 +76,8 @@ class OnStop(enum.Enum):
 
 
 class VehicleFailsafe(enum.Enum):
-    """The autopilot's own companion-link failsafe (FS_GCS_ENABLE) set at start;
-    the parameter values are agent.vehicle.FsGcsEnable."""
+    """The autopilot's own companion-link failsafe set at start: ArduPilot FS_GCS_ENABLE
+    (agent.vehicle.FsGcsEnable), PX4 NAV_DLL_ACT and COM_OBL_RC_ACT (agent.vehicle.PX4_LOSS_ACTIONS)."""
 
     KEEP = "keep"      # leave the vehicle's parameter alone
     BRAKE = "brake"    # FS_GCS_ENABLE 7: brake, or land if brake is not possible
@@ -97,7 +97,9 @@ class AutopilotConfig:
     signing_key_file: pathlib.Path | None = None
     vehicle_failsafe: VehicleFailsafe = VehicleFailsafe.BRAKE
     gcs_timeout_s: float = 5.0
-    guided_timeout_s: float = 1.0   # GUID_TIMEOUT set at start: how long a velocity target outlives us
+    guided_timeout_s: float = 1.0   # GUID_TIMEOUT (PX4: COM_OF_LOSS_T) set at start: how long a target outlives us
+    #: PX4 only: MPC_XY_VEL_MAX set at start (m/s); unset leaves the vehicle's
+    max_speed_mps: float | None = None
     #: udpin: only: the vehicle's "HOST:PORT"; we answer only it and drop datagrams from elsewhere.
     #: Unset: the peer is the source of the latest authentic (parsed, signed if signing is on)
     #: packet of the vehicle, so pin it when the link is not signed.
@@ -106,6 +108,8 @@ class AutopilotConfig:
     def __post_init__(self) -> None:
         if not 5.0 <= self.target_rate_hz <= 50.0:
             raise ValueError("autopilot.target_rate_hz must be within 5..50 Hz (GUIDED needs a stream)")
+        if self.max_speed_mps is not None and not 0.5 <= self.max_speed_mps <= 20.0:
+            raise ValueError(f"autopilot.max_speed_mps {self.max_speed_mps} must be within 0.5..20 m/s")
         if self.peer is not None:
             if not self.url.startswith("udpin:"):
                 raise ValueError(f"autopilot.peer is for udpin: links only (url is {self.url!r})")

@@ -16,9 +16,10 @@ import numpy as np
 from skynet import frames
 from skynet.ardupilot import CopterMode
 from skynet.config import ConfigError
+from skynet.px4 import Px4DataLinkLossAction, Px4OffboardLossAction
 from skynet.secrets import read_secret_file
 
-from .autopilot.base import AutopilotError, NotConnected, VehicleState
+from .autopilot.base import AutopilotError, AutopilotKind, NotConnected, VehicleState
 from .autopilot.mavlink import MavlinkAutopilot
 from .autopilot.mavsdk_backend import MavsdkAutopilot
 from .config import AgentConfig, Backend, VehicleFailsafe
@@ -48,6 +49,15 @@ FS_GCS_OF: dict[VehicleFailsafe, FsGcsEnable] = {
 }
 
 
+#: PX4's data-link-loss (NAV_DLL_ACT) and offboard-loss (COM_OBL_RC_ACT) actions for each failsafe
+#: (BRAKE: PX4 has no brake; Hold stops and holds position)
+PX4_LOSS_ACTIONS: dict[VehicleFailsafe, tuple[Px4DataLinkLossAction, Px4OffboardLossAction]] = {
+    VehicleFailsafe.BRAKE: (Px4DataLinkLossAction.HOLD, Px4OffboardLossAction.HOLD),
+    VehicleFailsafe.LAND: (Px4DataLinkLossAction.LAND, Px4OffboardLossAction.LAND),
+    VehicleFailsafe.RTL: (Px4DataLinkLossAction.RETURN, Px4OffboardLossAction.RETURN),
+}
+
+
 def make_autopilot(cfg: AgentConfig):
     """The configured autopilot backend (not yet connected)."""
     a = cfg.autopilot
@@ -65,8 +75,12 @@ def make_autopilot(cfg: AgentConfig):
 
 
 async def set_start_params(ap, cfg: AgentConfig) -> None:
-    """The companion-link failsafe and GUID_TIMEOUT, on a backend that can set parameters."""
+    """The companion-link failsafe and GUID_TIMEOUT (PX4: their PX4 names), on a backend that can
+    set parameters. Only names the vehicle has: a missing one is never answered, so each costs a timeout."""
     if not hasattr(ap, "set_param"):
+        return
+    if getattr(ap, "autopilot_kind", AutopilotKind.UNKNOWN) is AutopilotKind.PX4:
+        await set_px4_params(ap, cfg)
         return
     a = cfg.autopilot
     if a.vehicle_failsafe is not VehicleFailsafe.KEEP:
@@ -77,6 +91,24 @@ async def set_start_params(ap, cfg: AgentConfig) -> None:
     # default 3 s is 9 m of coasting; we stream targets at 20 Hz
     with contextlib.suppress(AutopilotError):
         await ap.set_param("GUID_TIMEOUT", a.guided_timeout_s)
+
+
+async def set_px4_params(ap, cfg: AgentConfig) -> None:
+    """PX4: the data-link-loss and offboard-loss actions, the offboard-loss timeout (setpoints are
+    streamed at 20 Hz) and the speed limit when configured."""
+    a = cfg.autopilot
+    params: list[tuple[str, float]] = []
+    if a.vehicle_failsafe is not VehicleFailsafe.KEEP:
+        dll, obl = PX4_LOSS_ACTIONS[a.vehicle_failsafe]
+        params += [("NAV_DLL_ACT", int(dll)), ("COM_DL_LOSS_T", a.gcs_timeout_s), ("COM_OBL_RC_ACT", int(obl))]
+    params.append(("COM_OF_LOSS_T", a.guided_timeout_s))
+    if a.max_speed_mps is not None:
+        params.append(("MPC_XY_VEL_MAX", a.max_speed_mps))
+    for name, value in params:
+        try:
+            await ap.set_param(name, value)
+        except AutopilotError as exc:
+            log.warning("PX4 parameter %s=%s not set: %s", name, value, exc)
 
 
 async def guided(ap) -> None:

@@ -37,6 +37,8 @@ from __future__ import annotations
 import argparse
 import pathlib
 
+from .configs import ARDUPILOT_SITL_PORT, ARDUPILOT_SITL_PORT_STEP
+
 DEFAULT_MISSION = pathlib.Path(__file__).resolve().parents[1] / "deploy" / "missions" / "bridge-ch6.toml"
 #: Seconds ``skynet loopback`` waits for the mission before it gives up.
 DEFAULT_TIMEOUT_S = 900.0
@@ -45,7 +47,9 @@ DEFAULT_TIMEOUT_S = 900.0
 LOOPBACK_DESCRIPTION = """\
     skynet loopback [MISSION.toml] [--uavs N] [--speedup K]
                     [--autopilot builtin|external] [--out DIR] [--json] [--secure]
-                    [--view [HOST:]PORT]"""
+                    [--view [HOST:]PORT] [--backend pymavlink|mavsdk]
+                    [--autopilot-url TEMPLATE --port-base PORT --port-step N]
+                    [--autopilot-flavour ardupilot|px4]"""
 
 
 def _host_port(text: str) -> str:
@@ -63,7 +67,21 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--uavs", type=int, default=None, help="number of UAVs (default: the mission's formation)")
     p.add_argument("--speedup", type=float, default=1.0, help="simulation speed-up of the built-in SITL")
     p.add_argument("--autopilot", choices=["builtin", "external"], default="builtin",
-                   help="builtin: start `skynet sitl` per UAV; external: connect to tcp:127.0.0.1:5760+10*I")
+                   help="builtin: start `skynet sitl` per UAV; external: connect to --autopilot-url "
+                        "(default tcp:127.0.0.1:5760+10*I)")
+    p.add_argument("--backend", choices=["pymavlink", "mavsdk"], default=None,
+                   help="the agents' autopilot backend (default pymavlink; mavsdk with --autopilot-flavour px4)")
+    p.add_argument("--autopilot-url", default=None, metavar="TEMPLATE",
+                   help="external: where agent I (0-based) finds its autopilot; {port} is --port-base + "
+                        "--port-step * I and {i} is I (default tcp:127.0.0.1:{port}), e.g. "
+                        "'udpin://0.0.0.0:{port}' with --backend mavsdk --port-base 14540 --port-step 1")
+    p.add_argument("--port-base", type=int, default=ARDUPILOT_SITL_PORT, metavar="PORT",
+                   help="external: {port} of instance 0 (default %(default)s)")
+    p.add_argument("--port-step", type=int, default=ARDUPILOT_SITL_PORT_STEP, metavar="N",
+                   help="external: {port} step between instances (default %(default)s)")
+    p.add_argument("--autopilot-flavour", choices=["ardupilot", "px4"], default="ardupilot",
+                   help="builtin: the dialect `skynet sitl` speaks; px4 connects the agents with MAVSDK over "
+                        "UDP (default %(default)s)")
     p.add_argument("--out", default=None, help="run directory (default runs/<UTC timestamp>)")
     p.add_argument("--json", action="store_true", help="print one JSON summary object at the end")
     p.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S, help="give up after this many seconds")

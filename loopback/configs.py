@@ -41,9 +41,19 @@ def takeoff_positions(mission: Mission, n: int) -> np.ndarray:
     return mission.takeoff[:n]
 
 
-def external_autopilot_url(uid: int) -> str:
-    """Where ArduPilot SITL instance ``uid - 1`` listens."""
-    return f"tcp:{LOOPBACK_HOST}:{ARDUPILOT_SITL_PORT + ARDUPILOT_SITL_PORT_STEP * (uid - 1)}"
+#: Where --autopilot external looks by default: ArduPilot SITL instance I's TCP port
+DEFAULT_AUTOPILOT_URL = f"tcp:{LOOPBACK_HOST}:{{port}}"
+
+
+def external_autopilot_url(uid: int, template: str = DEFAULT_AUTOPILOT_URL, port_base: int = ARDUPILOT_SITL_PORT,
+                           port_step: int = ARDUPILOT_SITL_PORT_STEP) -> str:
+    """Where UAV ``uid``'s autopilot (instance I = uid - 1) is: ``template`` with {port} = port_base +
+    port_step * I and {i} = I (default: where ArduPilot SITL instance I listens)."""
+    i = uid - 1
+    try:
+        return template.format(port=port_base + port_step * i, i=i)
+    except (KeyError, IndexError, ValueError) as exc:
+        raise ValueError(f"--autopilot-url {template!r}: only {{port}} and {{i}} may be replaced ({exc})") from None
 
 
 def merge_tables(cfg: dict[str, Any], extra: dict[str, Any] | None) -> dict[str, Any]:
@@ -132,12 +142,15 @@ class RunConfigs:
             "mesh": {"mode": "client", "connect": [rcu_ep], **self.zenoh("rcu", "client", [], [rcu_ep])}}))
         return path
 
-    def sitl_argv(self, uid: int, port: int, home_lat_lon_alt: tuple[float, float, float]) -> list[str]:
-        """``skynet sitl`` for UAV ``uid``: MAVLink on ``port``, at its home
-        (deg, deg, m AMSL), its camera and truth log in the run directory; its
-        GNSS reports the mission's geoid separation where the mission gives one."""
+    def sitl_argv(self, uid: int, port: int, home_lat_lon_alt: tuple[float, float, float],
+                  flavour: str = "ardupilot") -> list[str]:
+        """``skynet sitl`` for UAV ``uid``: MAVLink on ``port`` (px4: UDP toward the companion's
+        ``port``, from any local port), at its home (deg, deg, m AMSL), its camera and truth log in
+        the run directory; its GNSS reports the mission's geoid separation where the mission gives one."""
         lat, lon, alt = home_lat_lon_alt
-        argv = ["sitl", "-I", str(uid - 1), "--port", str(port), "--speedup", str(self.speedup),
+        link = (["--autopilot", "px4", "--companion-port", str(port), "--udp-local-port", "0"] if flavour == "px4"
+                else ["--port", str(port)])
+        argv = ["sitl", "-I", str(uid - 1), *link, "--speedup", str(self.speedup),
                 f"--home={lat:.9f},{lon:.9f},{alt:.3f},0", "--seed", str(self.seed + uid),
                 "--camera-mission", str(self.mission_file),
                 "--camera-dir", str(self.out / "photos" / f"uav{uid}"), "--world-seed", str(self.seed),
@@ -159,10 +172,15 @@ class RunConfigs:
         reach = self.endpoint(LOOPBACK_HOST if listen_host == ALL_INTERFACES else listen_host, agent_ports[k])
         return listen, [self.endpoint(connect_host, gw_port), *others], reach
 
-    def write_agent(self, uid: int, autopilot_url: str, listen: list[str], connect: list[str]) -> pathlib.Path:
-        """``agent-uavN.toml``: its autopilot, mesh, photo queue and log; ``agent_extra`` merged in."""
+    def write_agent(self, uid: int, autopilot_url: str, listen: list[str], connect: list[str],
+                    backend: str | None = None) -> pathlib.Path:
+        """``agent-uavN.toml``: its autopilot (and backend, when given), mesh, photo queue and log;
+        ``agent_extra`` merged in."""
+        autopilot: dict[str, Any] = {"url": autopilot_url, "connect_timeout_s": AUTOPILOT_CONNECT_TIMEOUT_S}
+        if backend is not None:
+            autopilot["backend"] = backend
         cfg = {"uav_id": uid, "site": self.site, "mission": self.mission.id, "members": self.ids,
-               "autopilot": {"url": autopilot_url, "connect_timeout_s": AUTOPILOT_CONNECT_TIMEOUT_S},
+               "autopilot": autopilot,
                "mesh": {"mode": "peer", "listen": listen, "connect": connect,
                         **self.zenoh(f"uav{uid}", "peer", listen, connect)},
                "photos": {"queue_dir": str(self.out / "queue" / f"uav{uid}")},

@@ -27,7 +27,8 @@ from skynet.messages import Phase
 from skynet.mission import load_mission
 from skynet.ports import free_ports
 
-from .configs import LOOPBACK_HOST, RunConfigs, external_autopilot_url, takeoff_positions
+from .configs import (ARDUPILOT_SITL_PORT, ARDUPILOT_SITL_PORT_STEP, DEFAULT_AUTOPILOT_URL, LOOPBACK_HOST, RunConfigs,
+                      external_autopilot_url, takeoff_positions)
 from .processes import Child, Launcher
 
 #: Scheduling priority of the SITL processes (root only; else they run at the default).
@@ -54,6 +55,18 @@ RESTART_EXIT_WAIT_S = 30.0
 SAME_DEFECT_M = 0.2
 #: The Foxglove live connection's usual port (Foxglove's "Open connection" default).
 FOXGLOVE_PORT = 8765
+
+
+def autopilot_choice(args: argparse.Namespace) -> tuple[str, str | None]:
+    """The built-in SITL's dialect and the agents' backend (None: the agent's default, pymavlink).
+    PX4 is flown through MAVSDK (the pymavlink backend flies ArduPilot GUIDED only)."""
+    flavour = getattr(args, "autopilot_flavour", "ardupilot") or "ardupilot"
+    backend = getattr(args, "backend", None)
+    if flavour == "px4" and args.autopilot == "builtin":
+        if backend == "pymavlink":
+            raise ValueError("--autopilot-flavour px4 with --backend pymavlink: PX4 is flown with --backend mavsdk")
+        backend = "mavsdk"
+    return flavour, backend
 
 
 def foxglove_address(host: str) -> str:
@@ -114,6 +127,9 @@ class LoopbackRun:
         self.secure = bool(getattr(args, "secure", False))
         if self.secure and args.emulate_4g:
             raise ValueError("--secure with --emulate-4g: the 4G relay needs a plain tcp/ router endpoint")
+        self.flavour, self.backend = autopilot_choice(args)
+        if args.autopilot == "external":
+            self.external_url(ids[0])  # a bad --autopilot-url template is bad input, before anything starts
         self.configs = RunConfigs(self.out, self.mission, pathlib.Path(args.mission).resolve(), ids,
                                   speedup=args.speedup, seed=args.seed, secure=self.secure,
                                   endpoints=endpoints or {}, listen_host=listen_host, full_mesh=full_mesh,
@@ -173,6 +189,13 @@ class LoopbackRun:
                                          env=self.env.get(name), nice=nice)
 
     # ---------------------------------------------------------------- phases
+    def external_url(self, uid: int) -> str:
+        """Where ``--autopilot external`` finds UAV ``uid``'s autopilot (--autopilot-url, --port-base/-step)."""
+        a = self.args
+        return external_autopilot_url(uid, getattr(a, "autopilot_url", None) or DEFAULT_AUTOPILOT_URL,
+                                      getattr(a, "port_base", ARDUPILOT_SITL_PORT),
+                                      getattr(a, "port_step", ARDUPILOT_SITL_PORT_STEP))
+
     async def __aenter__(self) -> LoopbackRun:
         return self
 
@@ -202,15 +225,19 @@ class LoopbackRun:
 
         takeoffs = takeoff_positions(self.mission, len(ids))
         agent_tomls = []
+        flavour, backend = self.flavour, self.backend
         for k, uid in enumerate(ids):
-            url = external_autopilot_url(uid)
             if args.autopilot == "builtin":
                 lat, lon, alt = frames.enu_to_geodetic(takeoffs[k], self.origin)
-                await self._start(f"sitl-uav{uid}", cfgs.sitl_argv(uid, sitl_ports[k], (lat, lon, alt)), "sitl",
-                                  nice=SIM_NICE)
-                url = f"tcp:127.0.0.1:{sitl_ports[k]}"
+                await self._start(f"sitl-uav{uid}", cfgs.sitl_argv(uid, sitl_ports[k], (lat, lon, alt), flavour),
+                                  "sitl", nice=SIM_NICE)
+                # px4: the SITL sends to the agent's MAVSDK, listening as on PX4 SITL's onboard link
+                url = (f"udpin://{LOOPBACK_HOST}:{sitl_ports[k]}" if flavour == "px4"
+                       else f"tcp:127.0.0.1:{sitl_ports[k]}")
+            else:
+                url = self.external_url(uid)
             listen, connect, self.agent_eps[uid] = cfgs.agent_mesh(k, agent_ports, gw_port)
-            agent_tomls.append(cfgs.write_agent(uid, url, listen, connect))
+            agent_tomls.append(cfgs.write_agent(uid, url, listen, connect, backend))
         for uid, toml in zip(ids, agent_tomls):
             await self._start(f"agent-uav{uid}", ["agent", "--config", str(toml)], f"agent uav{uid} ready",
                               timeout=AGENT_READY_TIMEOUT_S)

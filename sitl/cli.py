@@ -32,6 +32,14 @@ def register(subparsers) -> None:
                     "clients at once) and prints 'sitl N ready tcp:127.0.0.1:PORT' when listening. All timing "
                     "(EKF delay, failsafe timeouts, DISARM_DELAY, time_boot_ms) runs in simulated time.")
     p.add_argument("-I", "--instance", type=int, default=0, help="instance N: TCP port 5760+10*N, sysid N+1")
+    p.add_argument("--autopilot", choices=["ardupilot", "px4"], default="ardupilot",
+                   help="the dialect: ardupilot (ArduCopter GUIDED, TCP 5760+10*N; default) or px4 (PX4 modes, "
+                        "OFFBOARD rules and parameter names; UDP from 127.0.0.1:14580+N to the companion at "
+                        "127.0.0.1:14540+N, as PX4 SITL's onboard link, and no TCP server unless --port)")
+    p.add_argument("--companion-port", type=int, default=None, metavar="PORT",
+                   help="px4: the companion's UDP port (default 14540+N)")
+    p.add_argument("--udp-local-port", type=int, default=None, metavar="PORT",
+                   help="px4: the UDP port it sends from (default 14580+N; 0 = any free one)")
     p.add_argument("--home", default=DEFAULT_HOME, metavar="LAT,LON,ALT,HEADING",
                    help="home: latitude, longitude (WGS84 deg), altitude m AMSL, heading deg from north "
                         "(default %(default)s)")
@@ -69,7 +77,8 @@ def register(subparsers) -> None:
                         "MCAP file, topic /sitl/truth (see sitl/truth.py); the loopback's report takes its "
                         "separation and clearance from it")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
-                   help="set an ArduCopter parameter at boot, e.g. FS_GCS_ENABLE=1 (repeatable)")
+                   help="set a parameter of the dialect at boot, e.g. FS_GCS_ENABLE=1 or, with --autopilot px4, "
+                        "COM_OBL_RC_ACT=5 (repeatable)")
     add_camera_arguments(p)
     p.set_defaults(func="sitl.sitl_command:run_sitl")
 

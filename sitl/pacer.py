@@ -42,6 +42,12 @@ class Pacer:
         mono_of_sim = self._wall0_s + (sim_t_s - self._sim0_s) / self.speedup
         return time.time_ns() - int((time.monotonic() - mono_of_sim) * NS_PER_S)
 
+    def sim_now_s(self) -> float:
+        """The simulated time the wall clock stands for now (ahead of the vehicle's while it catches up
+        after a starved moment, by at most the backlog it catches up)."""
+        ahead = self._sim0_s + (time.monotonic() - self._wall0_s) * self.speedup
+        return min(max(ahead, self.v.t_s), self.v.t_s + MAX_BACKLOG_WALL_S * self.speedup)
+
     async def run(self, stop: asyncio.Event) -> None:
         v = self.v
         dt = v.sim.dt_s

@@ -17,6 +17,8 @@ from sitl.camera import camera_from_args
 from sitl.camera_api import TriggeredCamera
 from sitl.mavlink import EndpointError, serve
 from sitl.mavlink.signing import KEY_LEN
+from sitl.mavlink.px4_dialect import PX4_COMPANION_PORT, PX4_LOCAL_PORT
+from sitl.px4_vehicle import PX4_DEFAULT_PARAMS, Px4Vehicle
 from sitl.sim import GpsGrade, SimConfig
 from sitl.truth import TruthLog
 from sitl.vehicle import DEFAULT_PARAMS, Vehicle, VehicleConfig
@@ -40,16 +42,16 @@ def _floats(text: str, n: tuple[int, ...], what: str) -> list[float]:
     return vals
 
 
-def _params(items: list[str]) -> dict[str, float]:
-    """``--param NAME=VALUE`` items as overrides of DEFAULT_PARAMS."""
+def _params(items: list[str], known: dict[str, float]) -> dict[str, float]:
+    """``--param NAME=VALUE`` items as overrides of the dialect's parameters ``known``."""
     params = {}
     for item in items:
         name, sep, value = item.partition("=")
         name = name.strip().upper()
         if not sep:
             raise ValueError(f"--param {item!r} is not NAME=VALUE")
-        if name not in DEFAULT_PARAMS:
-            raise ValueError(f"--param {name!r} is not one of {', '.join(sorted(DEFAULT_PARAMS))}")
+        if name not in known:
+            raise ValueError(f"--param {name!r} is not one of {', '.join(sorted(known))}")
         params[name] = float(value)
     return params
 
@@ -67,7 +69,8 @@ def build_vehicle(args: argparse.Namespace, camera_factory: CameraFactory | None
     to = math.radians(from_deg + 180.0)
     wind_enu = (speed * math.sin(to), speed * math.cos(to), 0.0)
     tdist = tuple(_floats(args.torque_dist, (3,), "--torque-dist"))
-    params = _params(args.param)
+    px4 = getattr(args, "autopilot", "ardupilot") == "px4"
+    params = _params(args.param, PX4_DEFAULT_PARAMS if px4 else DEFAULT_PARAMS)
     if not math.isfinite(args.geoid_separation_m):
         raise ValueError(f"--geoid-separation-m {args.geoid_separation_m} is not finite")
     home = Origin(lat, lon, alt_amsl_m)
@@ -78,7 +81,7 @@ def build_vehicle(args: argparse.Namespace, camera_factory: CameraFactory | None
     cfg = VehicleConfig(sysid=sysid, home=home, geoid_separation_m=args.geoid_separation_m, heading_deg=heading,
                         ekf_delay_s=args.ekf_delay, rc_mode_switch=args.rc_mode_switch,
                         params=tuple(params.items()))
-    vehicle = Vehicle(cfg, sim_cfg, np.random.default_rng(args.seed))
+    vehicle = (Px4Vehicle if px4 else Vehicle)(cfg, sim_cfg, np.random.default_rng(args.seed))
     vehicle.camera = (camera_factory or camera_from_args)(args, home, args.instance)
     return vehicle
 
@@ -100,7 +103,15 @@ def run_sitl(args: argparse.Namespace) -> int:
         except SecretFileError as exc:
             print(f"skynet sitl: --signing-key-file: {exc}", file=sys.stderr)
             return EXIT_USAGE
-    port = args.port if args.port is not None else BASE_PORT + PORT_STRIDE * args.instance
+    outs, udp_local = list(args.out), 0
+    if args.autopilot == "px4":
+        # PX4 SITL's onboard link: UDP from 14580+I to the companion at 14540+I; no TCP server
+        port = args.port
+        companion = args.companion_port if args.companion_port is not None else PX4_COMPANION_PORT + args.instance
+        outs.insert(0, f"udp:127.0.0.1:{companion}")
+        udp_local = args.udp_local_port if args.udp_local_port is not None else PX4_LOCAL_PORT + args.instance
+    else:
+        port = args.port if args.port is not None else BASE_PORT + PORT_STRIDE * args.instance
     truth = None
     if args.truth_log is not None:
         try:
@@ -109,8 +120,8 @@ def run_sitl(args: argparse.Namespace) -> int:
             print(f"skynet sitl: --truth-log: {exc}", file=sys.stderr)
             return EXIT_USAGE
     try:
-        return serve(vehicle, port=port, instance=args.instance, speedup=args.speedup, outs=args.out,
-                     signing_key=key, truth=truth)
+        return serve(vehicle, port=port, instance=args.instance, speedup=args.speedup, outs=outs,
+                     signing_key=key, truth=truth, udp_local_port=udp_local)
     except EndpointError as exc:
         print(f"skynet sitl: {exc}", file=sys.stderr)
         return EXIT_FAILED

@@ -33,7 +33,7 @@ from sitl.copter_params import CM_PER_M, DEFAULT_PARAMS, SPEED_PARAM_OF_TYPE, SY
 from sitl.gcs_failsafe import FailsafeChange, GcsFailsafe, mode_of_action
 from sitl.guided import GuidedTargets, bearing_to
 from sitl.sim import Sim, SimConfig
-from sitl.vehicle_config import Event, StatusText, VehicleConfig
+from sitl.vehicle_config import Dialect, Event, StatusText, VehicleConfig
 
 __all__ = ["DEFAULT_PARAMS", "CopterMode", "Event", "MavResult", "StatusText", "Vehicle", "VehicleConfig"]
 
@@ -71,6 +71,8 @@ class RtlPhase(enum.Enum):
 
 class Vehicle:
     """One simulated ArduCopter. Call :meth:`advance` with simulated time; read state; call commands."""
+
+    dialect = Dialect.ARDUPILOT
 
     def __init__(self, cfg: VehicleConfig, sim_cfg: SimConfig, rng: np.random.Generator):
         self.cfg = cfg
@@ -304,6 +306,18 @@ class Vehicle:
         self._takeoff_t = self.t_s
         return MavResult.ACCEPTED
 
+    def do_set_mode(self, base_mode: float, custom: float, sub: float) -> MavResult:
+        """MAV_CMD_DO_SET_MODE: param2 is the ArduCopter mode number."""
+        return self.set_mode(int(custom))
+
+    def set_custom_mode(self, custom_mode: int) -> MavResult:
+        """SET_MODE: custom_mode is the ArduCopter mode number."""
+        return self.set_mode(custom_mode)
+
+    def takeoff_command(self, param7: float) -> MavResult:
+        """MAV_CMD_NAV_TAKEOFF: param7 is the altitude above home (ArduCopter in GUIDED)."""
+        return self.takeoff(float(param7))
+
     def land(self) -> MavResult:
         self._enter_mode(CopterMode.LAND)
         return MavResult.ACCEPTED
@@ -352,6 +366,11 @@ class Vehicle:
         self._apply_speeds()
         return True
 
+    @property
+    def mav_params(self) -> dict[str, float]:
+        """The parameters MAVLink sees (by name)."""
+        return self.params
+
     def _wpnav(self, name: str) -> float:
         return wpnav_mps(self.params, name)
 
@@ -381,6 +400,16 @@ class Vehicle:
     def home_alt_amsl_m(self) -> float:
         """Home's altitude above mean sea level, m."""
         return self.home.alt_amsl_m
+
+    @property
+    def origin_alt_amsl_m(self) -> float:
+        """The EKF origin's altitude (GPS_GLOBAL_ORIGIN), m AMSL: home's on ArduCopter."""
+        return self.home.alt_amsl_m
+
+    @property
+    def relative_frame_bias_m(self) -> float:
+        """How much higher than asked a relative-altitude setpoint is flown, m (none on ArduCopter)."""
+        return 0.0
 
     @property
     def geoid_separation_m(self) -> float:

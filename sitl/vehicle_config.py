@@ -28,6 +28,13 @@ class VehicleConfig:
     params: tuple = ()              # (NAME, value) overrides of DEFAULT_PARAMS
 
 
+class Dialect(enum.Enum):
+    """Whose MAVLink the vehicle speaks: ArduCopter's (the default) or PX4's (sitl.px4_vehicle)."""
+
+    ARDUPILOT = "ardupilot"
+    PX4 = "px4"
+
+
 @dataclasses.dataclass(frozen=True, slots=True)
 class StatusText:
     """A STATUSTEXT to send: severity and text (at most 50 characters on the wire)."""

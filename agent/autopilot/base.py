@@ -26,6 +26,7 @@ from collections.abc import AsyncIterator, Awaitable, Callable
 from typing import Any, Generic, Protocol, TypeVar
 
 from skynet.ardupilot import MavResult, result_name
+from skynet.px4 import MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4
 from skynet.supervision import GaveUp, Policy, Supervisor, backoff, supervise
 
 T = TypeVar("T")
@@ -40,6 +41,20 @@ PHOTO_QUEUE_LEN = 1024
 STATE_POLL_S = 0.25
 #: Arming refusals are retried this often until the caller's time limit (s).
 ARM_RETRY_S = 1.0
+
+
+class AutopilotKind(enum.Enum):
+    """Which flight stack flies the vehicle (HEARTBEAT.autopilot): its modes, parameter names and
+    the altitude datum of its commands differ."""
+
+    UNKNOWN = "unknown"
+    ARDUPILOT = "ardupilot"
+    PX4 = "px4"
+
+    @classmethod
+    def of_heartbeat(cls, autopilot: int) -> AutopilotKind:
+        """From HEARTBEAT.autopilot (MAV_AUTOPILOT)."""
+        return {MAV_AUTOPILOT_ARDUPILOTMEGA: cls.ARDUPILOT, MAV_AUTOPILOT_PX4: cls.PX4}.get(int(autopilot), cls.UNKNOWN)
 
 
 class LinkState(enum.Enum):
@@ -192,6 +207,8 @@ class BackendBase:
 
     def __init__(self, arm_policy: Policy | None = None) -> None:
         self.state: VehicleState | None = None
+        #: the flight stack, known from the vehicle's first HEARTBEAT
+        self.autopilot_kind = AutopilotKind.UNKNOWN
         self.texts: list[str] = []  # recent STATUSTEXTs, newest last
         self.arm_policy: Policy = backoff(ARM_RETRY_S, 1.0, ARM_RETRY_S) if arm_policy is None else arm_policy
         self._tele: LatestFanout[VehicleState] = LatestFanout()

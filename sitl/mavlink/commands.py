@@ -6,16 +6,19 @@ SET_MODE message id), as ArduPilot does.
 
 from __future__ import annotations
 
+import math
+
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from skynet.ardupilot import MavResult
 from sitl.mavlink.camera_trigger import CameraTrigger
 from sitl.mavlink.link import Link
 from sitl.mavlink.streams import set_message_interval
-from sitl.mavlink.targets import reposition
+from sitl.mavlink.targets import reposition, reposition_px4
 from sitl.mavlink.telemetry import Telemetry
 from sitl.mavlink.wire import command_ack, flag
 from sitl.vehicle import Vehicle
+from sitl.vehicle_config import Dialect
 
 #: MAV_CMD_COMPONENT_ARM_DISARM param2 that forces arming / disarming past the checks (ArduPilot's magic)
 FORCE_ARM_DISARM_MAGIC = 21196
@@ -46,8 +49,8 @@ class CommandHandler:
             link.send(command_ack(link.enc, msg.command, result, msg))
 
     def handle_set_mode(self, link: Link, msg) -> None:
-        """SET_MODE: custom_mode is the ArduCopter mode number."""
-        result = self.v.set_mode(msg.custom_mode)
+        """SET_MODE: custom_mode is the dialect's (an ArduCopter mode number, PX4's main/sub word)."""
+        result = self.v.set_custom_mode(msg.custom_mode)
         link.send(command_ack(link.enc, SET_MODE_ACK_COMMAND, result, msg))
 
     def command(self, link: Link, msg) -> MavResult | None:
@@ -56,18 +59,18 @@ class CommandHandler:
         c = msg.command
         p = command_params(msg)
         if c == M.MAV_CMD_DO_SET_MODE:
-            return v.set_mode(int(p[1]))
+            return v.do_set_mode(p[0], p[1], p[2])
         if c == M.MAV_CMD_COMPONENT_ARM_DISARM:
-            force = int(round(p[1])) == FORCE_ARM_DISARM_MAGIC
+            force = math.isfinite(p[1]) and int(round(p[1])) == FORCE_ARM_DISARM_MAGIC  # MAVSDK sends NaN
             return v.arm(force) if flag(p[0]) else v.disarm(force)
         if c == M.MAV_CMD_NAV_TAKEOFF:
-            return v.takeoff(float(p[6]))
+            return v.takeoff_command(float(p[6]))
         if c == M.MAV_CMD_NAV_LAND:
             return v.land()
         if c == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             return v.rtl()
         if c == M.MAV_CMD_DO_REPOSITION:
-            return reposition(v, msg, p)
+            return reposition_px4(v, msg, p) if v.dialect is Dialect.PX4 else reposition(v, msg, p)
         if c == M.MAV_CMD_CONDITION_YAW:
             return v.condition_yaw(p[0], p[1], int(p[2]), flag(p[3]))
         if c == M.MAV_CMD_DO_CHANGE_SPEED:

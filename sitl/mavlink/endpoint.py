@@ -16,6 +16,7 @@ from sitl.mavlink import params
 from sitl.mavlink.camera_trigger import CameraTrigger
 from sitl.mavlink.commands import CommandHandler
 from sitl.mavlink.link import Link
+from sitl.mavlink.px4_dialect import PX4_DEFAULT_RATES_HZ
 from sitl.mavlink.signing import Signing
 from sitl.mavlink.streams import request_data_stream, send_due
 from sitl.mavlink.targets import target_global_int, target_local_ned
@@ -24,6 +25,7 @@ from sitl.mavlink.wire import STATUSTEXT_LEN, text
 from sitl.pacer import Pacer
 from sitl.truth import TruthLog
 from sitl.vehicle import Event, StatusText, Vehicle
+from sitl.vehicle_config import Dialect
 
 #: A client that does not read loses telemetry, not the vehicle: writes stop above this backlog, bytes
 WRITE_BUFFER_LIMIT = 1 << 20
@@ -46,9 +48,9 @@ class Endpoint:
     """Serves one vehicle; :meth:`run` until :meth:`stop`. ``truth``: a ground-truth log sampled as the
     simulation runs (closed by the caller)."""
 
-    def __init__(self, vehicle: Vehicle, port: int, instance: int = 0, speedup: float = 1.0,
+    def __init__(self, vehicle: Vehicle, port: int | None, instance: int = 0, speedup: float = 1.0,
                  outs: list[str] | None = None, host: str = "127.0.0.1", signing_key: bytes | None = None,
-                 truth: TruthLog | None = None):
+                 truth: TruthLog | None = None, udp_local_port: int = 0):
         self.v = vehicle
         self.truth = truth
         self.signing = Signing(signing_key)
@@ -58,12 +60,17 @@ class Endpoint:
         self.instance = instance
         self.speedup = float(speedup)
         self.outs = list(outs or [])
+        #: the local port of the UDP outputs (0: any), as PX4 SITL sends from 14580+I
+        self.udp_local_port = udp_local_port
+        self.rates = PX4_DEFAULT_RATES_HZ if vehicle.dialect is Dialect.PX4 else None
         self.links: list[Link] = []
         self.tel = Telemetry(vehicle, time.time())
         self.stop_event = asyncio.Event()
         self.trigger = CameraTrigger(vehicle, self.tel, self.broadcast)
         self.commands = CommandHandler(vehicle, self.tel, self.trigger)
         self.pacer = Pacer(vehicle, self.speedup, self._on_slice)
+        if vehicle.dialect is Dialect.PX4:
+            vehicle.arrival_clock = self.pacer.sim_now_s
 
     @property
     def steps_run(self) -> int:
@@ -80,7 +87,7 @@ class Endpoint:
                 writer.write(b)
 
         link = Link(f"tcp:{writer.get_extra_info('peername')}", send, self.v.cfg.sysid, self.v.t_s,
-                    self.signing, self._new_link_id())
+                    self.signing, self._new_link_id(), self.rates)
         self.links.append(link)
         try:
             while not self.stop_event.is_set():
@@ -109,9 +116,13 @@ class Endpoint:
                 for msg in link.feed(data):
                     endpoint.handle(link, msg)
 
-        transport, _ = await loop.create_datagram_endpoint(Proto, remote_addr=(host, int(port)))
+        local = (host, self.udp_local_port) if self.udp_local_port else None
+        try:
+            transport, _ = await loop.create_datagram_endpoint(Proto, remote_addr=(host, int(port)), local_addr=local)
+        except OSError as exc:
+            raise EndpointError(f"cannot open udp {local} -> {host}:{port}: {exc.strerror or exc}") from exc
         link = Link(f"udp:{host}:{port}", transport.sendto, self.v.cfg.sysid, self.v.t_s, self.signing,
-                    self._new_link_id())
+                    self._new_link_id(), self.rates)
         self.links.append(link)
 
     def _new_link_id(self) -> int:
@@ -187,13 +198,15 @@ class Endpoint:
 
     # -- main loop -----------------------------------------------------------------------------------
     async def run(self, ready: Callable[["Endpoint"], None] | None = None) -> None:
-        try:
-            server = await asyncio.start_server(self._tcp_client, self.host, self.port, reuse_address=True)
-        except OSError as exc:
-            raise EndpointError(f"cannot listen on tcp:{self.host}:{self.port}: {exc.strerror or exc}") from exc
+        server = None
+        if self.port is not None:
+            try:
+                server = await asyncio.start_server(self._tcp_client, self.host, self.port, reuse_address=True)
+            except OSError as exc:
+                raise EndpointError(f"cannot listen on tcp:{self.host}:{self.port}: {exc.strerror or exc}") from exc
+            self.port = server.sockets[0].getsockname()[1]
         for url in self.outs:
             await self._udp_out(url)
-        self.port = server.sockets[0].getsockname()[1]
         if ready is not None:
             ready(self)
         pacer = asyncio.create_task(self.pacer.run(self.stop_event))
@@ -201,26 +214,29 @@ class Endpoint:
             await self.stop_event.wait()
         finally:
             pacer.cancel()
-            server.close()
             for link in list(self.links):
                 link.closed = True
-            try:
-                await asyncio.wait_for(server.wait_closed(), CLOSE_TIMEOUT_S)
-            except (asyncio.TimeoutError, Exception):
-                pass
+            if server is not None:
+                server.close()
+                try:
+                    await asyncio.wait_for(server.wait_closed(), CLOSE_TIMEOUT_S)
+                except (asyncio.TimeoutError, Exception):
+                    pass
 
 
-def serve(vehicle: Vehicle, port: int, instance: int = 0, speedup: float = 1.0, outs: list[str] | None = None,
-          signing_key: bytes | None = None, truth: TruthLog | None = None) -> int:
-    """Run the endpoint until SIGTERM/SIGINT; prints the ready line. Returns the exit code.
-    ``truth`` is sampled as the simulation runs and closed at the end."""
+def serve(vehicle: Vehicle, port: int | None, instance: int = 0, speedup: float = 1.0, outs: list[str] | None = None,
+          signing_key: bytes | None = None, truth: TruthLog | None = None, udp_local_port: int = 0) -> int:
+    """Run the endpoint until SIGTERM/SIGINT; prints the ready line (the TCP port, or without one the
+    UDP outputs). Returns the exit code. ``truth`` is sampled as the simulation runs and closed at the end."""
 
     async def main() -> None:
-        ep = Endpoint(vehicle, port, instance, speedup, outs, signing_key=signing_key, truth=truth)
+        ep = Endpoint(vehicle, port, instance, speedup, outs, signing_key=signing_key, truth=truth,
+                      udp_local_port=udp_local_port)
         install_shutdown(on_first=ep.stop, forced_exit_code=FORCED_EXIT_CODE)
 
         def ready(e: Endpoint) -> None:
-            print(f"sitl {instance} ready tcp:{e.host}:{e.port}", flush=True)
+            where = f"tcp:{e.host}:{e.port}" if e.port is not None else " ".join(e.outs)
+            print(f"sitl {instance} ready {where}", flush=True)
 
         await ep.run(ready)
 

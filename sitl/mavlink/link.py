@@ -21,7 +21,7 @@ class Link:
     ``signing``, outgoing packets are signed with ``link_id``."""
 
     def __init__(self, name: str, send: Callable[[bytes], object], sysid: int, now_s: float,
-                 signing: Signing | None = None, link_id: int = 0):
+                 signing: Signing | None = None, link_id: int = 0, default_rates_hz: dict[int, float] | None = None):
         self.name = name
         self._send = send
         self.link_id = link_id
@@ -30,7 +30,8 @@ class Link:
             signing.configure(self.enc, link_id)
         self.parser = M.MAVLink(None, srcSystem=sysid, srcComponent=AUTOPILOT_COMPONENT)
         self.parser.robust_parsing = True
-        self.interval_s = {mid: 1.0 / hz for mid, hz in DEFAULT_RATES_HZ.items()}
+        rates = DEFAULT_RATES_HZ if default_rates_hz is None else default_rates_hz
+        self.interval_s = {mid: 1.0 / hz for mid, hz in rates.items()}
         self.due_s = {mid: now_s for mid in self.interval_s}
         self.closed = False
         self.bad_bytes = 0

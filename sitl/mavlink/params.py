@@ -18,25 +18,25 @@ def _name(param_id) -> str:
 
 def param_value(v: Vehicle, link: Link, name: str):
     """PARAM_VALUE of ``name`` encoded for ``link``."""
-    names = sorted(v.params)
-    return link.enc.param_value_encode(name.encode(), float(v.params[name]), M.MAV_PARAM_TYPE_REAL32,
+    names = sorted(v.mav_params)
+    return link.enc.param_value_encode(name.encode(), float(v.mav_params[name]), M.MAV_PARAM_TYPE_REAL32,
                                        len(names), names.index(name))
 
 
 def request_list(v: Vehicle, link: Link) -> None:
     """PARAM_REQUEST_LIST: every parameter, in index order."""
-    for name in sorted(v.params):
+    for name in sorted(v.mav_params):
         link.send(param_value(v, link, name))
 
 
 def request_read(v: Vehicle, link: Link, msg) -> None:
     """PARAM_REQUEST_READ by name (param_index < 0) or by index; unknown ones get no answer."""
-    names = sorted(v.params)
+    names = sorted(v.mav_params)
     if msg.param_index < 0:
         name = _name(msg.param_id)
     else:
         name = names[msg.param_index] if msg.param_index < len(names) else ""
-    if name in v.params:
+    if name in v.mav_params:
         link.send(param_value(v, link, name))
 
 

@@ -70,7 +70,7 @@ def target_local_ned(v: Vehicle, msg) -> None:
 def _height_rel_m(v: Vehicle, frame: int, alt_m: float) -> float | None:
     """Height above home (m) of a wire altitude in ``frame``, None for a frame we do not take."""
     if frame in RELATIVE_ALT_FRAMES:
-        return float(alt_m)
+        return float(alt_m) + v.relative_frame_bias_m
     if frame in AMSL_FRAMES:
         return float(alt_m) - v.home_alt_amsl_m
     return None
@@ -90,6 +90,15 @@ def target_global_int(v: Vehicle, msg) -> None:
     if (msg.type_mask & POSITION_IGNORE) != POSITION_IGNORE:
         pos = _enu_of(v, from_deg_e7(msg.lat_int), from_deg_e7(msg.lon_int), height_rel_m)
     apply_target(v, pos, (msg.vy, msg.vx, -msg.vz), msg.type_mask, msg.yaw, msg.yaw_rate)
+
+
+def reposition_px4(v, msg, p: list[float]) -> MavResult:
+    """MAV_CMD_DO_REPOSITION on PX4: altitude AMSL whatever the frame; flown in AUTO.LOITER."""
+    if msg.get_type() == "COMMAND_INT":
+        lat, lon, alt = from_deg_e7(msg.x), from_deg_e7(msg.y), float(msg.z)
+    else:
+        lat, lon, alt = float(p[4]), float(p[5]), float(p[6])
+    return v.reposition_amsl(lat, lon, alt, bool(int(p[1]) & M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE))
 
 
 def reposition(v: Vehicle, msg, p: list[float]) -> MavResult:

@@ -18,7 +18,9 @@ from skynet.frames import enu_to_geodetic
 from sitl.mavlink.wire import (CA_PER_A, HJ_PER_WH, INT16_UNKNOWN, MV_PER_V, PERCENT, UINT16_MAX_VALID,
                                UINT16_UNKNOWN, US_PER_S, cm, deg_e7, heading_cdeg, heading_deg, mm)
 from sitl.sim import GpsGrade
+from sitl.mavlink.px4_dialect import PX4_CAPABILITIES, PX4_VERSION, px4_heartbeat
 from sitl.vehicle import Vehicle
+from sitl.vehicle_config import Dialect
 
 #: The sensors SYS_STATUS reports present and enabled (all healthy once the EKF has a position)
 SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_3D_MAG
@@ -89,6 +91,8 @@ class Telemetry:
         """The message ``msgid`` now, or None if this vehicle does not have it (yet)."""
         v, mav, sim = self.v, self.mav, self.v.sim
         tb = v.time_boot_ms
+        if msgid == M.MAVLINK_MSG_ID_HEARTBEAT and v.dialect is Dialect.PX4:
+            return px4_heartbeat(mav, v)
         if msgid == M.MAVLINK_MSG_ID_HEARTBEAT:
             base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
             if v.mode == CopterMode.GUIDED:
@@ -149,9 +153,12 @@ class Telemetry:
             if not v.home_set:
                 return None
             h = v.home
-            return mav.gps_global_origin_encode(deg_e7(h.lat_deg), deg_e7(h.lon_deg), mm(v.home_alt_amsl_m),
+            return mav.gps_global_origin_encode(deg_e7(h.lat_deg), deg_e7(h.lon_deg), mm(v.origin_alt_amsl_m),
                                                 self.unix_usec)
         if msgid == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            if v.dialect is Dialect.PX4:
+                return mav.autopilot_version_encode(PX4_CAPABILITIES, PX4_VERSION, 0, 0, 0, [0] * 8, [0] * 8,
+                                                    [0] * 8, 0, 0, v.cfg.sysid)
             return mav.autopilot_version_encode(CAPABILITIES, _version_word(*ARDUCOPTER_VERSION), 0, 0, 0,
                                                 [0] * 8, [0] * 8, [0] * 8, 0, 0, v.cfg.sysid)
         return None

@@ -40,7 +40,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from skynet.ardupilot import CopterMode, MavResult
 from skynet.supervision import GaveUp, Policy, Supervisor, backoff, supervise
 
-from ..base import BackendBase, CommandRefused, LinkState, NotConnected
+from ..base import AutopilotKind, BackendBase, CommandRefused, LinkState, NotConnected
 from .commands import MS_PER_S, Exchanges, position_target
 from .link import MavlinkLink, enable_signing
 from .telemetry import DEFAULT_RATES_HZ, TelemetryDecoder, cstr, photo_captured
@@ -248,6 +248,10 @@ class MavlinkAutopilot(BackendBase):
         if src != self.target_system:
             return False
         self.target_component = msg.get_srcComponent()
+        kind = AutopilotKind.of_heartbeat(msg.autopilot)
+        if kind is not self.autopilot_kind:
+            log.info("autopilot is %s (HEARTBEAT.autopilot %d)", kind.value, msg.autopilot)
+            self.autopilot_kind = kind
         old = self._decoder.fields["custom_mode"]
         self._decoder.heartbeat(msg)
         if old != msg.custom_mode and old != -1:
@@ -286,6 +290,11 @@ class MavlinkAutopilot(BackendBase):
                                  f"mode still {self.state.mode if self.state else '?'} after asking {name}") from None
 
     async def arm(self, timeout_s: float = 60.0) -> None:
+        if self.autopilot_kind is AutopilotKind.PX4:
+            # PX4 has no GUIDED: its OFFBOARD rules are flown by the mavsdk backend
+            raise CommandRefused(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, MavResult.UNSUPPORTED,
+                                 "the pymavlink backend flies ArduPilot GUIDED; for PX4 use backend 'mavsdk'")
+
         async def attempt() -> None:
             st = await self.wait_ready(max(0.1, deadline - time.monotonic()))
             if st.custom_mode != CopterMode.GUIDED:

@@ -31,6 +31,11 @@ Choices, and why:
   takeoff.
 * **Takeoff altitude**: against ArduPilot, MAVSDK keeps ``set_takeoff_altitude``
   locally and puts it into NAV_TAKEOFF param7 (relative to home).
+* **PX4** (known from HEARTBEAT.autopilot) has no GUIDED: targets go to OFFBOARD with AMSL altitude
+  (its relative frame is biased), entered from the first target after takeoff and re-entered while
+  the agent means to fly targets; hold, land and RTL leave it for AUTO.LOITER, AUTO.LAND, AUTO.RTL;
+  a mode we did not command is logged and queued on ``mode_events`` and not fought
+  (:mod:`.px4_offboard`).
 * **Refusals** are typed (:mod:`.errors`).
 * **Streams**: every new link is asked for the telemetry rates (:mod:`.streams`);
   giving up on them is logged at ERROR and listed by :meth:`problems`.
@@ -52,13 +57,15 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from skynet.ardupilot import MavResult
 
-from ..base import BackendBase, CommandRefused, LinkState, NotConnected
+from ..base import AutopilotKind, BackendBase, CommandRefused, LinkState, NotConnected
 from .camera import CMD_IMAGE_START_CAPTURE, SeenCaptures, ack_result, from_capture_info, from_image_captured
 from .camera import start_capture_command
 from .connection import Session, pump, to_mavsdk_url
 from .errors import MavsdkCommandRefused
+from .px4_flight import Px4FlightMixin
+from .px4_offboard import Intent, OffboardIntent
 from .streams import DEFAULT_RATES_HZ, LinkRequests
-from .telemetry import MavsdkTelemetry
+from .telemetry import NOT_A_VEHICLE, MavsdkTelemetry
 
 log = logging.getLogger(__name__)
 
@@ -73,9 +80,11 @@ AUTOPILOT_COMPONENT = mavlink.MAV_COMP_ID_AUTOPILOT1
 
 #: Time to see the armed flag after MAVSDK's arm returned (s).
 ARM_CONFIRM_S = 3.0
+#: Mode changes kept for the agent (newest dropped when full), as the pymavlink backend's
+MODE_EVENTS_LEN = 64
 
 
-class MavsdkAutopilot(BackendBase):
+class MavsdkAutopilot(Px4FlightMixin, BackendBase):
     """A vehicle reached through MAVSDK 4.x (see module docstring).
 
     ``system_id``/``component_id`` are ours (255/191, as the pymavlink backend, so that
@@ -106,6 +115,9 @@ class MavsdkAutopilot(BackendBase):
         self._captures = SeenCaptures()
         self._camera_ids: list[int] = []
         self._closing = False
+        self._px4 = OffboardIntent()
+        self._entering: asyncio.Task | None = None
+        self.mode_events: asyncio.Queue[tuple[str, str]] = asyncio.Queue(maxsize=MODE_EVENTS_LEN)
 
     # ------------------------------------------------------------------ link
     @property
@@ -143,6 +155,8 @@ class MavsdkAutopilot(BackendBase):
             if not await self._session.find_autopilot(timeout_s):
                 raise NotConnected(f"no autopilot on {url} ({murl}) within {timeout_s:.0f} s")
             self._telemetry.is_ardupilot = self.is_ardupilot
+            self._set_kind(AutopilotKind.ARDUPILOT if self.is_ardupilot else AutopilotKind.PX4
+                           if "PX4" in self._session.autopilot_name.upper() else AutopilotKind.UNKNOWN)
             self._start_tasks()
         self._set_link(LinkState.CONNECTED)
 
@@ -181,7 +195,14 @@ class MavsdkAutopilot(BackendBase):
     def _on_heartbeat(self, msg) -> bool:
         if msg.component_id != AUTOPILOT_COMPONENT or msg.system_id != self._session.sysid():
             return False
-        changed = self._telemetry.on_heartbeat(json.loads(msg.fields_json))
+        fields = json.loads(msg.fields_json)
+        if "autopilot" in fields and fields.get("type") not in NOT_A_VEHICLE:
+            self._set_kind(AutopilotKind.of_heartbeat(fields["autopilot"]))
+        old = self._telemetry.fields["mode"]
+        changed = self._telemetry.on_heartbeat(fields)
+        new = self._telemetry.fields["mode"]
+        if self.is_px4 and new != old:
+            self._note_mode(new)
         self._tick_only()
         return changed
 
@@ -240,6 +261,9 @@ class MavsdkAutopilot(BackendBase):
 
     async def takeoff(self, alt_rel_m: float) -> None:
         action = self._session.plugins.action if self._session.plugins else None
+        if self.is_px4:
+            self._px4.commanded(Intent.FLY)  # PX4 ends the takeoff in AUTO.LOITER: the first target enters OFFBOARD
+        # PX4: PARAM_SET MIS_TAKEOFF_ALT (above home) then NAV_TAKEOFF param7 NaN; ArduPilot: param7 relative
         await self._call(CMD_TAKEOFF, lambda: action.set_takeoff_altitude(float(alt_rel_m)))
         await self._call(CMD_TAKEOFF, lambda: action.takeoff())
 
@@ -256,6 +280,9 @@ class MavsdkAutopilot(BackendBase):
             self.stats["vel_ff_dropped"] += 1
         if self.setpoints == "goto":
             await self._goto(lat_deg, lon_deg, alt_rel_m, yaw_rad)
+            return
+        if self.is_px4:
+            await self._px4_target(lat_deg, lon_deg, alt_rel_m, yaw_rad)
             return
         sp = PositionGlobalYaw(float(lat_deg), float(lon_deg), float(alt_rel_m), self._yaw_deg(yaw_rad),
                                PositionGlobalYaw.AltitudeType.REL_HOME)
@@ -274,16 +301,24 @@ class MavsdkAutopilot(BackendBase):
 
     async def hold(self) -> None:
         """Hold here in GUIDED: a target at the current position (resuming is one more
-        target). Outside GUIDED, enter it with offboard.start."""
+        target). Outside GUIDED, enter it with offboard.start. PX4: AUTO.LOITER, until a target
+        leaves the held position."""
         st = self.state
         if st is None:
             raise NotConnected("no telemetry yet")
+        if self.is_px4:
+            self._px4.commanded(Intent.HOLD, (st.lat_deg, st.lon_deg, st.alt_rel_m))
+            await self._call(CMD_DO_SET_MODE, lambda: self._session.plugins.action.hold())
+            return
         await self.set_target(st.lat_deg, st.lon_deg, st.alt_rel_m, None, st.att_rpy_rad[2])
         if self.setpoints == "offboard" and st.mode != "GUIDED":
             await self._call(CMD_DO_SET_MODE, lambda: self._session.plugins.offboard.start())
 
     async def set_mode(self, name: str, timeout_s: float = 3.0) -> None:
         """The modes MAVSDK can reach: GUIDED (armed only), LAND, RTL, LOITER."""
+        if name == "GUIDED" and self.is_px4:
+            await self._px4_fly()
+            return
         if name == "GUIDED":
             if self.state is None or not self.state.armed:
                 raise CommandRefused(CMD_DO_SET_MODE, MavResult.UNSUPPORTED,
@@ -305,9 +340,13 @@ class MavsdkAutopilot(BackendBase):
                                      f"mode still {self.state.mode} after asking {name}") from None
 
     async def land(self) -> None:
+        if self.is_px4:
+            self._px4.commanded(Intent.LAND)
         await self._call(CMD_LAND, lambda: self._session.plugins.action.land())
 
     async def rtl(self) -> None:
+        if self.is_px4:
+            self._px4.commanded(Intent.RTL)
         await self._call(CMD_DO_SET_MODE, lambda: self._session.plugins.action.return_to_launch())
 
     # ---------------------------------------------------------------- camera
@@ -365,6 +404,9 @@ class MavsdkAutopilot(BackendBase):
     # ----------------------------------------------------------------- close
     async def close(self) -> None:
         self._closing = True
+        if self._entering is not None:
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await self._entering
         await self._requests.close()
         for t in self._tasks:
             t.cancel()

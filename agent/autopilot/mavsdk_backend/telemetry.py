@@ -12,9 +12,9 @@ evidence the EKF uses GPS: the GPS global origin is known, or STATUSTEXT said
 "using GPS". (Against real ArduCopter the MAVSDK health flags were seen never
 to turn true.)
 
-Modes: until the first HEARTBEAT gives the exact ArduCopter custom_mode
-(through mavlink_direct), MAVSDK's FlightMode is named with its ArduCopter
-equivalent.
+Modes: until the first HEARTBEAT gives the exact custom_mode (through
+mavlink_direct), MAVSDK's FlightMode is named with its ArduCopter equivalent
+or, for PX4, with PX4's name (AUTO.LOITER for MAVSDK's HOLD; skynet.px4).
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from skynet.ardupilot import mode_name
+from skynet.px4 import mode_label
 
 from ..base import VehicleState, blank_fields
 
@@ -33,6 +34,9 @@ from ..base import VehicleState, blank_fields
 ARDUCOPTER_NAME = {"OFFBOARD": "GUIDED", "HOLD": "LOITER", "RETURN_TO_LAUNCH": "RTL", "LAND": "LAND",
                    "STABILIZED": "STABILIZE", "MANUAL": "STABILIZE", "MISSION": "AUTO",
                    "ALTCTL": "ALT_HOLD", "POSCTL": "POSHOLD", "ACRO": "ACRO", "FOLLOW_ME": "FOLLOW"}
+#: MAVSDK FlightMode names -> PX4 mode names (skynet.px4.Px4Mode labels).
+PX4_NAME = {"HOLD": "AUTO.LOITER", "RETURN_TO_LAUNCH": "AUTO.RTL", "LAND": "AUTO.LAND", "TAKEOFF": "AUTO.TAKEOFF",
+            "MISSION": "AUTO.MISSION", "STABILIZED": "STABILIZED"}
 #: HEARTBEATs of these MAV_TYPEs come from ground stations and companions, not the vehicle.
 NOT_A_VEHICLE = (mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER)
 #: The STATUSTEXT ArduPilot's EKF sends once it uses GPS.
@@ -53,6 +57,7 @@ class MavsdkTelemetry:
     def __init__(self) -> None:
         self.fields: dict[str, Any] = blank_fields()
         self.is_ardupilot = False
+        self.is_px4 = False
         self.ready_reason = ""
         self.origin_ok = False
         self._have_pos = False
@@ -94,11 +99,13 @@ class MavsdkTelemetry:
         return changed
 
     def on_flight_mode(self, fm) -> bool:
-        if self._hb_mode and self.is_ardupilot:
-            return False  # the HEARTBEAT's custom_mode names the ArduCopter mode exactly
+        if self._hb_mode and (self.is_ardupilot or self.is_px4):
+            return False  # the HEARTBEAT's custom_mode names the mode exactly
         name = fm.name
         if self.is_ardupilot:
             name = ARDUCOPTER_NAME.get(name, name)
+        elif self.is_px4:
+            name = PX4_NAME.get(name, name)
         changed = self.fields["mode"] != name
         self.fields["mode"] = name
         return changed
@@ -108,7 +115,7 @@ class MavsdkTelemetry:
         if f.get("type") in NOT_A_VEHICLE or f.get("autopilot") == mavlink.MAV_AUTOPILOT_INVALID:
             return False
         cm = int(f.get("custom_mode", -1))
-        name = mode_name(cm) if self.is_ardupilot else self.fields["mode"]
+        name = mode_name(cm) if self.is_ardupilot else mode_label(cm) if self.is_px4 else self.fields["mode"]
         changed = cm != self.fields["custom_mode"] or name != self.fields["mode"]
         self._hb_mode = True
         self.fields.update(custom_mode=cm, mode=name,
