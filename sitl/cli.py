@@ -27,7 +27,8 @@ def add_camera_arguments(parser: argparse.ArgumentParser) -> None:
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
-        "sitl", help="simulated 3DR Solo with ArduCopter-compatible MAVLink on tcp:127.0.0.1:5760+10*N",
+        "sitl", help="simulated 3DR Solo speaking ArduCopter MAVLink on tcp:127.0.0.1:5760+10*N "
+                     "(or PX4's, --autopilot px4)",
         description="One simulated vehicle per process. Serves MAVLink 2 on TCP 127.0.0.1:5760+10*N (several "
                     "clients at once) and prints 'sitl N ready tcp:127.0.0.1:PORT' when listening. All timing "
                     "(EKF delay, failsafe timeouts, DISARM_DELAY, time_boot_ms) runs in simulated time.")

@@ -5,7 +5,8 @@ the autopilot is PX4 from its HEARTBEAT; the start parameters are PX4's (no Ardu
 PX4 would leave unanswered for a timeout); after takeoff (PX4 ends it in AUTO.LOITER) the first target
 enters OFFBOARD, flown in AMSL (PX4's relative frame would put it 2 (origin - home) = 3.5 m too high);
 hold leaves OFFBOARD for AUTO.LOITER and stays there; a mode a pilot sets from another link is
-reported as external and not fought.
+reported as external and not fought. The pymavlink backend (ArduPilot GUIDED) knows PX4 too, and
+refuses to arm it rather than fly it wrongly.
 """
 
 from __future__ import annotations
@@ -18,11 +19,13 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as M
 
-from agent.autopilot.base import AutopilotKind
+from agent.autopilot.base import AutopilotKind, CommandRefused
+from agent.autopilot.mavlink import MavlinkAutopilot
 from agent.autopilot.mavsdk_backend import MavsdkAutopilot
 from agent.config import AgentConfig
 from agent.vehicle import set_start_params
 from skynet import frames
+from skynet.ardupilot import MavResult
 from skynet.px4 import Px4Mode
 
 pytestmark = pytest.mark.timeout(240)
@@ -113,5 +116,20 @@ async def test_px4_params_offboard_hold_and_external_mode(spawn, free_ports):
         assert ("AUTO.RTL", "external") in events(ap)
         await ap.land()
         await until(lambda: ap.state.mode == "AUTO.LAND", 5, "land")
+    finally:
+        await ap.close()
+
+
+async def test_pymavlink_backend_knows_px4_and_refuses_to_fly_it(spawn, free_ports):
+    port, pilot_port = free_ports(2)
+    px4_sitl(spawn, port, pilot_port)
+    ap = MavlinkAutopilot()
+    try:
+        await ap.connect(f"udpin:127.0.0.1:{port}", 20)
+        assert ap.autopilot_kind is AutopilotKind.PX4
+        # its arming enters GUIDED, which PX4 does not have: a typed refusal naming the backend to use
+        with pytest.raises(CommandRefused, match="mavsdk") as exc:
+            await ap.arm(5)
+        assert exc.value.result == MavResult.UNSUPPORTED
     finally:
         await ap.close()

@@ -15,8 +15,22 @@ import sys
 
 import pytest
 
+from loopback.configs import external_autopilot_url
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
+
+
+def test_autopilot_url_template():
+    # the default: ArduPilot SITL instance I on TCP 5760 + 10 I, as before the flag existed
+    assert external_autopilot_url(2) == "tcp:127.0.0.1:5770"
+    assert external_autopilot_url(3, "udpin://0.0.0.0:{port}", 14540, 1) == "udpin://0.0.0.0:14542"
+    assert external_autopilot_url(1, "tcp:10.0.0.{i}:5760") == "tcp:10.0.0.0:5760"
+    with pytest.raises(ValueError, match="autopilot-url"):
+        external_autopilot_url(1, "tcp:{host}:{port}")
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
 
 
 def test_px4_loopback_mission(tmp_path):
