@@ -37,9 +37,11 @@ from __future__ import annotations
 import argparse
 import pathlib
 
-from .configs import ARDUPILOT_SITL_PORT, ARDUPILOT_SITL_PORT_STEP
-
 DEFAULT_MISSION = pathlib.Path(__file__).resolve().parents[1] / "deploy" / "missions" / "bridge-ch6.toml"
+#: TCP port of ArduPilot SITL instance 0, and the step between instances: the defaults of
+#: --port-base / --port-step, where ``--autopilot external`` expects instance I (5760 + 10 * I).
+ARDUPILOT_SITL_PORT = 5760
+ARDUPILOT_SITL_PORT_STEP = 10
 #: Seconds ``skynet loopback`` waits for the mission before it gives up.
 DEFAULT_TIMEOUT_S = 900.0
 

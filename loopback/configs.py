@@ -21,12 +21,9 @@ from skynet.mission import Mission
 from skynet.ports import free_ports
 from skynet.secure import secure_config
 
+from .cli import ARDUPILOT_SITL_PORT, ARDUPILOT_SITL_PORT_STEP
 from .toml_writer import toml_text
 
-#: TCP port of ArduPilot SITL instance 0, and the step between instances:
-#: where ``--autopilot external`` expects instance I at 5760 + 10 * I.
-ARDUPILOT_SITL_PORT = 5760
-ARDUPILOT_SITL_PORT_STEP = 10
 #: Seconds an agent waits for its autopilot's first heartbeat.
 AUTOPILOT_CONNECT_TIMEOUT_S = 60.0
 #: Without take-off points in the mission: the vehicles stand this far apart

@@ -157,7 +157,7 @@ class Endpoint:
             target_local_ned(v, msg)
         elif t == "SET_POSITION_TARGET_GLOBAL_INT":
             target_global_int(v, msg)
-        elif t == "REQUEST_DATA_STREAM":
+        elif t == "REQUEST_DATA_STREAM" and v.dialect is Dialect.ARDUPILOT:  # PX4 ignores it
             request_data_stream(link, msg, v.t_s)
         elif t == "PARAM_REQUEST_LIST":
             params.request_list(v, link)

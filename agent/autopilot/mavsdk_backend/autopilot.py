@@ -31,11 +31,8 @@ Choices, and why:
   takeoff.
 * **Takeoff altitude**: against ArduPilot, MAVSDK keeps ``set_takeoff_altitude``
   locally and puts it into NAV_TAKEOFF param7 (relative to home).
-* **PX4** (known from HEARTBEAT.autopilot) has no GUIDED: targets go to OFFBOARD with AMSL altitude
-  (its relative frame is biased), entered from the first target after takeoff and re-entered while
-  the agent means to fly targets; hold, land and RTL leave it for AUTO.LOITER, AUTO.LAND, AUTO.RTL;
-  a mode we did not command is logged and queued on ``mode_events`` and not fought
-  (:mod:`.px4_offboard`).
+* **PX4** (HEARTBEAT.autopilot) has no GUIDED: OFFBOARD with AMSL targets, left for hold, land
+  and RTL; a mode we did not command is reported on ``mode_events`` (:mod:`.px4_flight`).
 * **Refusals** are typed (:mod:`.errors`).
 * **Streams**: every new link is asked for the telemetry rates (:mod:`.streams`);
   giving up on them is logged at ERROR and listed by :meth:`problems`.
