@@ -24,7 +24,7 @@ from collections.abc import Callable, Sequence
 #: A module that does not exist yet is skipped.
 MODULES: tuple[str, ...] = (
     "agent.cli", "gateway.cli", "rcu.cli", "rcu.planning.cli", "sitl.cli", "loopback.cli", "skynet.logcli",
-    "skynet.certs_cli", "view.cli",
+    "skynet.certs_cli", "view.cli", "skynet.mission_cli",
 )
 
 
