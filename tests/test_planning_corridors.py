@@ -90,3 +90,22 @@ def test_a_doubling_back_best_falls_back_to_a_monotone_path(viaduct):
     # The corridor itself is a candidate, so the fallback is no dearer than it.
     assert kind in ("monotone", "corridor", "initial")
     assert cm(out[None])[0] <= cm(cm.encode(best)[None])[0]
+
+
+#: least cost found on bridge-ch5 by any optimiser at 10x the default budget (bench/planner.py)
+CH5_BEST_J = 109.45
+#: the issue's target for the median: within 1 % of the best-known cost
+MEDIAN_WITHIN = 0.01
+
+
+@pytest.mark.parametrize("seed", [15, 18, 30])
+def test_ch5_seeds_that_doubled_back_now_find_the_best_corridor(seed):
+    # Unseeded (the thesis's start), θ-PSO at these seeds ended at J = 123.8, 118.7 and 124.2,
+    # each plan overshooting the target and doubling back to it.
+    m = load_mission(pathlib.Path(__file__).parents[1] / "deploy" / "missions" / "bridge-ch5.toml")
+    cm = build_cost(m, [])
+    rng = np.random.default_rng(seed)
+    x0 = initial_population(m, cm, m.planner.particles, rng)
+    res = optimise("theta-pso", cm, cm.lo_vec, cm.hi_vec, x0, m.planner.iterations, rng)
+    assert res.cost <= (1 + MEDIAN_WITHIN) * CH5_BEST_J
+    assert not doubles_back(cm.full_path(res.x), m.start, m.target)
