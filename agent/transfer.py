@@ -18,11 +18,14 @@ import numpy as np
 from skynet.messages import Phase
 from skynet.plan import Plan
 
+from skynet.formation import TRANSFER_LAYER_MARGIN_M
+
 from . import initcheck
 from .config import FlightConfig
 
-#: extra clearance over 2·r_Q for the transfer (tracking error plus speed times state latency), m
-TRANSFER_MARGIN_M = 1.0
+#: extra clearance over 2·r_Q for the transfer (skynet.formation: the loader checks the site's
+#: ceiling against the layers it gives), m
+TRANSFER_MARGIN_M = TRANSFER_LAYER_MARGIN_M
 #: the carrot flown at leads the vehicle by this much flight time along its route, s
 CARROT_LEAD_S = 1.0
 _MIN_STEP_M = 1e-6  # below this the carrot is where we are: no direction to fly

@@ -302,3 +302,26 @@ def fit(measured_enu_m, offsets, *, mask=None, yaw_only: bool = True,
     res = pu - (p_f + ru @ rot.T)
     rms = float(np.sqrt(np.mean(np.sum(res * res, axis=1))))
     return FormationFit(p_f, rot, float(np.arctan2(np.sin(yaw), np.cos(yaw))), rms, used)
+
+
+# --- initialisation transfer layers (agent/initcheck/routes.py: layered_routes) -------------------
+
+#: Extra clearance over 2 r_Q between two UAVs' transfer layers (tracking error plus speed times
+#: state latency), m. The agents fly their transfers on it; the mission loader checks the site's
+#: ceiling leaves room for every layer.
+TRANSFER_LAYER_MARGIN_M = 1.0
+#: How close to its slot a UAV counts as arrived, by default (agent [flight] slot_tolerance_m), m.
+DEFAULT_SLOT_TOLERANCE_M = 0.6
+
+
+def transfer_layer_step_m(r_q: float, slot_tolerance_m: float = DEFAULT_SLOT_TOLERANCE_M) -> float:
+    """The vertical spacing of the agents' transfer layers (m): D = 2 r_Q + margin (6.1 plus
+    margin), plus the arrival tolerance, so a UAV arrived at its slot is never on a lower layer."""
+    return 2.0 * r_q + TRANSFER_LAYER_MARGIN_M + slot_tolerance_m
+
+
+def transfer_top_m(slot_z_max_m: float, takeoff_z_max_m: float, n: int, r_q: float,
+                   slot_tolerance_m: float = DEFAULT_SLOT_TOLERANCE_M) -> float:
+    """The altitude of the highest of ``n`` transfer layers (m): the first one step above the
+    highest slot and take-off, each next one step above it."""
+    return max(slot_z_max_m, takeoff_z_max_m) + n * transfer_layer_step_m(r_q, slot_tolerance_m)

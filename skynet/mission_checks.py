@@ -13,7 +13,7 @@ import numpy as np
 
 from skynet import mission_limits
 from skynet.config import ConfigError
-from skynet.formation import max_pair_distance, min_pair_distance
+from skynet.formation import max_pair_distance, min_pair_distance, transfer_layer_step_m, transfer_top_m
 from skynet.frames import Origin
 
 if TYPE_CHECKING:
@@ -94,6 +94,15 @@ def validate(m: "Mission") -> None:
         _check_point(m, key, p, r_q, altitude=True)
     if f.takeoff is None:
         m.takeoff  # noqa: B018 - the default layout must exist: raises MissionError naming formation.takeoff
+    # the agents fly their transfers to the slots on stacked layers above the highest slot
+    # (agent/initcheck/routes.py) and hold wherever their position leaves the bounds: a layer
+    # above the ceiling would hold that UAV for good
+    slots_z = m.start[2] + off[:, 2]
+    top = transfer_top_m(float(slots_z.max()), float(m.takeoff[:, 2].max()), len(off), r_q)
+    if top > hi[2]:
+        raise _err(m, "site.bounds_max", f"the ceiling {hi[2]:g} m is below the agents' highest transfer layer "
+                   f"({top:.2f} m: {len(off)} layers {transfer_layer_step_m(r_q):.2f} m apart above the "
+                   f"highest slot): raise it or lower mission.start")
     if f.takeoff is not None:
         if len(f.takeoff) != len(off):
             raise _err(m, "formation.takeoff", f"expected {len(off)} positions (one per UAV), got {len(f.takeoff)}")

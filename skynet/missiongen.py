@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from skynet import formation as fm
-from skynet.takeoff_layout import TAKEOFF_MARGIN_M, row_spacing_m
+from skynet.takeoff_layout import row_spacing_m
 
 #: UAVs a generated formation may have.
 MIN_UAVS, MAX_UAVS = 2, 6

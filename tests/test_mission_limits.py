@@ -61,3 +61,17 @@ def test_every_limit_admits_the_shipped_missions():
     for path in sorted((ROOT / "deploy" / "missions").glob("*.toml")):
         load_mission(path)                          # raises on any violation
     assert len({lim.key for lim in LIMITS}) == len(LIMITS)
+
+
+def test_a_ceiling_below_the_agents_transfer_layers_is_refused(tmp_path):
+    """The agents climb to one transfer layer each above the highest slot (agent/initcheck/routes.py)
+    and hold wherever they leave the bounds: a site whose ceiling a layer would pass never completes."""
+    text = CH6.read_text()
+    # ch6 starts at 10 m with three UAVs: layers at 12.6, 15.2 and 17.8 m; a 16 m ceiling cuts the top one
+    low = re.sub(r"bounds_max\s*=\s*\[([^,\]]+),([^,\]]+),[^\]]*\]", r"bounds_max = [\1,\2, 16.0]", text, count=1)
+    low = re.sub(r"altitude\s*=\s*\[[^\]]*\]", "altitude = [7.0, 15.0]", low, count=1)
+    path = tmp_path / "low-ceiling.toml"
+    path.write_text(low)
+    with pytest.raises(MissionError, match="site.bounds_max.*transfer layer"):
+        load_mission(path)
+    load_mission(CH6)                                # its 20 m ceiling leaves room
