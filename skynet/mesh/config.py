@@ -95,6 +95,18 @@ class MeshConfig:
             raise ValueError(f"lease_ms: {self.lease_ms} is below 100 ms")
         if self.keep_alive is not None and not 1 <= self.keep_alive <= 100:
             raise ValueError(f"keep_alive: {self.keep_alive} is not in 1..100")
+        if self.zenoh_config is None and not self.allow_insecure:
+            # without a JSON5 file there are no TLS settings: refuse a plain (or CA-less) endpoint
+            # off loopback as soon as the config is read, naming it (to_zenoh checks the rest)
+            plain = [f"{name} {ep}: " + ("TLS without a CA certificate (no zenoh_config)"
+                                         if ep.partition("/")[0] in _SECURE_PROTOCOLS
+                                         else f"plain {ep.partition('/')[0]} on a non-loopback address")
+                     for name in ("listen", "connect") for ep in getattr(self, name) if not _is_local_endpoint(ep)]
+            if plain:
+                raise InsecureEndpoint(
+                    "unauthenticated endpoints reachable from the network: " + ", ".join(plain)
+                    + ". Use tls/ endpoints with a zenoh_config holding the certificates (skynet certs, "
+                      "deploy/README.md), loopback addresses, or set allow_insecure = true to accept the risk")
         if self.open_timeout_s <= 0 or self.close_timeout_s <= 0:
             raise ValueError("open_timeout_s and close_timeout_s must be positive")
 
@@ -149,6 +161,12 @@ class MeshConfig:
         if self.mode is not None:
             return self.mode.value
         return "from file" if self.zenoh_config is not None else Mode.PEER.value
+
+
+def _is_local_endpoint(ep: str) -> bool:
+    """A plain endpoint that stays on this machine (loopback, a Unix socket)."""
+    proto, _, addr = ep.partition("/")
+    return proto in _LOCAL_PROTOCOLS or (proto not in _SECURE_PROTOCOLS and _is_local_address(addr))
 
 
 def _is_local_address(addr: str) -> bool:

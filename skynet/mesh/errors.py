@@ -13,8 +13,9 @@ class MeshOpenError(MeshError):
     """The session could not be opened (bad config, timeout, unreachable router)."""
 
 
-class InsecureEndpoint(MeshOpenError):
-    """The configuration exposes an unauthenticated endpoint to the network."""
+class InsecureEndpoint(MeshOpenError, ValueError):
+    """The configuration exposes an unauthenticated endpoint to the network
+    (also a ValueError: bad input, refused when a config file is loaded)."""
 
 
 class MeshClosed(MeshError):
