@@ -9,7 +9,6 @@ site listening there.
 from __future__ import annotations
 
 import asyncio
-import pathlib
 import socket
 import subprocess
 import sys
