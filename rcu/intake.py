@@ -34,7 +34,7 @@ from collections.abc import Iterator, Sequence
 from typing import Any
 
 from skynet import messages
-from skynet.fsio import atomic_write, fsync_dir
+from skynet.fsio import atomic_write, fsync_dir, fsync_file
 
 #: 2: the photo's altitude column is named by its datum (alt_amsl_m); a version-1 index is
 #: migrated in place on open (one column rename, in one transaction).
@@ -189,8 +189,7 @@ class PhotoStore:
         one with other bytes (corruption) is replaced atomically."""
         path = self.path_of(sha)
         if _file_sha256(path) == sha:
-            with open(path, "rb") as fh:
-                os.fsync(fh.fileno())
+            fsync_file(path)
             fsync_dir(path.parent)
             return path
         created = []

@@ -28,6 +28,13 @@ def fsync_dir(path: str | os.PathLike[str]) -> None:
         os.close(fd)
 
 
+def fsync_file(path: str | os.PathLike[str]) -> None:
+    """fsync an existing file's content (e.g. one found already written, whose first write a
+    crash may have cut short of durable)."""
+    with open(path, "rb") as fh:
+        os.fsync(fh.fileno())
+
+
 def tmp_path(path: pathlib.Path) -> pathlib.Path:
     """A temporary name beside ``path``, unique per process and thread, so two
     writers of the same target never write into one temporary file."""
