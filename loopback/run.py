@@ -30,6 +30,7 @@ from skynet.ports import free_ports
 from .configs import (ARDUPILOT_SITL_PORT, ARDUPILOT_SITL_PORT_STEP, DEFAULT_AUTOPILOT_URL, LOOPBACK_HOST, RunConfigs,
                       external_autopilot_url, takeoff_positions)
 from .processes import Child, Launcher
+from .screenshot import SCREENSHOT_NAME, ScreenshotUnavailable, capture
 
 #: Scheduling priority of the SITL processes (root only; else they run at the default).
 #: The simulated world must not slow down when the machine is busy: a starved
@@ -151,6 +152,7 @@ class LoopbackRun:
         self.mesh: Mesh | None = None
         self._stack = contextlib.AsyncExitStack()
         self._watchers: list[asyncio.Task] = []
+        self.view_url: str | None = None
         self._last_say = 0.0
 
     # ---------------------------------------------------------------- plumbing
@@ -247,6 +249,8 @@ class LoopbackRun:
         gcs = cfgs.gcs_mesh(gw_port, list(self.agent_eps.values()), self.gcs_direct)
         self.mesh = await self._stack.enter_async_context(Mesh.open(gcs))
         self._watchers = [asyncio.create_task(self._watch_status()), asyncio.create_task(self._watch_detections())]
+        if self.view_url:
+            self._watchers.append(asyncio.create_task(self._screenshot_in_flight()))
 
     async def _start_view(self, listen: str) -> None:
         """``skynet view`` on ``listen`` (gcs role, a client of the gateway); its URLs said."""
@@ -262,6 +266,25 @@ class LoopbackRun:
         ready = next(line for line in child.lines if line.startswith("view ready"))
         url, _, fox = ready.removeprefix("view ready ").partition(" foxglove ")
         self.say(f"view: {url}  (Foxglove: {fox})")
+        self.view_url = url
+
+    async def _screenshot_in_flight(self) -> None:
+        """The view's page once every drone flies in formation: ``RUN_DIR/view-screenshot.png``
+        (the report shows it); the summary's ``screenshot`` names it, or why there is none."""
+        st = self.statuses
+        while not (len(st) == len(self.ids) and all(m.phase is Phase.FORMATION for m in st.values())):
+            await asyncio.sleep(WAIT_TICK_S)
+        try:
+            shot = await asyncio.to_thread(capture, self.view_url, self.out / SCREENSHOT_NAME, len(self.ids))
+        except ScreenshotUnavailable as exc:
+            self.summary["screenshot"] = None
+            self.say(f"view: no screenshot: {exc}")
+        except Exception as exc:  # noqa: BLE001 - a failed picture must not stop the flight
+            self.summary["screenshot"] = None
+            self.say(f"view: screenshot failed: {type(exc).__name__}: {exc}")
+        else:
+            self.summary["screenshot"] = str(shot)
+            self.say(f"view: screenshot {shot}")
 
     async def _watch_status(self) -> None:
         async with self.mesh.subscribe(keys.uav_status_all(self.site), QoS.CONTROL) as sub:

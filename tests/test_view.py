@@ -6,8 +6,8 @@ protocol (github.com/foxglove/ws-protocol: advertise, subscribe, binary message 
 the channels advertised and LocationFix, FrameTransform and SceneUpdate messages of 3 drones;
 (ii) Debian's headless Chromium (through its chromedriver) loads the page, sees 3 drone
 markers move, sends HOLD to all from the page (the confirm dialog accepted) and sees every
-phase turn to HOLD, then RESUME, and the mission completes; (iii) a screenshot of the page
-mid-flight is saved in the run directory. The flight itself is judged by the loopback's exit
+phase turn to HOLD, then RESUME, and the mission completes; (iii) the loopback's own screenshot of
+the page mid-flight is in the run directory and in the report. The flight itself is judged by the loopback's exit
 code and summary (the SITLs' ground truth), not by what the view shows.
 """
 
@@ -220,8 +220,6 @@ def test_view_live_flight(tmp_path):
         before = transforms(driver)
         assert sorted(before) == [str(u) for u in UAVS]
         wait.until(lambda d: all(t != before[k] for k, t in transforms(d).items()))
-        shot = out / "view-screenshot.png"
-        driver.save_screenshot(str(shot))
         rate_hz = driver.execute_script("return window.skynetView.rateHz")
         assert rate_hz >= MIN_PAGE_RATE_HZ, rate_hz
         # each drone's marker and table row carry its phase (the DOM contract)
@@ -236,7 +234,7 @@ def test_view_live_flight(tmp_path):
         frames = driver.execute_script("return window.skynetView.frames")
         page_s = time.monotonic() - t_load
         print(f"view: page rate {rate_hz:.1f} Hz, first frame {first_frame_s:.2f} s after navigation, "
-              f"{frames} frames in {page_s:.0f} s; Foxglove messages {counts}; screenshot {shot}")
+              f"{frames} frames in {page_s:.0f} s; Foxglove messages {counts}")
         driver.quit()
         driver = None
 
@@ -252,7 +250,12 @@ def test_view_live_flight(tmp_path):
             run.proc.terminate()
             run.proc.wait(timeout=120)
 
-    # (iii) the screenshot is a real page: large and not one colour
+    # (iii) the loopback photographed the page mid-flight into the run directory, and the report shows it
+    shot = out / "view-screenshot.png"
+    assert summary["screenshot"] == str(shot), summary.get("screenshot")
+    assert '<img src="view-screenshot.png"' in (out / "report" / "index.html").read_text()
+    assert (out / "report" / "view-screenshot.png").read_bytes() == shot.read_bytes()
+    # the screenshot is a real page: large and not one colour
     assert shot.stat().st_size > 20_000
     with Image.open(shot) as img:
         colours = img.convert("RGB").getcolors(maxcolors=1 << 20)

@@ -11,6 +11,7 @@ import html
 import json
 import math
 import pathlib
+import shutil
 from typing import Any
 
 import numpy as np
@@ -19,6 +20,8 @@ from .metrics import flight_metrics, percentiles, score_defects, summarise
 from .plots import PLOTS
 from .read import Run, load_run
 
+#: the live view's screenshot the loopback leaves in the run directory (loopback/screenshot.py)
+VIEW_SCREENSHOT = "view-screenshot.png"
 _CSS = """body{font-family:system-ui,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}
 h1{font-size:1.6em}h2{margin-top:1.6em;border-bottom:1px solid #ccc}table{border-collapse:collapse}
 td,th{border:1px solid #ccc;padding:3px 8px;font-size:.9em}th{background:#f3f3f3}
@@ -133,6 +136,12 @@ def write_report(run_dir: str | pathlib.Path, out_dir: str | pathlib.Path | None
             parts.append(f'<p><img src="{html.escape(png)}" alt="{html.escape(title)}"></p>')
         if note:
             parts.append(f"<p class=miss>{html.escape(note)}</p>")
+    shot = run.run_dir / VIEW_SCREENSHOT
+    if shot.is_file():
+        shutil.copyfile(shot, out / VIEW_SCREENSHOT)
+        parts.append("<h2>Live view, mid-flight</h2><p>The operator page of <code>skynet view</code> "
+                     "while the formation flew, as the loopback saw it in headless Chromium.</p>"
+                     f'<p><img src="{VIEW_SCREENSHOT}" alt="live view mid-flight"></p>')
     parts.append(_uav_table(run))
     parts.append("<h2>Defects found against the ground truth</h2>")
     parts.append(_defect_table(run) if (run.merged or run.truth) else
