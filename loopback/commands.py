@@ -30,6 +30,9 @@ def run_loopback(args: argparse.Namespace) -> int:
     except RuntimeError as exc:
         print(f"skynet loopback: {exc}", file=sys.stderr)
         summary = {"completed": False, "error": str(exc)}
+    except KeyboardInterrupt:  # a second Ctrl-C while fly() was stopping its children
+        print("skynet loopback: interrupted", file=sys.stderr)
+        summary = {"completed": False, "error": "interrupted"}
     with contextlib.suppress(Exception):
         summary.update(summarise(out))
     if not args.no_report:

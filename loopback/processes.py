@@ -19,6 +19,8 @@ import subprocess
 import sys
 import threading
 
+from skynet.parent import PARENT_PID_ENV
+
 #: Seconds a child has to print its ready line, unless its start says otherwise.
 READY_TIMEOUT_S = 60.0
 #: Seconds a child has to exit after SIGTERM before it is killed.
@@ -71,7 +73,8 @@ class Launcher:
         if old is not None and old.alive():
             raise RuntimeError(f"{name} is still running")
         err = open(self.log_dir / f"{name}.stderr", "ab")
-        full_env = dict(os.environ, PYTHONUNBUFFERED="1", **(env or {}))
+        # the child ends (SIGTERM) if this launcher dies without stopping it (skynet/parent.py)
+        full_env = dict(os.environ, PYTHONUNBUFFERED="1", **{PARENT_PID_ENV: str(os.getpid())}, **(env or {}))
         popen = subprocess.Popen([*(prefix or []), sys.executable, "-m", "skynet", *argv], stdout=subprocess.PIPE,
                                  stderr=err, stdin=subprocess.DEVNULL, env=full_env, text=True, bufsize=1)
         err.close()

@@ -400,10 +400,15 @@ class LoopbackRun:
 async def fly(args: argparse.Namespace, out: pathlib.Path) -> dict[str, Any]:
     """Start, take off, wait for the mission, stop; the run's summary."""
     run = LoopbackRun(args, out)
+    # SIGTERM (systemd, a CI runner, kill) stops the flight as Ctrl-C does: every child stopped, the summary kept
+    asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, asyncio.current_task().cancel)
     try:
         await run.start()
         await run.takeoff()
         await run.wait_done()
+    except asyncio.CancelledError:  # SIGTERM or Ctrl-C: stop everything, keep what was flown
+        run.say("stopped by a signal before the mission ended; stopping every process")
+        run.summary["error"] = "stopped by a signal"
     finally:
         await run.close()
     return run.summary

@@ -20,6 +20,8 @@ import importlib
 import sys
 from collections.abc import Callable, Sequence
 
+from .parent import die_with_parent
+
 #: Modules that contribute subcommands (each has ``register(subparsers)``).
 #: A module that does not exist yet is skipped.
 MODULES: tuple[str, ...] = (
@@ -82,6 +84,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"skynet: unknown command {argv[0]!r}; the commands are: {names}", file=sys.stderr)
         return 2
     args = parser.parse_args(argv)
+    die_with_parent()
     func = getattr(args, "func", None)
     if func is None:
         parser.print_help()
