@@ -93,3 +93,13 @@ def test_stop_timeout_outlasts_the_drain(name):
     needed = {"skynet-agent@.service": 30 + 5, "skynet-gateway.service": 5 + 30,
               "skynet-rcu.service": 60 + 5}[name]
     assert stop_s > needed
+
+
+@pytest.mark.parametrize("name", UNITS)
+def test_bad_input_is_not_restarted_forever(name, tmp_path):
+    """A broken config exits 2 (tests/test_behaviour_cli_errors.py); restarting every 2 s cannot
+    fix it and would bury its error in the journal, so the unit stops there."""
+    text = (ROOT / "deploy" / "systemd" / name).read_text()
+    assert re.search(r"^RestartPreventExitStatus=2$", text, re.M), text
+    # systemd's own parse takes the setting (verify prints a warning for a value it drops)
+    assert _verify(_installed_copy(name, tmp_path)) == ""
