@@ -91,8 +91,8 @@ class VelocityCommand:
 def progress_rate(err_m: float, p: KeeperParams) -> float:
     """This member's own rate of plan time per second, in [0, 1], from its
     tracking error (the lag factor)."""
-    lag = 1.0 - (err_m - p.err_free_m) / (p.err_stop_m - p.err_free_m)
-    return float(np.clip(lag, 0.0, 1.0))
+    lag = 1.0 - (float(err_m) - p.err_free_m) / (p.err_stop_m - p.err_free_m)
+    return min(max(lag, 0.0), 1.0)   # scalars: plain floats, no numpy call per tick
 
 
 def advance(s_self: float, s_fresh_others, err_m: float, dt_s: float, duration_s: float,
@@ -114,7 +114,7 @@ def advance(s_self: float, s_fresh_others, err_m: float, dt_s: float, duration_s
     rate = 0.0 if wait else progress_rate(err_m, p)  # wait: a member is rejoining
     if rate_prev is not None:
         step = (p.brake_slew_per_s if wait else p.rate_slew_per_s) * dt_s
-        rate = float(np.clip(rate, rate_prev - step, rate_prev + step))
+        rate = min(max(rate, rate_prev - step), rate_prev + step)
     return float(min(max(s_self + rate * dt_s, 0.0), duration_s)), rate
 
 

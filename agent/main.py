@@ -4,7 +4,6 @@ overrides, set up logging and run the agent until it is stopped."""
 from __future__ import annotations
 
 import argparse
-import asyncio
 import dataclasses
 import logging
 import pathlib
@@ -15,7 +14,7 @@ from skynet.plan import Plan, PlanError
 
 from . import config as agent_config
 from .config import AgentConfig, Backend
-from .service import Agent
+from .service import Agent, run_agent
 
 #: exit codes: a bad config file or a refused plan (retrying would not help), and an agent that
 #: failed to start or fly
@@ -56,7 +55,7 @@ def check_plan_file(path: pathlib.Path, uav_id: int) -> None:
 def main(cfg: AgentConfig) -> int:
     logging.basicConfig(level=getattr(logging, cfg.log.level.upper(), logging.INFO), stream=sys.stderr,
                         format=f"%(asctime)s uav{cfg.uav_id} %(name)s %(levelname)s %(message)s")
-    return asyncio.run(Agent(cfg).run())
+    return run_agent(Agent(cfg))
 
 
 def run(args: argparse.Namespace) -> int:

@@ -47,6 +47,11 @@ from .status import STARTING, health_text, uav_status
 from .telemetry import Telemetry
 from .vehicle import GUIDED_MODE, enu_of, guided, make_autopilot, send_target, set_start_params
 
+try:  # skynet[fast]: a cheaper event loop for small boards
+    import uvloop
+except ImportError:
+    uvloop = None
+
 log = logging.getLogger("agent")
 
 STALL_REPORT_S = 0.25      # a control tick this late is logged as /agent/stall
@@ -62,6 +67,14 @@ PHOTO_RETRY = backoff(first_s=1.0, factor=2.0, max_s=30.0)
 
 def mono_s() -> float:
     return time.monotonic()
+
+
+def run_agent(agent: Agent) -> int:
+    """Run ``agent`` to its end on uvloop when it is installed (skynet[fast]: its loop
+    costs less CPU per wake-up), else on asyncio's own loop."""
+    if uvloop is not None:
+        return uvloop.run(agent.run())
+    return asyncio.run(agent.run())
 
 
 def plan_answers_authenticated(mesh: MeshConfig) -> bool:
@@ -100,6 +113,8 @@ class Agent:
         self.flight = flight_nonce()   # fixed for this process: part of every photo_id
         self.rejoined = False
         self._guiding: asyncio.Task | None = None
+        self.ticks = 0                 # control ticks run
+        self.tick_late_max_s = 0.0     # the latest a tick ran after its period (s), over the whole flight
 
     # ------------------------------------------------------------------ utils
     def _hdr(self) -> dict:
@@ -188,6 +203,8 @@ class Agent:
             await lc.wait_stop()
             self.notifier.stopping()
             await self._on_stop()
+            log.info("control ticks: %d, worst lateness %.1f ms", self.ticks, self.tick_late_max_s * 1e3)
+            self.event("ticks", ticks=self.ticks, late_max_s=round(self.tick_late_max_s, 4))
 
     async def _start(self) -> None:
         cfg = self.cfg
@@ -303,7 +320,7 @@ class Agent:
         while True:
             self._publish_status()
             self.notifier.status(f"uav{self.id} {self.policy.phase.value} s={self.policy.s:.1f} "
-                                 f"queue={len(self.queue)}")
+                                 f"queue={len(self.queue)} tick_late_max={self.tick_late_max_s * 1e3:.0f}ms")
             await asyncio.sleep(1.0 / self.cfg.flight.status_rate_hz)
 
     # -------------------------------------------------------------- control
@@ -314,6 +331,8 @@ class Agent:
             await asyncio.sleep(period)
             now = mono_s()
             dt, last = now - last, now
+            self.ticks += 1
+            self.tick_late_max_s = max(self.tick_late_max_s, dt - period)
             if dt > period + STALL_REPORT_S:
                 # the event loop did not run (CPU starvation, a blocking call): the
                 # vehicle flew on its last target meanwhile; logged so that a

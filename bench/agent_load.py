@@ -1,8 +1,20 @@
 """Agent load benchmark: an agent's CPU and memory flying with 3
-members at 50 Hz, and the state latency while 4 MB photos are in flight.
+members, against a baseline doing the same I/O, and the state latency while
+4 MB photos are in flight.
 
-    .venv/bin/python bench/agent_load.py [--hz 50] [--telemetry-hz 100] [--backlog 120]
+    .venv/bin/python bench/agent_load.py [--hz 25] [--telemetry-hz 25] [--phantoms 0] [--backlog 120]
                                          [--bulk-uavs 1] [--window 8] [--size 12mp|demo] [--keep]
+
+The baseline (bench/_procs/baseline_io.py) runs in the same windows: bare
+zenoh-python plus pymavlink on a fourth, idle SITL, asking for the agent's
+streams, parsing every packet, sending HEARTBEAT and position targets,
+publishing state and status payloads and hearing every member's, with no
+logic, no validation and no log. The table gives each agent's CPU as a
+ratio to it. ``--phantoms N`` adds N members that only publish UavState
+(from this process, at ``--hz``, uav ids after the plan's): the agents hear
+3 + N members' states, as in a larger formation (their flight policy still
+flies the plan's 3). After the run each agent's log gives its control
+ticks' worst lateness over the whole flight (``control ticks: ...``).
 
 Real processes on loopback: `skynet gateway`, three `skynet sitl` (camera
 on, demo resolution: the agents take and queue their own photos too) and
@@ -119,20 +131,24 @@ async def run(a: argparse.Namespace) -> dict:
     jpeg, meta = B.make_jpeg(a.size, 97)
     bulk = [int(x) for x in a.bulk_uavs.split(",") if x]
     backlog_b = {u: prefill(tmp / f"queue{u}", u, a.backlog, jpeg, meta, plan.mission_id) for u in bulk}
-    gw_port, obs_port, *ports = B.free_ports(2 + 2 * len(ids))
+    gw_port, obs_port, base_sitl, base_port, *ports = B.free_ports(4 + 2 * len(ids))
     sitl_ports, agent_ports = ports[:len(ids)], ports[len(ids):]
     gw = f"tcp/127.0.0.1:{gw_port}"
     out: dict = {"tmp": str(tmp), "photo_mb": len(jpeg) / 1e6, "backlog_mb": {u: b / 1e6 for u, b in backlog_b.items()}}
     try:
         (tmp / "site.toml").write_text(B.toml_text({"site": site, "mesh": {"listen": [gw]},
                                                     "log": {"dir": str(tmp / "logs")}}))
-        start("gateway", B.skynet("gateway", "--config", str(tmp / "site.toml"))).wait_line("gateway ready", 60)
+        start("gateway", B.skynet("gateway", "--config", str(tmp / "site.toml"))).wait_line("gateway ready", 300)
         for k, uid in enumerate(ids):
             lat, lon, alt = frames.enu_to_geodetic(plan.uav(uid).takeoff, origin)
             start(f"sitl{uid}", B.skynet("sitl", "-I", str(80 + k), "--port", str(sitl_ports[k]),
                                          f"--home={lat:.9f},{lon:.9f},{alt:.3f},0", "--seed", str(k),
                                          "--camera-mission", str(B.MISSION),
-                                         "--camera-dir", str(tmp / f"photos{uid}"))).wait_line("sitl", 60)
+                                         "--camera-dir", str(tmp / f"photos{uid}"))).wait_line("sitl", 300)
+        lat, lon, alt = frames.enu_to_geodetic(plan.uav(ids[0]).takeoff, origin)
+        start("sitl-baseline", B.skynet("sitl", "-I", "99", "--port", str(base_sitl),
+                                        f"--home={lat:.9f},{lon:.9f},{alt:.3f},0", "--seed", "99")
+              ).wait_line("sitl", 300)
         agents: dict[int, B.Proc] = {}
         for k, uid in enumerate(ids):
             eps = [f"tcp/127.0.0.1:{p}" for j, p in enumerate(agent_ports) if j != k]
@@ -151,11 +167,33 @@ async def run(a: argparse.Namespace) -> dict:
                         *argv[3:]]
             agents[uid] = start(f"agent{uid}", argv)
         for uid, p in agents.items():
-            p.wait_line(f"agent uav{uid} ready", 120)
+            p.wait_line(f"agent uav{uid} ready", 400)
+        base = start("baseline", [sys.executable, str(HERE.parent / "_procs" / "baseline_io.py"),
+                                  "--sitl", f"tcp:127.0.0.1:{base_sitl}", "--site", site,
+                                  "--listen", f"tcp/127.0.0.1:{base_port}",
+                                  *[x for p in agent_ports + [obs_port] for x in ("--connect", f"tcp/127.0.0.1:{p}")],
+                                  "--state-hz", str(a.hz), "--telemetry-hz", str(a.telemetry_hz or 25.0)])
+        base.wait_line("baseline ready", 120)
         pids = {u: p.popen.pid for u, p in agents.items()}
+        pids[0] = base.popen.pid   # row 0: the baseline
 
         # observers: samples (receive t_ns, uav, latency ms) per path
         got: dict[str, list[tuple[int, int, float]]] = {"direct": [], "gateway": []}
+
+        async def phantoms(mesh) -> None:
+            """--phantoms members that only publish their state (see the module docstring)."""
+            pubs = [(u, mesh.publisher(keys.uav_state(site, u), QoS.STATE))
+                    for u in range(max(ids) + 1, max(ids) + 1 + a.phantoms)]
+            seq = 0
+            while pubs:
+                seq += 1
+                for u, pub in pubs:
+                    pub.put(messages.UavState(
+                        sender=f"uav{u}", seq=seq, t_ns=time.time_ns(), uav_id=u, pos_enu_m=(0.0, 0.0, -50.0),
+                        lat_deg=origin.lat_deg, lon_deg=origin.lon_deg, alt_amsl_m=origin.alt_amsl_m,
+                        vel_enu_mps=(0.0, 0.0, 0.0), att_rpy_rad=(0.0, 0.0, 0.0), mode="GUIDED", armed=True,
+                        battery_pct=90.0, battery_v=16.0, progress_s=-1.0).encode())
+                await asyncio.sleep(1.0 / a.hz)
 
         async def observe(mesh, path: str) -> None:
             # a FIFO, not the agents' newest-only policy: every sample counts, however late it is read
@@ -193,7 +231,8 @@ async def run(a: argparse.Namespace) -> dict:
         via_gw = MeshConfig(mode=Mode.CLIENT, connect=(gw,))
         async with Mesh.open(direct) as dm, Mesh.open(via_gw) as gm:
             tasks = [asyncio.create_task(observe(dm, "direct")), asyncio.create_task(observe(gm, "gateway")),
-                     asyncio.create_task(watch(dm))]
+                     asyncio.create_task(watch(dm)), asyncio.create_task(phantoms(dm))]
+            base_sub = dm.subscribe(f"skynet/{site}/bench/baseline/**", QoS.STATE)  # its puts have a reader
             for uid in ids:
                 cmd = messages.Command(sender="bench", seq=uid, t_ns=time.time_ns(), uav_id=uid,
                                        action=messages.CommandAction.TAKEOFF, mission_id=plan.mission_id)
@@ -218,7 +257,7 @@ async def run(a: argparse.Namespace) -> dict:
                 "site": site, "mission": plan.mission_id, "plan_file": str(plan_p), "store": str(tmp / "rcu"),
                 "log_dir": str(tmp / "logs"), "mesh": {"mode": "client", "connect": [gw]},
                 "detect": {"enabled": False}}))
-            start("rcu", B.skynet("rcu", "--config", str(tmp / "rcu.toml"))).wait_line("rcu ready", 60)
+            start("rcu", B.skynet("rcu", "--config", str(tmp / "rcu.toml"))).wait_line("rcu ready", 300)
             q0 = {u: status[u].photo_queue for u in bulk}
             if bulk:
                 await until(lambda: any(status[u].photo_queue < q0[u] for u in bulk), 60, "forwarding started")
@@ -239,10 +278,12 @@ async def run(a: argparse.Namespace) -> dict:
             out["B_sent"] = {u: q0[u] - status[u].photo_queue for u in bulk}
             for t in tasks:
                 t.cancel()
+            base_sub.close()
         out["got"] = got
     finally:
         for p in reversed(procs):
             p.stop(40)
+        out["ticks"] = {u: tick_line(p.log) for u, p in agents.items()} if "agents" in locals() else {}
         if a.keep:
             print(f"run directory: {tmp}")
         else:
@@ -250,10 +291,17 @@ async def run(a: argparse.Namespace) -> dict:
     return out
 
 
+def tick_line(log: pathlib.Path) -> str:
+    """The agent's own account of its control ticks over the flight (logged when it stops)."""
+    lines = [x for x in log.read_text(errors="replace").splitlines() if "control ticks:" in x]
+    return lines[-1].split("control ticks:", 1)[1].strip() if lines else "(not logged)"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--hz", type=float, default=50.0, help="flight.state_rate_hz of every agent")
-    ap.add_argument("--telemetry-hz", type=float, default=100.0,
+    ap.add_argument("--hz", type=float, default=25.0, help="flight.state_rate_hz of every agent")
+    ap.add_argument("--phantoms", type=int, default=0, help="members that only publish state (see above)")
+    ap.add_argument("--telemetry-hz", type=float, default=25.0,
                     help="position/attitude telemetry the agents ask their SITL for (0: the backend's own "
                          "request, 10 Hz in effect; see bench/_procs/agent_rates.py)")
     ap.add_argument("--backlog", type=int, default=120, help="4.5 MB photos queued in each bulk agent")
@@ -270,7 +318,8 @@ def main() -> int:
     bulk = [int(x) for x in a.bulk_uavs.split(",") if x]
     tel = f"telemetry requested at {a.telemetry_hz:g} Hz" if a.telemetry_hz > 0 else "backend's own telemetry rates"
     where = ("uav" + ",uav".join(map(str, bulk))) if bulk else "no agent (control run)"
-    print(f"3 agents flying bridge-ch6 in real time, state_rate_hz {a.hz:g} ({tel}); backlog {a.backlog} x "
+    print(f"3 agents flying bridge-ch6 in real time, hearing {3 + a.phantoms} members' states, "
+          f"state_rate_hz {a.hz:g} ({tel}); backlog {a.backlog} x "
           f"{r['photo_mb']:.2f} MB photos in {where}")
     print(f"wall time {time.monotonic() - t0:.0f} s; load average before {load0:.2f}, after "
           f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs (shared machine: noisy numbers)")
@@ -281,14 +330,19 @@ def main() -> int:
         print(f"window B: uav{u} forwarded {n} photos in {dur_b:.1f} s "
               f"({n * r['photo_mb'] / dur_b:.1f} MB/s, while flying)")
     print()
-    hdr = (f"{'window':<16} {'uav':>4} {'bulk':>5} {'CPU %':>6} {'RSS MB':>7} {'max':>6} "
+    hdr = (f"{'window':<16} {'uav':>4} {'bulk':>5} {'CPU %':>6} {'x base':>6} {'RSS MB':>7} {'max':>6} "
            f"{'path':>8} {'msg/s':>6} {'p50 ms':>7} {'p99 ms':>7} {'max ms':>7} {'p99/A':>6}")
     print(hdr)
     print("-" * len(hdr))
     base: dict = {}
     for w, label in (("A", "flying"), ("B", "flying + bulk" if bulk else "flying, RCU up")):
         lo, hi = r[w + "_ns"]
+        base_cpu = r[w][0]["cpu_pct"]
         for u, c in sorted(r[w].items()):
+            if u == 0:
+                print(f"{label:<16} {'base':>4} {'no':>5} {c['cpu_pct']:>6.1f} {1.0:>6.2f} {c['rss_mean']:>7.1f} "
+                      f"{c['rss_max']:>6.1f}")
+                continue
             for path in ("direct", "gateway"):
                 lat = [x[2] for x in r["got"][path] if x[1] == u and lo <= x[0] <= hi]
                 p99 = B.pct(lat, 99)
@@ -296,16 +350,20 @@ def main() -> int:
                     base[(u, path)] = p99
                 ratio = p99 / base.get((u, path), float("nan"))
                 print(f"{label:<16} {u:>4} {'yes' if w == 'B' and u in bulk else 'no':>5} "
-                      f"{c['cpu_pct']:>6.1f} {c['rss_mean']:>7.1f} {c['rss_max']:>6.1f} {path:>8} "
+                      f"{c['cpu_pct']:>6.1f} {c['cpu_pct'] / base_cpu:>6.2f} {c['rss_mean']:>7.1f} "
+                      f"{c['rss_max']:>6.1f} {path:>8} "
                       f"{len(lat) / ((hi - lo) / 1e9):>6.1f} {B.pct(lat, 50):>7.2f} {p99:>7.2f} "
                       f"{(max(lat) if lat else float('nan')):>7.2f} {ratio:>6.2f}")
     lo, hi = r["A_ns"]
-    rate = sum(1 for x in r["got"]["direct"] if lo <= x[0] <= hi) / 3 / ((hi - lo) / 1e9)
+    n = len(r["ticks"])
+    rate = sum(1 for x in r["got"]["direct"] if lo <= x[0] <= hi and x[1] in r["ticks"]) / n / ((hi - lo) / 1e9)
     if rate < 0.9 * a.hz:
         print(f"note: state_rate_hz {a.hz:g} but {rate:.0f} msg/s per agent measured: UavState goes out once per "
               f"telemetry sample, at most one per 1/state_rate_hz (see bench/_procs/agent_rates.py)")
-    print("(CPU % of one core over the window; msg/s: UavState received by the observer from that uav; "
-          "p99/A: against the same uav and path in window A)")
+    print("(CPU % of one core over the window; x base: against the baseline process (base) in the same window; "
+          "msg/s: UavState received by the observer from that uav; p99/A: against the same uav and path in window A)")
+    for u, line in sorted(r["ticks"].items()):
+        print(f"uav{u} control ticks over the flight: {line}")
     print("note: shared 2-core machine running gateway, 3 sitl, 3 agents, the RCU and this observer.")
     return 0
 

@@ -1,6 +1,6 @@
 """Mesh latency benchmark: one-way UavState latency over Zenoh peers.
 
-    .venv/bin/python bench/mesh_latency.py [--seconds 20] [--hz 50] [--procs 3,10]
+    .venv/bin/python bench/mesh_latency.py [--seconds 20] [--hz 50] [--procs 3,10] [--loop auto|asyncio|uvloop]
 
 1. Floor: a raw UDP ping-pong between two processes on 127.0.0.1 at the same
    rate and payload size; one-way latency measured on the shared clock
@@ -14,6 +14,9 @@
    two points: in the Zenoh callback ("zenoh") and after the hand-off to the
    asyncio consumer ("app").
 3. msgpack encode/decode time per UavState.
+
+The workers run on the event loop the agent runs on (``--loop auto``: uvloop
+when installed, see agent/service.run_agent), or on the one named.
 
 Prints a table with ratios to the UDP floor. The machine is shared and has two
 cores: with 10 processes the numbers mostly measure CPU contention.
@@ -36,6 +39,11 @@ from collections.abc import Callable
 from pathlib import Path
 
 from skynet.ports import free_ports
+
+try:  # the agent's loop when installed (skynet[fast])
+    import uvloop
+except ImportError:
+    uvloop = None
 
 HERE = Path(__file__).resolve()
 
@@ -164,7 +172,7 @@ async def mesh_worker(a: argparse.Namespace) -> None:
         await asyncio.to_thread(sys.stdin.read)
 
 
-def mesh_run(n: int, seconds: float, hz: float, switch_ms: float, warmup: float,
+def mesh_run(n: int, seconds: float, hz: float, switch_ms: float, warmup: float, loop: str = "auto",
              on_go: Callable[[], None] = lambda: None) -> dict[str, object]:
     """N workers; ``on_go`` is called when they start publishing."""
     ports = free_ports(n)
@@ -174,7 +182,7 @@ def mesh_run(n: int, seconds: float, hz: float, switch_ms: float, warmup: float,
         cmd = [sys.executable, str(HERE), "--mesh-worker", "--id", str(i + 1), "--n", str(n),
                "--port", str(ports[i]), "--seconds", str(seconds), "--hz", str(hz),
                "--out", str(tmp / f"w{i}.json"), "--switch-interval-ms",
-               str(switch_ms), "--warmup", str(warmup)]
+               str(switch_ms), "--warmup", str(warmup), "--loop", loop]
         for p in ports[:i]:
             cmd += ["--connect-port", str(p)]
         procs.append(subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
@@ -238,6 +246,8 @@ def main() -> int:
     ap.add_argument("--procs", default="3,10", help="process counts, comma separated")
     ap.add_argument("--warmup", type=float, default=1.0,
                     help="leave out each sender's first WARMUP s of samples from the stats")
+    ap.add_argument("--loop", choices=("auto", "asyncio", "uvloop"), default="auto",
+                    help="the workers' event loop (auto: uvloop when installed, as the agent)")
     ap.add_argument("--switch-interval-ms", type=float, default=0.0,
                     help="sys.setswitchinterval in the mesh workers (0: Python's 5 ms)")
     # internal modes
@@ -254,7 +264,10 @@ def main() -> int:
         udp_echo(int(a.udp_echo[0]), a.udp_echo[1], int(a.udp_echo[2]))
         return 0
     if a.mesh_worker:
-        asyncio.run(mesh_worker(a))
+        use_uv = a.loop == "uvloop" or (a.loop == "auto" and uvloop is not None)
+        if use_uv and uvloop is None:
+            raise SystemExit("--loop uvloop: uvloop is not installed (pip install 'skynet[fast]')")
+        (uvloop.run if use_uv else asyncio.run)(mesh_worker(a))
         return 0
 
     enc_us, dec_us, size = codec_times()
@@ -267,11 +280,12 @@ def main() -> int:
     rows = [("UDP ping-pong, alone", "one-way", floor["one_way"], "", alone),
             ("UDP ping-pong, alone", "RTT/2", floor["rtt_half"], "", alone)]
     targets = []
+    app10 = None
     for n in [int(x) for x in a.procs.split(",") if x]:
         # the floor again, concurrently: both see the same (shared) machine load
         box: dict[str, dict[str, list[float]]] = {}
         th = threading.Thread(target=lambda: box.update(f=udp_floor(a.seconds, a.hz, size)))
-        r = mesh_run(n, a.seconds, a.hz, a.switch_interval_ms, a.warmup, on_go=th.start)
+        r = mesh_run(n, a.seconds, a.hz, a.switch_interval_ms, a.warmup, a.loop, on_go=th.start)
         th.join()
         conc = stats3(box["f"]["one_way"])
         delivered = f"{r['received']}/{r['expected']} ({r['dropped']} replaced)"
@@ -281,7 +295,10 @@ def main() -> int:
         if n == 3:
             targets = [(where, stats3(xs), conc) for where, xs in
                        (("zenoh cb", r["zenoh"]), ("app (asyncio)", r["app"]))]
-    print(f"{a.seconds:g} s at {a.hz:g} Hz per process (first {a.warmup:g} s of each sender "
+        if n >= 10:
+            app10 = (n, stats3(r["app"]), conc)
+    loop = "uvloop" if a.loop == "uvloop" or (a.loop == "auto" and uvloop is not None) else "asyncio"
+    print(f"workers on {loop}; {a.seconds:g} s at {a.hz:g} Hz per process (first {a.warmup:g} s of each sender "
           f"left out of the latency stats); wall time {time.monotonic() - t0:.0f} s; "
           f"load average after: {os.getloadavg()[0]:.2f}")
     print("ratios: against the UDP one-way floor measured alongside (same load)")
@@ -300,6 +317,10 @@ def main() -> int:
         print(f"target, 3 processes, {where}: p99 {p99:.3f} ms < 2 ms -> "
               f"{'met' if p99 < 2.0 else 'NOT met'}; {ratio:.1f}x the UDP floor p99 (<= 5x) -> "
               f"{'met' if ratio <= 5 else 'NOT met'}")
+    if app10 is not None:
+        n, (_, p99, _), (_, b99, _) = app10
+        print(f"target, {n} processes, app (asyncio): p99 {p99:.3f} ms = {p99 / b99:.1f}x the UDP floor p99 "
+              f"measured alongside (<= 2x) -> {'met' if p99 <= 2 * b99 else 'NOT met'}")
     print("note: shared 2-core machine; numbers are noisy, the 10-process run is CPU-bound.")
     return 0
 

@@ -1,6 +1,6 @@
 """Formation geometry: the virtual rigid body of thesis sections 4.3.3, 5.2.5 and 6.2.
 
-Pure numpy/scipy. Frames:
+Pure numpy. Frames:
 
 * ``{O}``: the site's local ENU frame, metres, z up (ARCHITECTURE.md).
 * ``{F}``: the formation frame, origin at the formation centroid P_F. Our
@@ -24,7 +24,6 @@ import enum
 import math
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 __all__ = [
     "FormationError", "Shape", "FormationFit",
@@ -174,11 +173,26 @@ def alignment(offsets, spacing_m: float) -> np.ndarray:
     return out
 
 
+def axis_rotation(axis, angle_rad: float) -> np.ndarray:
+    """The rotation matrix of ``angle_rad`` about ``axis`` (Rodrigues' formula)."""
+    k = np.asarray(axis, float) / np.linalg.norm(axis)
+    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + math.sin(angle_rad) * kx + (1.0 - math.cos(angle_rad)) * (kx @ kx)
+
+
+def align(a, b, weights=None) -> np.ndarray:
+    """The rotation C minimising Σ w_i ||a_i - C b_i||² (Kabsch, by SVD; a proper
+    rotation, det +1). Rows of ``b`` must span at least a plane."""
+    w = np.ones(len(a)) if weights is None else np.asarray(weights, float)
+    u, _, vt = np.linalg.svd((np.asarray(a, float) * w[:, None]).T @ np.asarray(b, float))
+    d = 1.0 if np.linalg.det(u @ vt) >= 0.0 else -1.0
+    return u @ np.diag([1.0, 1.0, d]) @ vt
+
+
 def rotated(offsets, angle_rad: float, axis=(0.0, 1.0, 0.0)) -> np.ndarray:
     """The shape rotated rigidly by ``angle_rad`` about ``axis`` in {F} (default the
     forward axis: a horizontal triangle becomes a vertical one, Fig. 6.4c)."""
-    rot = Rotation.from_rotvec(angle_rad * np.asarray(axis, float) / np.linalg.norm(axis))
-    return rot.apply(np.asarray(offsets, float))
+    return np.asarray(offsets, float) @ axis_rotation(axis, angle_rad).T
 
 
 def scaled(offsets, factor: float) -> np.ndarray:
@@ -258,8 +272,8 @@ def fit(measured_enu_m, offsets, *, mask=None, yaw_only: bool = True,
     are absent where ``mask`` is False or their row holds a NaN, so a fit
     works with a member missing. ``yaw_only`` (the planner's and the agent's
     convention) restricts R_OF to a rotation about z, closed-form 2-D
-    Procrustes; otherwise the full SO(3) fit uses scipy's
-    ``Rotation.align_vectors`` (Kabsch). With two members a full 3-D fit is
+    Procrustes; otherwise the full SO(3) fit is Kabsch's
+    (:func:`align`). With two members a full 3-D fit is
     underdetermined (roll about their baseline); it is resolved by keeping z_F
     closest to up. With one member, the heading is ``yaw_hint_rad``.
 
@@ -289,14 +303,14 @@ def fit(measured_enu_m, offsets, *, mask=None, yaw_only: bool = True,
         rot = yaw_rotation(yaw)
     else:
         if np.linalg.matrix_rank(b, tol=1e-9) >= 2:
-            rot = Rotation.align_vectors(a, b)[0].as_matrix()
+            rot = align(a, b)
         else:
             # Degenerate (collinear members): add "z_F is up" as a weak vector pair.
             scale = float(np.sum(b * b)) or 1.0
             aa = np.vstack([a, [0.0, 0.0, 1.0]])
             bb = np.vstack([b, [0.0, 0.0, 1.0]])
             w = np.r_[np.ones(len(a)), 1e-6 * scale]
-            rot = Rotation.align_vectors(aa, bb, weights=w)[0].as_matrix()
+            rot = align(aa, bb, weights=w)
         yaw = float(yaw_of_rotation(rot))
     p_f = pc - rot @ rc
     res = pu - (p_f + ru @ rot.T)

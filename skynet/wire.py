@@ -18,7 +18,10 @@ from __future__ import annotations
 import dataclasses
 import enum
 import math
+import operator
+import types
 import typing
+from collections.abc import Callable
 from typing import Any, ClassVar, Self
 
 import msgpack
@@ -82,8 +85,7 @@ class Message:
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {"v": SCHEMA_VERSION, "k": self.KIND}
-        for f in dataclasses.fields(self):
-            out[f.name] = _to_wire(getattr(self, f.name))
+        out.update(_codec(type(self)).to_wire(self))
         return out
 
     def encode(self) -> bytes:
@@ -123,7 +125,7 @@ class Message:
             raise FormatError("v", f"schema version {obj.get('v')!r} is not {SCHEMA_VERSION}")
         if obj.get("k") != cls.KIND:
             raise FormatError("k", f"message kind {obj.get('k')!r} is not {cls.KIND!r}")
-        return _build(cls, obj, "")
+        return _codec(cls).build(obj, "")
 
 
 def _to_wire(v: Any) -> Any:
@@ -136,94 +138,190 @@ def _to_wire(v: Any) -> Any:
     return v
 
 
-_HINTS: dict[type, dict[str, Any]] = {}
+# --------------------------------------------------------------------------- the compiled codec
+# Each message class is compiled once, on first use, into one checker per
+# field (from its type hint and constraints) and the few converters its
+# fields need: a decode then runs straight-line checks instead of reading the
+# type hints again for every field of every message, and builds a field's
+# name only for an error. The checks, their order and their errors are those
+# of ARCHITECTURE.md's rules, as before; the bytes encoded are the same.
+
+#: a wire value -> the checked value; raises _Invalid
+Check = Callable[[Any], Any]
+
+_SCALARS = (bool, int, float, str, bytes)
 
 
-def _hints(cls: type) -> dict[str, Any]:
-    h = _HINTS.get(cls)
-    if h is None:
-        h = _HINTS[cls] = typing.get_type_hints(cls)
-    return h
+class _Invalid(Exception):
+    """A checker's refusal: ``problem``, at ``path`` below the field ("", "[1]", ".kind")."""
+
+    def __init__(self, problem: str, path: str = "") -> None:
+        self.problem = problem
+        self.path = path
 
 
-def _build(cls: type, obj: dict[str, Any], prefix: str) -> Any:
-    hints = _hints(cls)
-    kwargs = {}
-    for f in dataclasses.fields(cls):
-        name = f"{prefix}{f.name}"
-        if f.name not in obj:
-            if f.default is not dataclasses.MISSING:
-                continue
-            raise FieldError(name, "missing")
-        kwargs[f.name] = _check(hints[f.name], obj[f.name], f.metadata, name)
-    return cls(**kwargs)
+@dataclasses.dataclass(frozen=True, slots=True)
+class _Codec:
+    cls: type
+    names: tuple[str, ...]
+    values: Callable[[Any], tuple[Any, ...]]        # the fields' values, in declaration order
+    converters: tuple[tuple[int, Callable[[Any], Any]], ...]   # (index, to the wire) where one is needed
+    checks: tuple[tuple[str, Check, bool], ...]      # (field name, checker, required)
+
+    def to_wire(self, msg: Any) -> dict[str, Any]:
+        vals = self.values(msg)
+        if len(self.names) == 1:
+            vals = (vals,)
+        if self.converters:
+            vals = list(vals)
+            for i, conv in self.converters:
+                vals[i] = conv(vals[i])
+        return dict(zip(self.names, vals))
+
+    def build(self, obj: dict[str, Any], prefix: str) -> Any:
+        kwargs = {}
+        for fname, check, required in self.checks:
+            if fname not in obj:
+                if not required:
+                    continue
+                raise FieldError(f"{prefix}{fname}", "missing")
+            try:
+                kwargs[fname] = check(obj[fname])
+            except _Invalid as exc:
+                raise FieldError(f"{prefix}{fname}{exc.path}", exc.problem) from None
+        return self.cls(**kwargs)
 
 
-def _check(tp: Any, v: Any, md: Any, name: str) -> Any:
-    origin = typing.get_origin(tp)
-    lo, hi = md.get("lo"), md.get("hi")
-    if origin is typing.Union or origin is getattr(__import__("types"), "UnionType"):
-        args = [a for a in typing.get_args(tp) if a is not type(None)]
-        if v is None:
-            return None
-        return _check(args[0], v, md, name)
-    if tp is bool:
-        if not isinstance(v, bool):
-            raise FieldError(name, f"expected a boolean, got {type(v).__name__}")
-        return v
-    if tp is int:
+_CODECS: dict[type, _Codec] = {}
+
+
+def _codec(cls: type) -> _Codec:
+    c = _CODECS.get(cls)
+    if c is None:
+        hints = typing.get_type_hints(cls)
+        fields = dataclasses.fields(cls)
+        names = tuple(f.name for f in fields)
+        converters = tuple((i, _converter(hints[f.name])) for i, f in enumerate(fields)
+                           if not _is_scalar(hints[f.name]))
+        checks = tuple((f.name, _compile(hints[f.name], f.metadata),
+                        f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING)
+                       for f in fields)
+        c = _CODECS[cls] = _Codec(cls, names, operator.attrgetter(*names), converters, checks)
+    return c
+
+
+def _is_scalar(tp: Any) -> bool:
+    """A type whose values msgpack packs as they are (no enum, tuple or nested message)."""
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        return all(a is type(None) or _is_scalar(a) for a in typing.get_args(tp))
+    return tp in _SCALARS
+
+
+def _converter(tp: Any) -> Callable[[Any], Any]:
+    args = typing.get_args(tp)
+    if typing.get_origin(tp) is tuple and args and all(a in _SCALARS or a is Ellipsis for a in args):
+        return lambda v: list(v) if isinstance(v, tuple) else v   # an array of numbers or strings
+    return _to_wire
+
+
+def _number(v: Any, lo: float | None, hi: float | None, integer: bool) -> Any:
+    """One int or float value, checked (see :func:`field`)."""
+    if integer:
         if not isinstance(v, int) or isinstance(v, bool):
-            raise FieldError(name, f"expected an integer, got {type(v).__name__}")
-    elif tp is float:
-        if not isinstance(v, (int, float)) or isinstance(v, bool):
-            raise FieldError(name, f"expected a number, got {type(v).__name__}")
-        v = float(v)
+            raise _Invalid(f"expected an integer, got {type(v).__name__}")
+    else:
+        if type(v) is not float:
+            if not isinstance(v, (int, float)) or isinstance(v, bool):
+                raise _Invalid(f"expected a number, got {type(v).__name__}")
+            v = float(v)
         if not math.isfinite(v):
-            raise FieldError(name, f"not finite ({v})")
-    if tp in (int, float):
-        if lo is not None and v < lo:
-            raise FieldError(name, f"{v} is below {lo}")
-        if hi is not None and v > hi:
-            raise FieldError(name, f"{v} is above {hi}")
-        return v
-    maxlen = md.get("maxlen")
-    if tp is str:
-        if not isinstance(v, str):
-            raise FieldError(name, f"expected a string, got {type(v).__name__}")
-        if maxlen is not None and len(v) > maxlen:
-            raise FieldError(name, f"longer than {maxlen} characters")
-        return v
-    if tp is bytes:
-        if not isinstance(v, bytes):
-            raise FieldError(name, f"expected bytes, got {type(v).__name__}")
-        if maxlen is not None and len(v) > maxlen:
-            raise FieldError(name, f"longer than {maxlen} bytes")
-        return v
+            raise _Invalid(f"not finite ({v})")
+    if lo is not None and v < lo:
+        raise _Invalid(f"{v} is below {lo}")
+    if hi is not None and v > hi:
+        raise _Invalid(f"{v} is above {hi}")
+    return v
+
+
+def _compile(tp: Any, md: Any) -> Check:
+    """The checker of one field of type ``tp`` with constraints ``md`` (see :func:`field`)."""
+    origin = typing.get_origin(tp)
+    lo, hi, maxlen = md.get("lo"), md.get("hi"), md.get("maxlen")
+    if origin is typing.Union or origin is types.UnionType:
+        inner = _compile([a for a in typing.get_args(tp) if a is not type(None)][0], md)
+        return lambda v: None if v is None else inner(v)
+    if tp is bool:
+        def check_bool(v: Any) -> Any:
+            if not isinstance(v, bool):
+                raise _Invalid(f"expected a boolean, got {type(v).__name__}")
+            return v
+        return check_bool
+    if tp is int or tp is float:
+        integer = tp is int
+        return lambda v: _number(v, lo, hi, integer)
+    if tp is str or tp is bytes:
+        what, unit = ("a string", "characters") if tp is str else ("bytes", "bytes")
+
+        def check_text(v: Any) -> Any:
+            if not isinstance(v, tp):
+                raise _Invalid(f"expected {what}, got {type(v).__name__}")
+            if maxlen is not None and len(v) > maxlen:
+                raise _Invalid(f"longer than {maxlen} {unit}")
+            return v
+        return check_text
     if isinstance(tp, type) and issubclass(tp, enum.Enum):
-        try:
-            return tp(v)
-        except (ValueError, TypeError):
-            allowed = ", ".join(repr(m.value) for m in tp)
-            raise FieldError(name, f"{v!r} is not one of {allowed}") from None
+        allowed = ", ".join(repr(m.value) for m in tp)
+
+        def check_enum(v: Any) -> Any:
+            try:
+                return tp(v)
+            except (ValueError, TypeError):
+                raise _Invalid(f"{v!r} is not one of {allowed}") from None
+        return check_enum
     if origin is tuple:
-        if not isinstance(v, (list, tuple)):
-            raise FieldError(name, f"expected an array, got {type(v).__name__}")
-        args = typing.get_args(tp)
-        n = md.get("n")
-        if args and args[-1] is not Ellipsis:
-            n = len(args)
-        if n is not None and len(v) != n:
-            raise FieldError(name, f"expected {n} values, got {len(v)}")
-        if maxlen is not None and len(v) > maxlen:
-            raise FieldError(name, f"more than {maxlen} values")
-        item_md = {"lo": lo, "hi": hi}
-        if args and args[-1] is Ellipsis:
-            return tuple(_check(args[0], x, item_md, f"{name}[{i}]") for i, x in enumerate(v))
-        return tuple(_check(a, x, item_md, f"{name}[{i}]") for i, (a, x) in enumerate(zip(args, v)))
+        return _compile_tuple(tp, md)
     if dataclasses.is_dataclass(tp):
-        if not isinstance(v, dict):
-            raise FieldError(name, "expected a map")
-        return _build(tp, v, f"{name}.")
-    raise FieldError(name, f"unsupported type {tp!r}")  # programming error
+        def check_nested(v: Any) -> Any:
+            if not isinstance(v, dict):
+                raise _Invalid("expected a map")
+            try:
+                return _codec(tp).build(v, "")
+            except FieldError as exc:
+                raise _Invalid(exc.problem, f".{exc.field}") from None
+        return check_nested
+    raise TypeError(f"unsupported wire type {tp!r}")  # programming error, found at first use
 
 
+def _compile_tuple(tp: Any, md: Any) -> Check:
+    args = typing.get_args(tp)
+    n, maxlen, lo, hi = md.get("n"), md.get("maxlen"), md.get("lo"), md.get("hi")
+    variadic = bool(args) and args[-1] is Ellipsis
+    if args and not variadic:
+        n = len(args)
+    item_md = {"lo": lo, "hi": hi}
+    items = [_compile(args[0], item_md)] if variadic else [_compile(a, item_md) for a in args]
+    numbers = not variadic and bool(args) and all(a is float for a in args)   # a vector: one loop, no calls
+
+    def check_tuple(v: Any) -> Any:
+        if not isinstance(v, (list, tuple)):
+            raise _Invalid(f"expected an array, got {type(v).__name__}")
+        if n is not None and len(v) != n:
+            raise _Invalid(f"expected {n} values, got {len(v)}")
+        if maxlen is not None and len(v) > maxlen:
+            raise _Invalid(f"more than {maxlen} values")
+        out = []
+        try:
+            if numbers:
+                for x in v:
+                    out.append(_number(x, lo, hi, False))
+            elif variadic:
+                item = items[0]
+                for x in v:
+                    out.append(item(x))
+            else:
+                for item, x in zip(items, v):
+                    out.append(item(x))
+        except _Invalid as exc:
+            raise _Invalid(exc.problem, f"[{len(out)}]{exc.path}") from None
+        return tuple(out)
+    return check_tuple

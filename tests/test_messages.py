@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import enum
 import math
 
 import msgpack
@@ -164,3 +165,87 @@ def test_kind_mismatch_is_rejected():
     wire = _state().encode()
     with pytest.raises(m.FormatError, match="kind"):
         m.UavStatus.decode(wire)
+
+
+# --------------------------------------------------------------------------- wire compatibility
+# The bytes below were written by the codec before it was compiled per class
+# (commit c011bd8): the encoding must stay byte for byte what peers running
+# that code send and expect, and their bytes must still decode.
+
+def _golden_messages():
+    """One message of every kind, every field set away from its default."""
+    hdr = dict(sender="uav2", seq=7, t_ns=1_700_000_000_123_456_789)
+    return [
+        m.UavState(**hdr, uav_id=2, pos_enu_m=(12.5, -3.25, 30.0), lat_deg=45.06, lon_deg=7.66,
+                   alt_amsl_m=310.0, vel_enu_mps=(1.5, 0.2, -0.1), att_rpy_rad=(0.01, -0.02, 1.2), mode="GUIDED",
+                   armed=True, battery_pct=87.5, battery_v=16.2, progress_s=42.0, mono_ns=123_456_789),
+        m.UavStatus(**hdr, uav_id=2, phase=m.Phase.FORMATION, formation_err_m=0.5, c_i=1, health="ok",
+                    photo_queue=3, photo_queue_bytes=13_000_000, drops=1, capture_enabled=False,
+                    mission_id="bridge-ch6", at_slot=True, progress_s=12.25, photos_captured=9, photos_acked=6),
+        m.Command(**hdr, uav_id=2, action=m.CommandAction.TAKEOFF, alt_rel_m=20.0, mission_id="bridge-ch6"),
+        m.CommandReply(**hdr, uav_id=2, action=m.CommandAction.LAND, accepted=False, result=4,
+                       message="denied"),
+        m.Photo(**hdr, uav_id=2, photo_seq=5, photo_id="bridge-ch6/2/ab12/5", mission_id="bridge-ch6",
+                capture_t_ns=1_700_000_000_000_000_000, lat_deg=45.06, lon_deg=7.66, alt_amsl_m=310.0,
+                pos_enu_m=(1.0, 2.0, 3.0), att_rpy_rad=(0.0, 0.1, -0.2), cam_pos_enu_m=(1.0, 2.0, 2.9),
+                cam_quat_xyzw=(0.0, 0.0, 0.70710678, 0.70710678), intrinsics=(800.0, 800.0, 320.0, 240.0),
+                width=640, height=480, jpeg=b"\xff\xd8\xff\xe0JFIF\x00\xff\xd9"),
+        m.PhotoAck(**hdr, photo_id="bridge-ch6/2/ab12/5", stored=True, duplicate=True, sha256="ab" * 32,
+                   message="stored"),
+        m.Detection(**hdr, photo_id="bridge-ch6/2/ab12/5", uav_id=2, photo_seq=5, defects=(
+            m.Defect(kind="crack", bbox_px=(1.0, 2.0, 30.0, 40.0), pos_enu_m=(5.0, 6.0, 7.0), size_m=0.3,
+                     score=0.9),)),
+        m.LinkProbe(**hdr, probe_id=99, origin="uav2", target="rcu", t_send_ns=1_700_000_000_000_000_001,
+                    echo=True, t_echo_ns=1_700_000_000_000_000_002, pad=b"\x00" * 8),
+        m.LinkReport(**hdr, a="uav2", b="rcu", n=100, delay_ms=1.5, jitter_ms=0.25, loss_pct=0.5),
+    ]
+
+
+GOLDEN_HEX = {
+    'uav_state':'de0012a17602a16ba97561765f7374617465a673656e646572a475617632a373657107a4745f6e73cf17979cfe3d85cd15a67561765f696402a9706f735f656e755f6d93cb4029000000000000cbc00a000000000000cb403e000000000000a76c61745f646567cb404687ae147ae148a76c6f6e5f646567cb401ea3d70a3d70a4aa616c745f616d736c5f6dcb4073600000000000ab76656c5f656e755f6d707393cb3ff8000000000000cb3fc999999999999acbbfb999999999999aab6174745f7270795f72616493cb3f847ae147ae147bcbbf947ae147ae147bcb3ff3333333333333a46d6f6465a6475549444544a561726d6564c3ab626174746572795f706374cb4055e00000000000a9626174746572795f76cb4030333333333333aa70726f67726573735f73cb4045000000000000a76d6f6e6f5f6e73ce075bcd15',
+    'uav_status':'de0013a17602a16baa7561765f737461747573a673656e646572a475617632a373657107a4745f6e73cf17979cfe3d85cd15a67561765f696402a57068617365a9666f726d6174696f6eaf666f726d6174696f6e5f6572725f6dcb3fe0000000000000a3635f6901a66865616c7468a26f6bab70686f746f5f717565756503b170686f746f5f71756575655f6279746573ce00c65d40a564726f707301af636170747572655f656e61626c6564c2aa6d697373696f6e5f6964aa6272696467652d636836a761745f736c6f74c3aa70726f67726573735f73cb4028800000000000af70686f746f735f636170747572656409ac70686f746f735f61636b656406',
+    'command':'89a17602a16ba7636f6d6d616e64a673656e646572a475617632a373657107a4745f6e73cf17979cfe3d85cd15a67561765f696402a6616374696f6ea774616b656f6666a9616c745f72656c5f6dcb4034000000000000aa6d697373696f6e5f6964aa6272696467652d636836',
+    'command_reply':'8aa17602a16bad636f6d6d616e645f7265706c79a673656e646572a475617632a373657107a4745f6e73cf17979cfe3d85cd15a67561765f696402a6616374696f6ea46c616e64a86163636570746564c2a6726573756c7404a76d657373616765a664656e696564',
+    'photo':'de0015a17602a16ba570686f746fa673656e646572a475617632a373657107a4745f6e73cf17979cfe3d85cd15a67561765f696402a970686f746f5f73657105a870686f746f5f6964b36272696467652d6368362f322f616231322f35aa6d697373696f6e5f6964aa6272696467652d636836ac636170747572655f745f6e73cf17979cfe362a0000a76c61745f646567cb404687ae147ae148a76c6f6e5f646567cb401ea3d70a3d70a4aa616c745f616d736c5f6dcb4073600000000000a9706f735f656e755f6d93cb3ff0000000000000cb4000000000000000cb4008000000000000ab6174745f7270795f72616493cb0000000000000000cb3fb999999999999acbbfc999999999999aad63616d5f706f735f656e755f6d93cb3ff0000000000000cb4000000000000000cb4007333333333333ad63616d5f717561745f78797a7794cb0000000000000000cb0000000000000000cb3fe6a09e65dc27dfcb3fe6a09e65dc27dfaa696e7472696e7369637394cb4089000000000000cb4089000000000000cb4074000000000000cb406e000000000000a57769647468cd0280a6686569676874cd01e0a46a706567c40bffd8ffe04a46494600ffd9',
+    'photo_ack':'8aa17602a16ba970686f746f5f61636ba673656e646572a475617632a373657107a4745f6e73cf17979cfe3d85cd15a870686f746f5f6964b36272696467652d6368362f322f616231322f35a673746f726564c3a96475706c6963617465c3a6736861323536d94061626162616261626162616261626162616261626162616261626162616261626162616261626162616261626162616261626162616261626162616261626162a76d657373616765a673746f726564',
+    'detection':'89a17602a16ba9646574656374696f6ea673656e646572a475617632a373657107a4745f6e73cf17979cfe3d85cd15a870686f746f5f6964b36272696467652d6368362f322f616231322f35a67561765f696402a970686f746f5f73657105a7646566656374739185a46b696e64a5637261636ba762626f785f707894cb3ff0000000000000cb4000000000000000cb403e000000000000cb4044000000000000a9706f735f656e755f6d93cb4014000000000000cb4018000000000000cb401c000000000000a673697a655f6dcb3fd3333333333333a573636f7265cb3feccccccccccccd',
+    'link_probe':'8ca17602a16baa6c696e6b5f70726f6265a673656e646572a475617632a373657107a4745f6e73cf17979cfe3d85cd15a870726f62655f696463a66f726967696ea475617632a6746172676574a3726375a9745f73656e645f6e73cf17979cfe362a0001a46563686fc3a9745f6563686f5f6e73cf17979cfe362a0002a3706164c4080000000000000000',
+    'link_report':'8ba17602a16bab6c696e6b5f7265706f7274a673656e646572a475617632a373657107a4745f6e73cf17979cfe3d85cd15a161a475617632a162a3726375a16e64a864656c61795f6d73cb3ff8000000000000a96a69747465725f6d73cb3fd0000000000000a86c6f73735f706374cb3fe0000000000000',
+}
+
+
+def test_golden_messages_cover_every_kind():
+    assert {g.KIND for g in _golden_messages()} == set(m.MESSAGE_TYPES)
+
+
+@pytest.mark.parametrize("msg", _golden_messages(), ids=lambda g: g.KIND)
+def test_encoding_is_byte_for_byte_the_previous_codecs(msg):
+    assert msg.encode().hex() == GOLDEN_HEX[msg.KIND]
+
+
+@pytest.mark.parametrize("msg", _golden_messages(), ids=lambda g: g.KIND)
+def test_previous_codecs_bytes_decode_to_the_same_message(msg):
+    data = bytes.fromhex(GOLDEN_HEX[msg.KIND])
+    assert type(msg).decode(data) == msg
+    assert m.decode_any(data) == msg
+
+
+def _reference_wire(v):
+    """The wire form as ARCHITECTURE.md states it, value by value: enums by value,
+    tuples as arrays, nested messages as maps."""
+    if isinstance(v, enum.Enum):
+        return v.value
+    if isinstance(v, tuple):
+        return [_reference_wire(x) for x in v]
+    if dataclasses.is_dataclass(v):
+        return {f.name: _reference_wire(getattr(v, f.name)) for f in dataclasses.fields(v)}
+    return v
+
+
+@pytest.mark.parametrize("cls", list(STRATEGIES), ids=lambda c: c.KIND)
+@settings(max_examples=40, deadline=None)
+@given(data=st.data())
+def test_encoding_matches_the_reference_map(cls, data):
+    msg = data.draw(STRATEGIES[cls])
+    ref = {"v": m.SCHEMA_VERSION, "k": cls.KIND, **_reference_wire(msg)}
+    assert msg.encode() == msgpack.packb(ref, use_bin_type=True)

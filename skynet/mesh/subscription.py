@@ -79,13 +79,14 @@ class Subscription:
         else:
             if zs.kind != zenoh.SampleKind.PUT:
                 return  # deletes carry no message in SkyNet
-            if self.max_payload is not None and len(zs.payload) > self.max_payload:
+            zpayload = zs.payload
+            if self.max_payload is not None and len(zpayload) > self.max_payload:
                 # refused before the copy: a huge put costs the receiver no memory
                 with self._lock:
                     self.received += 1
                     self.rejected += 1
                 return
-            payload = zs.payload.to_bytes()
+            payload = zpayload.to_bytes()   # the one copy, out of Zenoh's buffer
             if self.prefilter is not None and not self.prefilter(payload):
                 # a flood of garbage on a key must not displace the real message
                 # pending there (LATEST keeps one per key); counted, not buffered

@@ -8,8 +8,10 @@ was measured on ArduCopter SITL (shared/reference/ardupilot-guided-notes.md):
   (:mod:`.link`) reconnects under a supervision policy and may sign.
 * ArduPilot streams only HEARTBEAT and SYS_STATUS by default, so on every
   (re)connection it asks for its messages with MAV_CMD_SET_MESSAGE_INTERVAL
-  (and REQUEST_DATA_STREAM for older firmware), and asks again while
-  position telemetry does not start (:mod:`.telemetry` decodes it).
+  and asks again while position telemetry does not start, adding
+  REQUEST_DATA_STREAM from the second request on, for firmware without
+  SET_MESSAGE_INTERVAL (:mod:`.telemetry` decodes it). Not on the first:
+  its ALL group streams every message of every group, most of them unused.
 * Every COMMAND_LONG is matched to its COMMAND_ACK (:mod:`.commands`).
 * Arming is refused for tens of seconds after boot ("PreArm: Need Position
   Estimate"): :meth:`arm` waits for a position estimate, sets GUIDED (the RC
@@ -147,10 +149,14 @@ class MavlinkAutopilot(BackendBase):
 
     async def _request_streams_until_flowing(self) -> None:
         """Ask for the streams now, and again while position telemetry is silent."""
+        asked = 0
+
         async def ask() -> None:
+            nonlocal asked
             self._decoder.have_gpos = False
             await self._wait_target_known()
-            self._request_streams()
+            self._request_streams(legacy=asked > 0)
+            asked += 1
             await asyncio.sleep(STREAM_CHECK_S)
             if not self._decoder.have_gpos:
                 raise TimeoutError(f"no GLOBAL_POSITION_INT within {STREAM_CHECK_S:.0f} s of asking")
@@ -164,13 +170,14 @@ class MavlinkAutopilot(BackendBase):
             self._hb_event.clear()
             await self._hb_event.wait()
 
-    def _request_streams(self) -> None:
+    def _request_streams(self, legacy: bool = False) -> None:
+        """Ask for :attr:`rates_hz` by MAV_CMD_SET_MESSAGE_INTERVAL; ``legacy``: first the
+        REQUEST_DATA_STREAM(ALL) of firmware without it (the intervals then override its rates)."""
         ts, tc = self.target_system, self.target_component
         with contextlib.suppress(NotConnected):
-            # the group request first (older firmware), then the per-message
-            # intervals, which then override its rates
-            self._send(self._mav.request_data_stream_encode(ts, tc, mavlink.MAV_DATA_STREAM_ALL,
-                                                            LEGACY_STREAM_RATE_HZ, START_STREAM))
+            if legacy:
+                self._send(self._mav.request_data_stream_encode(ts, tc, mavlink.MAV_DATA_STREAM_ALL,
+                                                                LEGACY_STREAM_RATE_HZ, START_STREAM))
             for msg_id, hz in self.rates_hz.items():
                 self._send(self._mav.command_long_encode(ts, tc, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
                                                          msg_id, US_PER_S / hz, 0, 0, 0, 0, 0))

@@ -24,17 +24,16 @@ from skynet.ardupilot import mode_name
 
 from ..base import PhotoCaptured, VehicleState, blank_fields
 
-#: Messages and rates (Hz) requested on every connection.
+#: Messages and rates (Hz) requested on every connection: what :class:`TelemetryDecoder` reads, no more
+#: (every message streamed costs the board a parse). Position at the default [flight] state_rate_hz, so
+#: that each UavState carries a fresh fix.
 DEFAULT_RATES_HZ = {
-    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 20.0,
+    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 25.0,
     mavlink.MAVLINK_MSG_ID_ATTITUDE: 20.0,
-    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 10.0,
     mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 2.0,
     mavlink.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
-    mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
     mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 2.0,
     mavlink.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
-    mavlink.MAVLINK_MSG_ID_VFR_HUD: 2.0,
 }
 
 DEGE7_PER_DEG = 1e7
