@@ -29,8 +29,8 @@ FAST = (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_ATTIT
 _orig = backend.MavlinkAutopilot._request_streams
 
 
-def _request_streams(self) -> None:
-    _orig(self)
+def _request_streams(self, legacy: bool = False) -> None:
+    _orig(self, legacy)
     ts, tc = self.target_system, self.target_component
     with contextlib.suppress(backend.NotConnected):
         for msg_id in FAST:
