@@ -64,6 +64,9 @@ sys.path.insert(0, str(HERE.parent / "_procs"))
 
 import benchlib as B  # noqa: E402
 
+#: takeoff commands per agent before the run gives up (the machine is shared and often starved)
+TAKEOFF_ATTEMPTS = 3
+
 
 def load_plan():
     from skynet.plan import Plan
@@ -234,12 +237,15 @@ async def run(a: argparse.Namespace) -> dict:
                      asyncio.create_task(watch(dm)), asyncio.create_task(phantoms(dm))]
             base_sub = dm.subscribe(f"skynet/{site}/bench/baseline/**", QoS.STATE)  # its puts have a reader
             for uid in ids:
-                cmd = messages.Command(sender="bench", seq=uid, t_ns=time.time_ns(), uav_id=uid,
-                                       action=messages.CommandAction.TAKEOFF, mission_id=plan.mission_id)
-                reply = messages.CommandReply.decode(await dm.request(keys.uav_cmd(site, uid), cmd.encode(),
-                                                                     timeout=120.0))
-                if not reply.accepted:
-                    raise RuntimeError(f"uav{uid} refused takeoff: {reply.message}")
+                for attempt in range(1, TAKEOFF_ATTEMPTS + 1):  # a starved SITL may disarm before NAV_TAKEOFF
+                    cmd = messages.Command(sender="bench", seq=10 * uid + attempt, t_ns=time.time_ns(), uav_id=uid,
+                                           action=messages.CommandAction.TAKEOFF, mission_id=plan.mission_id)
+                    reply = messages.CommandReply.decode(await dm.request(keys.uav_cmd(site, uid), cmd.encode(),
+                                                                         timeout=120.0))
+                    if reply.accepted:
+                        break
+                    if attempt == TAKEOFF_ATTEMPTS:
+                        raise RuntimeError(f"uav{uid} refused takeoff: {reply.message}")
             await until(lambda: len(status) == len(ids) and all(m.phase in airborne for m in status.values()),
                         240, "all airborne")
             phases_a = {u: m.phase.value for u, m in status.items()}
