@@ -28,6 +28,15 @@ MODULES: tuple[str, ...] = (
     "agent.cli", "gateway.cli", "rcu.cli", "rcu.planning.cli", "sitl.cli", "loopback.cli", "skynet.logcli",
     "skynet.certs_cli", "view.cli", "skynet.mission_cli",
 )
+#: The module that registers each command: ``skynet agent ...`` builds its parser from agent.cli
+#: alone, so a flying agent does not carry the planner's scipy or the certificates' cryptography
+#: in its memory (tests/test_cli_commands.py keeps this table equal to what MODULES register).
+COMMAND_MODULE: dict[str, str] = {
+    "agent": "agent.cli", "gateway": "gateway.cli", "linkmon": "gateway.cli", "rcu": "rcu.cli",
+    "plan": "rcu.planning.cli", "sitl": "sitl.cli", "attitude-study": "sitl.cli", "loopback": "loopback.cli",
+    "report": "loopback.cli", "log": "skynet.logcli", "certs": "skynet.certs_cli", "view": "view.cli",
+    "mission": "skynet.mission_cli",
+}
 
 
 #: Third-party modules of the optional extras, and the extra that installs each.
@@ -58,13 +67,14 @@ def resolve(handler: str | Callable[[argparse.Namespace], int]) -> Callable[[arg
     return getattr(mod, funcname)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(modules: Sequence[str] = MODULES) -> argparse.ArgumentParser:
+    """The parser of every command that ``modules`` register (default: all of them)."""
     parser = argparse.ArgumentParser(
         prog="skynet",
         description="SkyNet: formation flight of quadcopters for infrastructure inspection.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for modname in MODULES:
+    for modname in modules:
         try:
             mod = importlib.import_module(modname)
         except ModuleNotFoundError as exc:
@@ -76,8 +86,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
+    only = COMMAND_MODULE.get(argv[0]) if argv else None
+    parser = build_parser((only,) if only else MODULES)
+    if only and argv[0] not in next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices:
+        parser = build_parser()  # that command's package is not installed here: say so below
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     if argv and not argv[0].startswith("-") and argv[0] not in sub.choices:
         names = ", ".join(sorted(sub.choices))
