@@ -21,6 +21,7 @@ from skynet.mcaplog import McapLog
 from .autopilot.base import AutopilotError, PhotoCaptured
 from .camera import photo_from_capture
 from .config import PhotoConfig
+from .drone_log import log_photo
 from .forwarder import PhotoQueue, QueueFull
 
 log = logging.getLogger("agent.photos")
@@ -112,7 +113,7 @@ class Photos:
         self.captured += 1
         self.event("photo", photo_id=photo.photo_id, bytes=len(data), queued=len(self.queue))
         if self.mcap is not None:
-            self.mcap.image(f"/uav{self.uav_id}/camera", photo.capture_t_ns, photo.jpeg, f"uav{self.uav_id}_camera")
+            log_photo(self.mcap, photo)
 
     def on_ack(self, ack: messages.PhotoAck, latency_s: float) -> None:
         """The RCU stored a photo: resume capture once the queue has drained enough."""

@@ -23,10 +23,11 @@ import math
 import pathlib
 import time
 
-from skynet import frames, keys
+from skynet import frames, keys, mcaplogging
 from skynet.lifecycle import Lifecycle, install_shutdown
 from skynet.linkmon import LinkMonitor
 from skynet.mcaplog import LogLevel, McapLog
+from skynet.mcaptopics import uav_ns, uav_topic
 from skynet.mesh import Mesh, MeshConfig, MeshError, QoS
 from skynet.messages import Phase
 from skynet.plan import Plan
@@ -108,7 +109,7 @@ class Agent:
 
     def event(self, topic: str, **fields) -> None:
         if self.mcap is not None:
-            self.mcap.event(f"/agent/{topic}", fields)
+            self.mcap.event(uav_topic(self.id, "agent", topic), fields)
 
     def drops(self) -> int:
         """Mesh input dropped: malformed or forged member messages and malformed commands."""
@@ -125,8 +126,8 @@ class Agent:
             log.info("phase %s -> %s (%s)", tr.old.value, tr.new.value, tr.reason)
             self.event("phase", old=tr.old.value, new=tr.new.value, reason=tr.reason, s=pol.s)
             if self.mcap is not None:
-                self.mcap.log(LogLevel.INFO, "phase", f"{tr.old.value} -> {tr.new.value}: {tr.reason}",
-                              time.time_ns())
+                self.mcap.log(LogLevel.INFO, f"agent/uav{self.id}",
+                              f"phase {tr.old.value} -> {tr.new.value}: {tr.reason}", time.time_ns())
         for exc in step.refused:
             log.warning("phase change refused: %s", exc)
             self.event("phase_refused", phase=pol.phase.value, message=str(exc))
@@ -149,8 +150,10 @@ class Agent:
         cfg = self.cfg
         install_shutdown(self.stop)
         cfg.log.dir.mkdir(parents=True, exist_ok=True)
-        self.mcap = McapLog(cfg.log.dir / f"agent-uav{self.id}-{time.strftime('%Y%m%dT%H%M%S')}.mcap")
+        self.mcap = McapLog(cfg.log.dir / f"agent-uav{self.id}-{time.strftime('%Y%m%dT%H%M%S')}.mcap",
+                            recorder=uav_ns(self.id))
         self.neighbours.mcap = self.mcap
+        to_log = mcaplogging.attach(self.mcap, f"agent/uav{self.id}")
         try:
             self.queue = PhotoQueue(cfg.photos.queue_dir, cfg.photos.budget_bytes)
             async with Mesh.open(cfg.mesh) as mesh:
@@ -164,6 +167,7 @@ class Agent:
                     token.close()
                     await self.ap.close()
         finally:
+            mcaplogging.detach(to_log)
             self.mcap.close()
         return 0
 
@@ -200,6 +204,8 @@ class Agent:
         self.policy = FlightPolicy(cfg, plan)
         self.telemetry = Telemetry(self.site, self.id, self.origin, rate_hz=cfg.flight.state_rate_hz,
                                    progress=self.policy.progress_out, header=self._hdr, mcap=self.mcap)
+        if self.telemetry.drone_log is not None:
+            self.telemetry.drone_log.set_plan(plan)
         self.photos = Photos(cfg.photos, self.queue, self.ap, uav_id=self.id, mission_id=plan.mission_id,
                              flight=self.flight, origin=self.origin, header=self._hdr, attitude=self.telemetry.attitude,
                              changed=self._publish_status, mcap=self.mcap, event=self.event)

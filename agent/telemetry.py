@@ -16,6 +16,7 @@ from skynet.mcaplog import McapLog
 from skynet.mesh import Mesh, QoS
 
 from .autopilot.base import VehicleState
+from .drone_log import DroneLog
 from .steps import OwnState
 from .vehicle import enu_of
 
@@ -37,6 +38,8 @@ class Telemetry:
         self.progress = progress
         self.header = header
         self.mcap = mcap
+        #: this drone's fix, transforms, trail and scene in the MCAP (agent/drone_log)
+        self.drone_log = DroneLog(mcap, uav_id) if mcap is not None else None
         self.state: VehicleState | None = None
         self.pos_enu_m: np.ndarray = np.full(3, np.nan)
         self.vel_enu_mps: np.ndarray = np.zeros(3)
@@ -77,4 +80,5 @@ class Telemetry:
             pub.put(data)
             if self.mcap is not None:
                 self.mcap.raw(key, data, msg.t_ns)
-                self.mcap.location_fix(f"/uav{self.id}/fix", msg.t_ns, st.lat_deg, st.lon_deg, st.alt_amsl_m)
+                self.drone_log.state(msg.t_ns, self.pos_enu_m, st.att_rpy_rad, st.lat_deg, st.lon_deg,
+                                     st.alt_amsl_m, st.position_ok)

@@ -20,7 +20,7 @@ import logging
 import pathlib
 import sys
 
-from skynet import keys
+from skynet import keys, mcaplogging
 from skynet.lifecycle import Lifecycle, install_shutdown
 from skynet.linkmon import LinkMonitor, report_all
 from skynet.mcaplog import LogLevel, McapLog
@@ -97,8 +97,9 @@ class Gateway:
         install_shutdown(self.stop)   # until the Lifecycle takes the signals over
         self.out_dir.mkdir(parents=True, exist_ok=True)
         async with contextlib.AsyncExitStack() as stack:
-            self.mcap = McapLog(self.out_dir / "gateway.mcap", profile="skynet")
+            self.mcap = McapLog(self.out_dir / "gateway.mcap", profile="skynet", recorder=ME)
             stack.callback(self.mcap.close)
+            stack.callback(mcaplogging.detach, mcaplogging.attach(self.mcap, ME))
             extra, uplink = await self._start_uplink(stack)
             mcfg = router_config(cfg, extra, emulation=True)
             mesh = await stack.enter_async_context(Mesh.open(mcfg))
@@ -128,7 +129,7 @@ class Gateway:
     def _on_change(self, sup: Supervisor) -> None:
         """A crashed task: in the log at ERROR and in the MCAP (supervise logs the retry)."""
         if sup.failed:
-            log.error("%s", sup.describe())
+            log.error("%s", sup.describe(), extra=mcaplogging.SKIP_MCAP)
             if self.mcap is not None:
                 self.mcap.log(LogLevel.ERROR, ME, sup.describe())
 

@@ -143,6 +143,8 @@ class DetectionPipeline:
         data = det.encode()
         key = keys.detection(self.site_name, photo.uav_id, photo.photo_seq)
         self.journal.raw(key, data, det.t_ns)
+        if self.journal.mcap is not None:  # boxes over the photo, defects in the 3D scene
+            self.journal.defects.add(self.journal.mcap, photo, list(det.defects))
         try:
             if self.publish is not None:
                 self.publish(key, data)

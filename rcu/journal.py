@@ -15,7 +15,11 @@ import time
 from collections.abc import Mapping
 from typing import Any
 
+from skynet import mcaplogging
 from skynet.mcaplog import LogLevel, McapLog
+from skynet.mcaptopics import LOG_TOPIC, mesh_topic
+
+from .scene_log import DefectScene
 
 log = logging.getLogger("rcu")
 
@@ -58,9 +62,26 @@ class Journal:
     """The RCU's log (``mcap`` None: stderr only) and counters."""
 
     def __init__(self, mcap: McapLog | None) -> None:
+        self._mcap: McapLog | None = None
+        self._to_log: mcaplogging.McapHandler | None = None
         self.mcap = mcap
         self.n = Counters()
         self._seq = 0
+        self.defects = DefectScene()
+
+    @property
+    def mcap(self) -> McapLog | None:
+        return self._mcap
+
+    @mcap.setter
+    def mcap(self, mcap: McapLog | None) -> None:
+        """The MCAP; while there is one, the process's warnings and errors go to its /log."""
+        if self._to_log is not None:
+            mcaplogging.detach(self._to_log)
+            self._to_log = None
+        self._mcap = mcap
+        if mcap is not None:
+            self._to_log = mcaplogging.attach(mcap, SENDER)
 
     def header(self) -> dict[str, Any]:
         """sender, seq and t_ns of the next message the RCU sends."""
@@ -69,9 +90,10 @@ class Journal:
 
     def log(self, level: LogLevel, text: str) -> None:
         """A log line on stderr and, as foxglove.Log, in the MCAP."""
-        {LogLevel.ERROR: log.error, LogLevel.WARNING: log.warning}.get(level, log.info)("%s", text)
+        {LogLevel.ERROR: log.error, LogLevel.WARNING: log.warning}.get(level, log.info)(
+            "%s", text, extra=mcaplogging.SKIP_MCAP)
         if self.mcap is not None:
-            self.mcap.log(level, SENDER, text)
+            self.mcap.log(level, SENDER, text, topic=LOG_TOPIC)
 
     def raw(self, key: str, payload: bytes, t_ns: int, schema: str | None = None) -> None:
         """A raw channel record on ``key`` (nothing without an MCAP)."""
@@ -79,7 +101,10 @@ class Journal:
             self.mcap.raw(key, payload, t_ns, schema=schema)
 
     def event(self, topic: str, data: Mapping[str, Any]) -> None:
+        """A JSON event on ``topic``; a mesh key (and its /reply, /query) becomes the RCU's topic of it."""
         if self.mcap is not None:
+            if not topic.startswith("/"):
+                topic = mesh_topic(topic, SENDER)
             self.mcap.event(topic, data)
 
     def status(self) -> str:

@@ -35,6 +35,7 @@ from skynet.site import Site
 
 from .config import RcuConfig
 from .journal import Journal
+from .scene_log import log_plan_scene
 from .planning.pipeline import plan_mission
 
 log = logging.getLogger("rcu")
@@ -150,6 +151,8 @@ class PlanService:
                 await asyncio.to_thread(atomic_write, self.store_dir / PLAN_MISSION_DIGEST_NAME,
                                         self._mission_digest().encode())
             self.plan_json.set_result(data)
+            if self.journal.mcap is not None:
+                log_plan_scene(self.journal.mcap, self.mission, Plan.from_json(text))
             self.journal.log(LogLevel.INFO, f"plan {self.mission_id}: {how} ({len(data)} bytes)")
         except asyncio.CancelledError:
             raise
@@ -173,7 +176,9 @@ class PlanService:
         """The plan's JSON, once made (a query waits up to ``plan_wait_s``)."""
         self.journal.n.plan_queries += 1
         query = payload or b""
-        self.journal.raw(key, query[:PLAN_QUERY_LOG_BYTES], time.time_ns())
+        if query:  # a plan query carries no payload: an empty one is only counted, never logged empty
+            self.journal.raw(key, query[:PLAN_QUERY_LOG_BYTES], time.time_ns())
+        self.journal.event(f"{key}/query", {"bytes": len(query)})
         if len(query) > PLAN_QUERY_LOG_BYTES:
             self.journal.log(LogLevel.WARNING, f"{key}: a plan query carries no payload, this one "
                                                f"{len(query)} bytes: logged its first {PLAN_QUERY_LOG_BYTES}")

@@ -85,7 +85,8 @@ class Rcu:
         cfg = self.cfg
         self.store_dir.mkdir(parents=True, exist_ok=True)
         if cfg.mcap:
-            self.journal.mcap = McapLog(mcap_path(pathlib.Path(cfg.log_dir) if cfg.log_dir else self.store_dir))
+            self.journal.mcap = McapLog(mcap_path(pathlib.Path(cfg.log_dir) if cfg.log_dir else self.store_dir),
+                                        recorder="rcu")
         intake: PhotoIntake | None = None
         detection: DetectionPipeline | None = None
         try:

@@ -5,7 +5,7 @@ structure) should not depend on what the agents saw: an agent starved of CPU
 for half a second publishes a stale state, and a report built from the
 agents' own states then sees the formation "collide" where the vehicles
 flew apart. ``skynet sitl --truth-log PATH`` writes the simulation's state
-instead, on topic ``/sitl/truth`` (schema ``skynet.Event``, JSON):
+instead, on topic ``/uavN/sitl/truth`` (schema ``skynet.Event``, JSON; N the vehicle's id):
 
     {"t_sim_s", "pos_enu_m" (about home), "vel_enu_mps", "att_rpy_rad",
      "lat_deg", "lon_deg", "alt_m", "alt_amsl_m", "armed", "mode"}
@@ -17,7 +17,8 @@ at ``rate_hz`` of simulated time, each stamped with the wall clock
 (time.time_ns, the clock every process of a loopback run shares) at which
 the pacer meant that simulated moment to happen: after a moment starved
 of CPU the simulation catches up in a burst, and its states keep their
-times; and a foxglove.LocationFix on ``/sitl/fix`` (altitude AMSL, as the agents' fixes).
+times; and a foxglove.LocationFix on ``/uavN/sitl/fix`` (altitude AMSL, as the agents' fixes).
+Older logs have the same channels as ``/sitl/truth`` and ``/sitl/fix``.
 """
 
 from __future__ import annotations
@@ -29,21 +30,26 @@ import numpy as np
 
 from skynet.frames import enu_to_geodetic
 from skynet.mcaplog import McapLog
+from skynet.mcaptopics import uav_frame, uav_ns, uav_topic
 from sitl.vehicle import Vehicle
 
-TOPIC = "/sitl/truth"
-FIX_TOPIC = "/sitl/fix"
+#: The topics of vehicle N's truth: uav_topic(N, *TOPIC_PARTS).
+TOPIC_PARTS = ("sitl", "truth")
+FIX_TOPIC_PARTS = ("sitl", "fix")
 
 
 class TruthLog:
     """Samples a :class:`sitl.vehicle.Vehicle` every 1/rate_hz s of sim time."""
 
-    def __init__(self, path: str | pathlib.Path, rate_hz: float = 20.0) -> None:
+    def __init__(self, path: str | pathlib.Path, uav_id: int, rate_hz: float = 20.0) -> None:
         if rate_hz <= 0:
             raise ValueError("truth log rate must be positive")
         self.period_s = 1.0 / rate_hz
         self._next_s = -1.0
-        self.log = McapLog(path, profile="skynet-sitl")
+        self.topic = uav_topic(uav_id, *TOPIC_PARTS)
+        self.fix_topic = uav_topic(uav_id, *FIX_TOPIC_PARTS)
+        self.frame = uav_frame(uav_id)
+        self.log = McapLog(path, profile="skynet-sitl", recorder=f"{uav_ns(uav_id)}/sitl")
 
     def sample(self, v: Vehicle, t_ns: int | None = None) -> None:
         """Log the vehicle's state if a period of sim time has passed since the
@@ -56,13 +62,13 @@ class TruthLog:
         lat, lon, _ = enu_to_geodetic(np.asarray(pos), v.home)
         alt_amsl_m = v.home_alt_amsl_m + float(pos[2])
         t_ns = time.time_ns() if t_ns is None else int(t_ns)
-        self.log.event(TOPIC, {
+        self.log.event(self.topic, {
             "t_sim_s": round(float(v.t_s), 4), "pos_enu_m": [float(x) for x in pos],
             "vel_enu_mps": [float(x) for x in sim.vel_enu_mps],
             "att_rpy_rad": [float(x) for x in sim.att_rpy_rad],
             "lat_deg": float(lat), "lon_deg": float(lon), "alt_m": alt_amsl_m, "alt_amsl_m": alt_amsl_m,
             "armed": bool(v.armed), "mode": v.mode.name}, t_ns)
-        self.log.location_fix(FIX_TOPIC, t_ns, float(lat), float(lon), alt_amsl_m)
+        self.log.location_fix(self.fix_topic, t_ns, float(lat), float(lon), alt_amsl_m, frame_id=self.frame)
 
     def close(self) -> None:
         self.log.close()

@@ -33,6 +33,10 @@ _QUAT = {"title": "foxglove.Quaternion", "type": "object",
          "required": ["x", "y", "z", "w"]}
 
 
+_NUMBERS = {"type": "array", "items": {"type": "number"}}
+_OBJECTS = {"type": "array", "items": {"type": "object"}}
+
+
 def _enum(title: str, names: Sequence[str]) -> dict[str, Any]:
     return {"title": title, "oneOf": [{"title": n, "const": i} for i, n in enumerate(names)]}
 
@@ -87,6 +91,34 @@ FOXGLOVE_SCHEMAS: dict[str, dict[str, Any]] = {
             "file": {"type": "string"}, "line": {"type": "integer", "minimum": 0},
         },
         "required": ["timestamp", "level", "message", "name", "file", "line"],
+    },
+    "foxglove.FrameTransform": {
+        "title": "foxglove.FrameTransform", "type": "object",
+        "properties": {"timestamp": _TIME, "parent_frame_id": {"type": "string"},
+                       "child_frame_id": {"type": "string"}, "translation": _VEC3, "rotation": _QUAT},
+        "required": ["timestamp", "parent_frame_id", "child_frame_id", "translation", "rotation"],
+    },
+    "foxglove.CameraCalibration": {
+        "title": "foxglove.CameraCalibration", "type": "object",
+        "properties": {
+            "timestamp": _TIME, "frame_id": {"type": "string"},
+            "width": {"type": "integer", "minimum": 0}, "height": {"type": "integer", "minimum": 0},
+            "distortion_model": {"type": "string"}, "D": _NUMBERS,
+            "K": {**_NUMBERS, "minItems": 9, "maxItems": 9}, "R": {**_NUMBERS, "minItems": 9, "maxItems": 9},
+            "P": {**_NUMBERS, "minItems": 12, "maxItems": 12},
+        },
+        "required": ["timestamp", "frame_id", "width", "height", "distortion_model", "D", "K", "R", "P"],
+    },
+    # the nested primitives' fields are those of the official schema; left as objects here
+    "foxglove.ImageAnnotations": {
+        "title": "foxglove.ImageAnnotations", "type": "object",
+        "properties": {k: _OBJECTS for k in ("circles", "points", "texts")},
+        "required": ["circles", "points", "texts"],
+    },
+    "foxglove.SceneUpdate": {
+        "title": "foxglove.SceneUpdate", "type": "object",
+        "properties": {"deletions": _OBJECTS, "entities": _OBJECTS},
+        "required": ["deletions", "entities"],
     },
     "skynet.Event": {"title": "skynet.Event", "type": "object"},
 }

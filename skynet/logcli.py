@@ -1,4 +1,5 @@
-"""``skynet log summary FILE.mcap [--json]``: what an MCAP log holds.
+"""``skynet log summary FILE.mcap [--json]``: what an MCAP log holds;
+``skynet log merge RUN_DIR -o run.mcap``: one file of a whole run (skynet.logmerge).
 
 Prints each channel (topic, schema, message encoding, message count), the
 total and the time span. A complete file is summarised from its summary
@@ -21,6 +22,8 @@ from mcap.exceptions import EndOfFile, InvalidMagic, McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Footer, Message, Schema
 from mcap.stream_reader import StreamReader
+
+from skynet.logmerge import MergeError, merge, run_files
 
 
 class LogReadError(RuntimeError):
@@ -154,4 +157,26 @@ def register(subparsers: Any) -> None:
     summ.add_argument("file", type=pathlib.Path, help="an .mcap file")
     summ.add_argument("--json", action="store_true", help="print JSON")
     summ.set_defaults(func=_summary_cmd)
+    mrg = sub.add_parser("merge", help="one MCAP of a whole run: every process's channels, by log time")
+    mrg.add_argument("run_dir", type=pathlib.Path, help="a run directory (its logs/*.mcap and rcu/*.mcap)")
+    mrg.add_argument("-o", "--output", type=pathlib.Path, required=True, help="the merged .mcap to write")
+    mrg.add_argument("--json", action="store_true", help="print the result as JSON")
+    mrg.set_defaults(func=_merge_cmd)
     log.set_defaults(func=lambda a: (log.print_help(), 2)[1])
+
+
+def _merge_cmd(args: argparse.Namespace) -> int:
+    if not args.run_dir.is_dir():
+        print(f"skynet log merge: {args.run_dir}: not a directory", file=sys.stderr)
+        return 2
+    files = [f for f in run_files(args.run_dir) if f.resolve() != args.output.resolve()]
+    try:
+        res = merge(files, args.output)
+    except MergeError as exc:
+        print(f"skynet log merge: {args.run_dir}: {exc}", file=sys.stderr)
+        return 1
+    if args.json:
+        print(json.dumps(dataclasses.asdict(res)))
+    else:
+        print(f"{res.path}: {res.messages} messages on {res.channels} channels from {len(res.files)} files")
+    return 0

@@ -2,13 +2,13 @@
 
 Usage::
 
-    with McapLog("agent1.mcap") as log:
-        log.raw(key, sample.payload, sample.t_ns)            # msgpack, a channel per key
+    with McapLog("agent-uav1.mcap", recorder="uav1") as log:
+        log.raw(key, sample.payload, sample.t_ns)            # a mesh message, as JSON
         log.location_fix("/uav1/fix", t_ns, lat, lon, alt)   # foxglove.LocationFix (JSON)
-        log.poses("/formation", t_ns, "enu", [((x, y, z), (qx, qy, qz, qw)), ...])
-        log.image("/uav1/camera", t_ns, jpeg_bytes, "uav1_camera")
-        log.log(LogLevel.INFO, "agent1", "phase -> formation", t_ns)
-        log.event("/events/phase", {"phase": "formation"}, t_ns)
+        log.foxglove("/uav1/tf", t_ns, *foxglove_msgs.frame_transform(t_ns, "site", "uav1", p, q))
+        log.image("/uav1/camera/image", t_ns, jpeg_bytes, "uav1_camera")
+        log.log(LogLevel.INFO, "agent/uav1", "phase -> formation", t_ns)
+        log.event("/uav1/agent/phase", {"phase": "formation"}, t_ns)
 
 Every method only enqueues and returns at once: it never blocks the event
 loop. When the queue is full the record is dropped and counted in
@@ -23,13 +23,15 @@ chunk in progress (~1 s), and the file reads with ``mcap.stream_reader``
 (or ``make_reader`` on a non-seekable stream) up to the last closed chunk.
 ``close()`` drains the queue and writes the summary section.
 
-Channels: ``raw()`` writes topic = the mesh key, message encoding
-``msgpack``, a schema named after the message (``skynet.UavState``, ...;
-schema encoding empty, data empty: msgpack is self-describing). Foxglove
-well-known schemas (foxglove.LocationFix, PosesInFrame, CompressedImage,
-Log) use message encoding ``json`` and their JSON schema; ``event()`` writes
-our own JSON events on schema ``skynet.Event``. Log times (``log_time``) are
-the given ``t_ns`` (UTC ns); ``publish_time`` equals it.
+Channels: ``raw()`` logs a mesh message on the topic of
+:func:`skynet.mcaptopics.mesh_topic` for this log's ``recorder`` (the mesh
+key itself without one), as JSON with the message's JSON schema
+(skynet.mcapjson: the msgpack is converted on the writer thread). An empty
+payload is not a message and is not logged (counted in ``bad``). Foxglove
+well-known messages (skynet.foxglove's schemas) use message encoding
+``json`` and schema encoding ``jsonschema``; ``event()`` writes our own JSON
+events on schema ``skynet.Event``. Log times (``log_time``) are the given
+``t_ns`` (UTC ns); ``publish_time`` equals it.
 """
 
 from __future__ import annotations
@@ -51,8 +53,9 @@ from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from skynet import keys
+from skynet import keys, mcaptopics
 from skynet.foxglove import FOXGLOVE_SCHEMAS, LogLevel
+from skynet.mcapjson import mesh_json
 
 __all__ = ["McapLog", "LogLevel", "McapLogError", "FOXGLOVE_SCHEMAS"]
 
@@ -115,7 +118,7 @@ class McapLog:
     def __init__(self, path: str | pathlib.Path, *, chunk_bytes: int = 1 << 20,
                  chunk_seconds: float = 1.0, queue_max: int = 10_000,
                  queue_max_bytes: int = DEFAULT_QUEUE_MAX_BYTES,
-                 compression: str = "zstd", profile: str = "") -> None:
+                 compression: str = "zstd", profile: str = "", recorder: str = "") -> None:
         if not hasattr(Writer, "flush"):  # Writer.flush ends the chunk in progress
             raise McapLogError("the installed mcap package has no Writer.flush; "
                                "upgrade mcap (1.6 works)")
@@ -126,6 +129,7 @@ class McapLog:
         if comp is None:
             raise ValueError(f"compression {compression!r} is not zstd, lz4 or none")
         self.path = pathlib.Path(path)
+        self.recorder = recorder
         self.chunk_seconds = float(chunk_seconds)
         self.enqueued = 0
         self.written = 0
@@ -173,9 +177,19 @@ class McapLog:
         return True
 
     def raw(self, key: str, payload: bytes, t_ns: int, schema: str | None = None) -> bool:
-        """A raw mesh payload (msgpack) on the channel named ``key``."""
-        return self._put(("msgpack", key, schema or raw_schema_name(key), bytes(payload),
-                          int(t_ns)))
+        """A mesh payload (msgpack) received or sent on ``key``, logged as JSON;
+        ``schema`` names the expected message should the payload not be one."""
+        if not payload:
+            self.bad += 1
+            return False
+        topic = mcaptopics.mesh_topic(key, self.recorder) if self.recorder else key
+        return self._put(("mesh", topic, schema or raw_schema_name(key), bytes(payload), int(t_ns)))
+
+    def foxglove(self, topic: str, t_ns: int, schema: str, msg: dict[str, Any]) -> bool:
+        """A Foxglove well-known message (skynet.foxglove_msgs builds them) on ``topic``."""
+        if schema not in FOXGLOVE_SCHEMAS:
+            raise ValueError(f"{schema!r} is not a Foxglove schema SkyNet writes")
+        return self._json(topic, schema, msg, t_ns)
 
     def location_fix(self, topic: str, t_ns: int, lat_deg: float, lon_deg: float, alt_m: float,
                      *, frame_id: str = "", covariance_enu_m2: Sequence[float] | None = None,
@@ -316,24 +330,21 @@ class McapLog:
             sid = self._schemas[name] = self._writer.register_schema(name, encoding, data)
         return sid
 
-    def _channel(self, topic: str, schema: str, enc: str) -> int:
+    def _channel(self, topic: str, schema: str, enc: str, schema_doc: dict | None = None) -> int:
         ck = f"{topic}\0{schema}\0{enc}"
         cid = self._channels.get(ck)
         if cid is None:
-            if enc == "json":
-                sid = self._schema(schema, "jsonschema",
-                                   json.dumps(FOXGLOVE_SCHEMAS[schema]).encode())
-            else:
-                sid = self._schema(schema, "", b"")
+            doc = FOXGLOVE_SCHEMAS[schema] if schema_doc is None else schema_doc
+            sid = self._schema(schema, "jsonschema", json.dumps(doc).encode())
             cid = self._channels[ck] = self._writer.register_channel(topic, enc, sid)
         return cid
 
     def _write(self, rec: tuple[Any, ...]) -> None:
         kind = rec[0]
-        if kind == "msgpack":
-            _, topic, schema, payload, t_ns = rec
-            cid = self._channel(topic, schema, "msgpack")
-            data = payload
+        if kind == "mesh":
+            _, topic, expected, payload, t_ns = rec
+            schema, doc, data = mesh_json(payload, expected)
+            cid = self._channel(topic, schema, "json", doc)
         elif kind == "json":
             _, topic, schema, msg, t_ns = rec
             cid = self._channel(topic, schema, "json")

@@ -126,24 +126,25 @@ def read_logs(logdir: pathlib.Path):
     states: dict[int, list[tuple[float, np.ndarray]]] = {}
     errs: list[float] = []
     phases: dict[int, list[str]] = {}
+    from skynet.mcapjson import decode_logged
     from skynet.mcaplog import read_messages as iter_mcap  # reads a SIGKILLed writer's file up to its last chunk
 
     for f in sorted(logdir.glob("agent-uav*.mcap")):
         uid = int(f.name.split("-")[1][3:])
         for topic, _schema, log_time, data in iter_mcap(f):
-            if topic == keys.uav_state("bridge", uid):
-                st = messages.UavState.decode(data)
+            if topic == f"/uav{uid}/state":   # its own state, recorded by its own agent
+                st = decode_logged(messages.UavState, data)
                 states.setdefault(uid, []).append((log_time / 1e9, np.array(st.pos_enu_m)))
-            elif topic == "/agent/keeper":
+            elif topic == f"/uav{uid}/agent/keeper":
                 errs.append(json.loads(data)["err_m"])
-            elif topic == "/agent/phase":
+            elif topic == f"/uav{uid}/agent/phase":
                 phases.setdefault(uid, []).append(json.loads(data)["new"])
     return states, errs, phases
 
 
 def read_truth(logdir: pathlib.Path, origin: frames.Origin) -> dict[int, list[tuple[float, np.ndarray]]]:
     """The simulated vehicles' true positions per uav (wall time s, site ENU m), from
-    each sitl-uavN.mcap's /sitl/truth (WGS84, placed in the site's frame: the truth's
+    each sitl-uavN.mcap's /uavN/sitl/truth (WGS84, placed in the site's frame: the truth's
     pos_enu_m is about each vehicle's own home)."""
     from skynet.mcaplog import read_messages as iter_mcap
 
@@ -151,7 +152,7 @@ def read_truth(logdir: pathlib.Path, origin: frames.Origin) -> dict[int, list[tu
     for f in sorted(logdir.glob("sitl-uav*.mcap")):
         uid = int(f.stem.split("-")[1][3:])
         for topic, _schema, log_time, data in iter_mcap(f):
-            if topic == "/sitl/truth":
+            if topic == f"/uav{uid}/sitl/truth":
                 ev = json.loads(data)
                 pos = frames.geodetic_to_enu(ev["lat_deg"], ev["lon_deg"], ev["alt_m"], origin)
                 truth.setdefault(uid, []).append((log_time / 1e9, np.asarray(pos, float)))

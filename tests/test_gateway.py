@@ -21,6 +21,8 @@ from mcap.reader import make_reader
 
 from skynet import config, keys
 from skynet.linkmon import report_all
+from skynet.mcapjson import decode_logged
+from skynet.mcaptopics import mesh_topic
 from skynet.mesh import Mesh, MeshConfig, Mode, Policy
 from skynet.messages import LinkReport
 
@@ -60,7 +62,7 @@ def read_reports(path: pathlib.Path) -> dict[str, list[LinkReport]]:
         assert reader.get_summary() is not None  # closed cleanly: summary written
         for _, ch, msg in reader.iter_messages():
             if "/link/report/" in ch.topic:
-                out.setdefault(ch.topic, []).append(LinkReport.decode(msg.data))
+                out.setdefault(ch.topic, []).append(decode_logged(LinkReport, msg.data))
     return out
 
 
@@ -145,11 +147,11 @@ async def test_gateway_router_monitors_links_and_logs_every_report(tmp_path, spa
     assert gw.popen.wait(30) == 0, gw.stderr
     logged = read_reports(tmp_path / "out" / "gateway.mcap")
     for a, b in want:
-        topic = keys.link(SITE, "report", a, b)
+        topic = mesh_topic(keys.link(SITE, "report", a, b), "gateway")
         assert topic in logged, sorted(logged)
         assert all(r.a == a and r.b == b for r in logged[topic])
     # the gateway logs its own reports once (from its monitor), not twice
-    own = logged[keys.link(SITE, "report", "gateway", "uav1")]
+    own = logged[mesh_topic(keys.link(SITE, "report", "gateway", "uav1"), "gateway")]
     assert len({r.seq for r in own}) == len(own)
 
 

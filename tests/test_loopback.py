@@ -66,5 +66,5 @@ def test_loopback_mission(tmp_path):
             for _schema, channel, _msg in make_reader(fh).iter_messages():
                 topics.add(channel.topic)
     assert any(t.endswith("/state") for t in topics)
-    assert any(t.endswith("/camera") for t in topics)
+    assert any(t.endswith("/camera/image") for t in topics)
     assert (out / "report" / "index.html").is_file()

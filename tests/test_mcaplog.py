@@ -10,7 +10,6 @@ import signal
 import struct
 import time
 
-import msgpack
 import pytest
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
@@ -18,7 +17,8 @@ from mcap.records import Message
 from mcap.stream_reader import StreamReader
 
 from conftest import PROCS
-from skynet import cli
+from skynet import cli, messages
+from skynet.mcapjson import decode_logged
 from skynet.logcli import summarize
 from skynet.mcaplog import FOXGLOVE_SCHEMAS, LogLevel, McapLog
 
@@ -45,11 +45,19 @@ def stream_messages(path: pathlib.Path) -> list:
     return out
 
 
+def _state(uid: int, seq: int, t_ns: int) -> messages.UavState:
+    return messages.UavState(sender=f"uav{uid}", seq=seq, t_ns=t_ns, uav_id=uid, pos_enu_m=(seq * 0.5, 1.0, 2.0),
+                             lat_deg=45.5, lon_deg=7.25, alt_amsl_m=310.0, vel_enu_mps=(0.0, 0.0, 0.0),
+                             att_rpy_rad=(0.0, 0.0, 0.1), mode="GUIDED", armed=True, battery_pct=80.0,
+                             battery_v=12.1, mono_ns=2**62 + seq)
+
+
 def test_write_read_back_and_compare(tmp_path: pathlib.Path) -> None:
     path = tmp_path / "a.mcap"
-    payloads = [msgpack.packb({"seq": i, "x": i * 0.5}) for i in range(50)]
+    states = [_state(1 + i % 2, i, T0 + i * 20_000_000) for i in range(50)]
+    payloads = [st.encode() for st in states]
     jpeg = bytes(range(256)) * 40
-    with McapLog(path) as log:
+    with McapLog(path, recorder="uav1") as log:
         for i, p in enumerate(payloads):
             key = f"skynet/s/uav/{1 + i % 2}/state"
             assert log.raw(key, p, T0 + i * 20_000_000)
@@ -63,12 +71,16 @@ def test_write_read_back_and_compare(tmp_path: pathlib.Path) -> None:
 
     msgs = read_all(path)
     assert len(msgs) == 55
-    raw = [m for m in msgs if m[2] == "msgpack"]
-    assert [m[4] for m in raw] == payloads
-    assert {m[0] for m in raw} == {"skynet/s/uav/1/state", "skynet/s/uav/2/state"}
-    assert {m[1] for m in raw} == {"skynet.UavState"}
+    # mesh messages: JSON with their schema, on the recorder's topics (its own, its neighbour's)
+    raw = [m for m in msgs if m[1] == "skynet.UavState"]
+    assert {m[2] for m in raw} == {"json"}
+    assert [decode_logged(messages.UavState, m[4]) for m in raw] == states
+    assert {m[0] for m in raw} == {"/uav1/state", "/uav1/neighbours/uav2/state"}
     assert [m[3] for m in raw] == [T0 + i * 20_000_000 for i in range(50)]
-    js = {m[0]: (m[1], json.loads(m[4]), m[3]) for m in msgs if m[2] == "json"}
+    first = json.loads(raw[0][4])
+    assert first["t_ns"] == {"sec": T0 // 10**9, "nsec": 0}   # times: {sec, nsec}, exact in JavaScript
+    assert first["mono_ns"] == {"sec": (2**62) // 10**9, "nsec": (2**62) % 10**9}
+    js = {m[0]: (m[1], json.loads(m[4]), m[3]) for m in msgs if m[1] != "skynet.UavState"}
     schema, fix, t = js["/uav1/fix"]
     assert schema == "foxglove.LocationFix" and t == T0 + 1
     assert fix["latitude"] == 45.5 and fix["longitude"] == 7.25 and fix["altitude"] == 310.0
@@ -93,6 +105,7 @@ def test_write_read_back_and_compare(tmp_path: pathlib.Path) -> None:
         summary = make_reader(fh).get_summary()
     stored = {s.name: s for s in summary.schemas.values()}
     assert stored["foxglove.LocationFix"].encoding == "jsonschema"
+    assert all(sc.encoding == "jsonschema" and sc.data for sc in stored.values())  # never empty
     fix_schema = json.loads(stored["foxglove.LocationFix"].data)
     assert fix_schema == FOXGLOVE_SCHEMAS["foxglove.LocationFix"]
     # every required field of each Foxglove message is present
@@ -183,7 +196,8 @@ def test_cli_summary(tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str])
     assert d["messages"] == 11 and d["has_summary"] and not d["truncated"]
     assert abs(d["span_s"] - 0.9) < 1e-9
     counts = {c["topic"]: (c["schema"], c["encoding"], c["messages"]) for c in d["channels"]}
-    assert counts == {"skynet/s/uav/3/state": ("skynet.UavState", "msgpack", 10),
+    # not a UavState: kept whole (base64) as skynet.Undecodable; without a recorder the topic is the key
+    assert counts == {"skynet/s/uav/3/state": ("skynet.Undecodable", "json", 10),
                       "/log": ("foxglove.Log", "json", 1)}
     assert cli.main(["log", "summary", str(path)]) == 0
     out = capsys.readouterr().out

@@ -144,11 +144,13 @@ async def test_rcu_daemon_plan_intake_restart_detection(spawn, free_port, tmp_pa
 
         assert await _stop(rcu) == 0
         topics = _mcap_topics(store / "rcu.mcap")
-        assert topics[keys.uav_photo(SITE, 1, 1)] == 3
-        assert topics[keys.uav_photo(SITE, 1, 1) + "/reply"] == 3
-        assert topics[keys.uav_photo(SITE, 2, 5)] == 1
+        # one topic per drone's photos (the seq is in the message), namespaced by the RCU
+        assert topics["/rcu/uav1/photo"] == 3
+        assert topics["/rcu/uav1/photo/reply"] == 3
+        assert topics["/rcu/uav2/photo"] == 1
         assert topics["/log"] >= 2
         assert not any("/rcu/detection/" in t for t in topics)
+        assert "/rcu/scene" in topics          # the plan's scene for Foxglove's 3D panel
 
         # ---- run 2 on the same store: detection on
         async with mesh.subscribe(keys.detection_all(SITE), Policy.QUEUE) as dets:
@@ -177,7 +179,8 @@ async def test_rcu_daemon_plan_intake_restart_detection(spawn, free_port, tmp_pa
     # the old log was kept, the new one has the detections; defects.json merged both views into one
     assert len(list(store.glob("rcu-*.mcap"))) == 1
     topics = _mcap_topics(store / "rcu.mcap")
-    assert all(topics[keys.detection(SITE, 1, k)] == 1 for k in (1, 2, 3, 4))
+    assert topics["/rcu/detection/uav1"] == 4
+    assert topics["/uav1/camera/annotations"] == 4   # each photo's boxes, for the image panel
     import json
 
     doc = json.loads((store / "defects.json").read_text())

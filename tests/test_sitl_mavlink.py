@@ -600,8 +600,9 @@ def test_truth_log_records_the_simulated_flight(sitl_factory, tmp_path):
     wall_end = time.time_ns()
     conn.close()
     assert s.close() == 0
-    rows = [(t, json.loads(d)) for topic, _s, t, d in read_messages(path) if topic == "/sitl/truth"]
-    assert rows, "no /sitl/truth in the log"
+    rows = [(t, json.loads(d)) for topic, _s, t, d in read_messages(path)
+            if topic.startswith("/uav") and topic.endswith("/sitl/truth")]   # /uavN/sitl/truth
+    assert rows, "no /uavN/sitl/truth in the log"
     t_sim = np.array([r["t_sim_s"] for _t, r in rows])
     t_wall = np.array([t for t, _r in rows], float)
     assert (np.diff(t_sim) > 0).all() and (np.diff(t_wall) >= 0).all()

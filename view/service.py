@@ -19,7 +19,7 @@ import time
 from collections.abc import AsyncIterator
 from typing import Any
 
-from skynet import keys, messages
+from skynet import keys, mcaplogging, messages
 from skynet.lifecycle import Lifecycle, install_shutdown
 from skynet.mcaplog import LogLevel, McapLog
 from skynet.mesh import Mesh, MeshError, QoS
@@ -163,8 +163,9 @@ class ViewNode:
         async with contextlib.AsyncExitStack() as stack:
             if cfg.log_dir:
                 pathlib.Path(cfg.log_dir).mkdir(parents=True, exist_ok=True)
-                self.mcap = McapLog(pathlib.Path(cfg.log_dir) / "view.mcap")
+                self.mcap = McapLog(pathlib.Path(cfg.log_dir) / "view.mcap", recorder="view")
                 stack.callback(self.mcap.close)
+                stack.callback(mcaplogging.detach, mcaplogging.attach(self.mcap, "view"))
             self.mesh = await stack.enter_async_context(Mesh.open(cfg.mesh))
             self.mesh.token(keys.alive(site, "gcs", LIVELINESS_ID))
             fox_addr, web_addr = cfg.foxglove_addr, cfg.listen_addr

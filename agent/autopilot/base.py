@@ -26,6 +26,7 @@ from collections.abc import AsyncIterator, Awaitable, Callable
 from typing import Any, Generic, Protocol, TypeVar
 
 from skynet.ardupilot import MavResult, result_name
+from skynet.mcaplogging import TO_MCAP
 from skynet.px4 import MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4
 from skynet.supervision import GaveUp, Policy, Supervisor, backoff, supervise
 
@@ -220,7 +221,7 @@ class BackendBase:
     def _remember_text(self, text: str) -> None:
         """Keep a STATUSTEXT (the newest TEXT_HISTORY) and log it."""
         self.texts = (self.texts + [text])[-TEXT_HISTORY:]
-        log.info("autopilot: %s", text)
+        log.info("autopilot: %s", text, extra=TO_MCAP)  # STATUSTEXT: to the MCAP's /log too
 
     def _put_photo(self, ev: PhotoCaptured) -> None:
         try:

@@ -6,16 +6,19 @@ Layout read (written by ``skynet loopback``; every piece is optional)::
     RUN_DIR/plan/mission.toml            the mission (else RUN_DIR/rcu/mission.toml, the RCU's
                                          copy, or RUN_DIR/config/rcu.toml's mission_file)
     RUN_DIR/logs/agent-uavN-*.mcap       per agent (a restarted agent writes another file)
-    RUN_DIR/logs/sitl-uavN.mcap          the built-in SITL's ground truth (/sitl/truth, sitl/truth.py):
+    RUN_DIR/logs/sitl-uavN.mcap          the built-in SITL's ground truth (/uavN/sitl/truth, sitl/truth.py):
                                          when every flown UAV has one, separation, clearance, the
                                          formation's shape, tracking and lag and the flown paths come
                                          from it instead of the agents' own states
     RUN_DIR/config/agent-uavN.toml       the agents' configs: flight.time_scale (plan s per wall s)
-    RUN_DIR/logs/gateway*.mcap           LinkReports on skynet/{site}/link/report/{a}/{b}
+    RUN_DIR/logs/gateway*.mcap           LinkReports on /gateway/link/report/{a}/{b}
     RUN_DIR/logs/rcu*.mcap               photo requests (camera poses) and replies
     RUN_DIR/rcu/                         the RCU store: index.sqlite (photos), detections.sqlite
     RUN_DIR/world/ground_truth.json      the synthetic defects (sitl/world.py)
 
+Topics are those of skynet.mcaptopics (``/uavN/state``, ``/uavN/agent/phase``,
+...), mesh messages JSON (skynet.mcapjson); logs written before them (the
+mesh key as topic, ``/agent/*``, ``/sitl/truth``, msgpack) read the same.
 What is missing is listed in ``Run.missing``, never fatal. Times are UTC ns
 (MCAP log_time) unless named ``_s``; positions in the site's ENU frame (m).
 """
@@ -37,6 +40,7 @@ from rcu.detect import load_truth, merge
 from rcu.intake import PhotoStore
 from rcu.service import read_detections
 from skynet import frames, keys, messages
+from skynet.mcapjson import decode_logged
 from skynet.mcaplog import read_messages
 from skynet.mission import load_mission
 from skynet.plan import Plan
@@ -176,7 +180,7 @@ def load_run(run_dir: str | pathlib.Path, mission_file: str | pathlib.Path | Non
         for topic, _schema, _t, data in iter_mcap(f):
             if "/link/report/" in topic:
                 with contextlib.suppress(Exception):
-                    run.links.append(messages.LinkReport.decode(data))
+                    run.links.append(decode_logged(messages.LinkReport, data))
     if not gw:
         run.missing.append("logs/gateway.mcap: no gateway log (no link delay and jitter)")
     rcu_logs = _logs(rd, "rcu*.mcap")
@@ -237,19 +241,19 @@ def _read_agent(path: pathlib.Path, uid: int, a: AgentLog, site_hint: list[str])
                 ev = json.loads(data)
             except ValueError:
                 continue
-            if topic == "/agent/keeper":
+            if topic.endswith("/agent/keeper"):
                 a.keeper.append((t, float(ev.get("err_m", math.nan)), float(ev.get("s", math.nan))))
-            elif topic == "/agent/phase":
+            elif topic.endswith("/agent/phase"):
                 a.phases.append((t, str(ev.get("old", "")), str(ev.get("new", "")), str(ev.get("reason", ""))))
-            elif topic == "/agent/stall":
+            elif topic.endswith("/agent/stall"):
                 a.stalls.append(float(ev.get("late_s", math.nan)))
-            elif topic == "/agent/photo" and "photo_id" in ev:
+            elif topic.endswith("/agent/photo") and "photo_id" in ev:
                 a.photos.setdefault(str(ev["photo_id"]), t)
-            elif topic == "/agent/photo_ack" and "photo_id" in ev:
+            elif topic.endswith("/agent/photo_ack") and "photo_id" in ev:
                 a.acks.setdefault(str(ev["photo_id"]), float(ev.get("latency_s", math.nan)))
         elif schema == "skynet.UavState" or topic.endswith("/state"):
             try:
-                st = messages.UavState.decode(data)
+                st = decode_logged(messages.UavState, data)
             except messages.WireError:
                 continue
             if not site_hint:
@@ -265,7 +269,12 @@ def _read_agent(path: pathlib.Path, uid: int, a: AgentLog, site_hint: list[str])
 
 
 def _state_key_uav(topic: str) -> int | None:
-    """The UAV whose state key ``topic`` is (its autopilot's telemetry), None for another topic."""
+    """The UAV whose own state topic ``topic`` is (its autopilot's telemetry: ``/uavN/state``,
+    or the state key in older logs), None for another topic (a neighbour's)."""
+    parts = topic.split("/")
+    if len(parts) == 3 and parts[0] == "" and parts[2] == "state" and parts[1].startswith("uav"):
+        with contextlib.suppress(ValueError):
+            return int(parts[1][3:])
     try:
         k = keys.parse(topic)
     except keys.KeyExprError:
@@ -298,7 +307,7 @@ def _read_sim_truth(run: Run, files: list[pathlib.Path]) -> None:
         rows: list[tuple[int, tuple[float, float, float]]] = []
         clock: list[tuple[int, float]] = []
         for topic, _schema, t, data in iter_mcap(f):
-            if topic != "/sitl/truth":
+            if not topic.endswith("/sitl/truth"):
                 continue
             with contextlib.suppress(Exception):
                 ev = json.loads(data)
@@ -318,13 +327,13 @@ def _read_rcu_logs(run: Run, files: list[pathlib.Path]) -> set[str]:
     acked: set[str] = set()
     for f in files:
         for topic, schema, _t, data in iter_mcap(f):
-            if schema == "skynet.Photo" and "/photo/" in topic:
+            if schema == "skynet.Photo":
                 with contextlib.suppress(Exception):
-                    ph = messages.Photo.decode(data)
+                    ph = decode_logged(messages.Photo, data)
                     run.photo_poses.setdefault(ph.photo_id, dataclasses.replace(ph, jpeg=b""))
             elif schema == "skynet.PhotoAck":
                 with contextlib.suppress(Exception):
-                    ack = messages.PhotoAck.decode(data)
+                    ack = decode_logged(messages.PhotoAck, data)
                     if ack.stored:
                         acked.add(ack.photo_id)
     return acked

@@ -1,0 +1,127 @@
+"""This drone in its agent's MCAP, as Foxglove's 3D, map and image panels read it.
+
+Topics (frames: ``site`` the site's ENU, ``uavN`` the body, ``uavN_camera``
+the camera; skynet.mcaptopics):
+
+* ``/uavN/fix`` foxglove.LocationFix, only with a usable 3D position (no
+  lat = lon = 0 before the autopilot's GPS lock);
+* ``/uavN/tf`` foxglove.FrameTransform ``site`` -> ``uavN`` at every state,
+  and ``uavN`` -> ``uavN_camera`` at every photo (from the Photo's camera pose);
+* ``/uavN/trail`` foxglove.PosesInFrame, the last TRAIL_POSES poses, at TRAIL_HZ;
+* ``/uavN/scene`` foxglove.SceneUpdate at SCENE_HZ: the drone (in its own
+  frame, so it moves with the transforms), its planned path and its slot;
+* ``/uavN/camera/image`` foxglove.CompressedImage and
+  ``/uavN/camera/calibration`` foxglove.CameraCalibration (the Photo's intrinsics).
+
+The attitude is the UavState's roll, pitch, yaw (yaw ENU); the body frame
+is x forward, y left, z up, so the autopilot's nose-up pitch is a negative
+rotation about y.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+
+import numpy as np
+
+from skynet import foxglove_msgs as fx
+from skynet import messages
+from skynet.mcaplog import McapLog
+from skynet.mcaptopics import SITE_FRAME, camera_frame, uav_frame, uav_topic
+from skynet.plan import Plan
+
+#: Trail: poses kept (TRAIL_POSES / TRAIL_HZ = 60 s of flight) and their rate (Hz).
+TRAIL_POSES = 120
+TRAIL_HZ = 2.0
+#: The drone's scene entity is sent again at this rate (Hz), so a player seeking into the file finds it.
+SCENE_HZ = 1.0
+#: |lat| and |lon| below this (deg, ~1 cm) together are Null Island: an autopilot without a fix.
+NULL_ISLAND_DEG = 1e-7
+#: Drawn size of a drone (m): a Solo is ~0.5 m across its motors.
+DRONE_SIZE_M = (0.5, 0.5, 0.2)
+HEADING_ARROW_M = 1.0
+DRONE_RGBA = fx.color(0.1, 0.5, 0.95)
+PATH_RGBA = fx.color(0.2, 0.8, 0.3, 0.8)
+SLOT_RGBA = fx.color(0.2, 0.8, 0.3, 0.4)
+NS_PER_S = 1_000_000_000
+
+
+def valid_fix(lat_deg: float, lon_deg: float, alt_m: float, position_ok: bool) -> bool:
+    """A fix worth a map point: the autopilot reports a usable position, and it is not Null Island."""
+    if not (position_ok and math.isfinite(lat_deg) and math.isfinite(lon_deg) and math.isfinite(alt_m)):
+        return False
+    return not (abs(lat_deg) < NULL_ISLAND_DEG and abs(lon_deg) < NULL_ISLAND_DEG)
+
+
+def body_quat(att_rpy_rad) -> fx.Quat:
+    """The body (x forward, y left, z up) in the site's ENU, from roll, pitch (nose up), yaw (ENU)."""
+    r, p, y = (float(a) for a in att_rpy_rad)
+    return fx.quat_rpy(r, -p, y)
+
+
+class DroneLog:
+    """One drone's Foxglove messages (see the module docstring)."""
+
+    def __init__(self, mcap: McapLog, uav_id: int) -> None:
+        self.mcap = mcap
+        self.id = uav_id
+        self.frame = uav_frame(uav_id)
+        self.trail: collections.deque = collections.deque(maxlen=TRAIL_POSES)
+        self._next_trail_ns = 0
+        self._next_scene_ns = 0
+        self.path_enu_m: np.ndarray | None = None
+        self.slot_enu_m: tuple[float, float, float] | None = None
+        self.radius_m = DRONE_SIZE_M[0] / 2
+
+    def set_plan(self, plan: Plan) -> None:
+        """Draw this drone's planned path and slot (the plan's first sample) from now on."""
+        for up in plan.uavs:
+            if up.uav_id == self.id and len(up.samples):
+                self.path_enu_m = np.asarray(up.samples[:, 1:4], float)
+                self.slot_enu_m = tuple(float(v) for v in up.samples[0, 1:4])
+        self.radius_m = float(plan.uav_radius_m)
+
+    def state(self, t_ns: int, pos_enu_m, att_rpy_rad, lat_deg: float, lon_deg: float, alt_amsl_m: float,
+              position_ok: bool) -> None:
+        """One telemetry state: fix, transform, and at their rates trail and scene."""
+        if valid_fix(lat_deg, lon_deg, alt_amsl_m, position_ok):
+            self.mcap.location_fix(uav_topic(self.id, "fix"), t_ns, lat_deg, lon_deg, alt_amsl_m,
+                                   frame_id=self.frame)
+        if not np.all(np.isfinite(pos_enu_m)):
+            return
+        q = body_quat(att_rpy_rad)
+        self.mcap.foxglove(uav_topic(self.id, "tf"), t_ns,
+                           *fx.frame_transform(t_ns, SITE_FRAME, self.frame, pos_enu_m, q))
+        if t_ns >= self._next_trail_ns:
+            self._next_trail_ns = t_ns + int(NS_PER_S / TRAIL_HZ)
+            self.trail.append((tuple(float(v) for v in pos_enu_m), q))
+            self.mcap.foxglove(uav_topic(self.id, "trail"), t_ns, *fx.poses_in_frame(t_ns, SITE_FRAME, self.trail))
+        if t_ns >= self._next_scene_ns:
+            self._next_scene_ns = t_ns + int(NS_PER_S / SCENE_HZ)
+            self.mcap.foxglove(uav_topic(self.id, "scene"), t_ns, *fx.scene_update(self._entities(t_ns)))
+
+    def _entities(self, t_ns: int) -> list[dict]:
+        name = f"uav{self.id}"
+        out = [fx.entity(t_ns, self.frame, name,
+                         cubes=[fx.cube((0, 0, 0), DRONE_SIZE_M, DRONE_RGBA)],
+                         arrows=[fx.arrow((0, 0, 0), fx.IDENTITY, HEADING_ARROW_M, DRONE_RGBA)],
+                         texts=[fx.text((0, 0, 0.4), name, DRONE_RGBA)])]
+        if self.path_enu_m is not None:
+            out.append(fx.entity(t_ns, SITE_FRAME, f"{name}/path", lines=[fx.line(self.path_enu_m, PATH_RGBA)]))
+        if self.slot_enu_m is not None:
+            out.append(fx.entity(t_ns, SITE_FRAME, f"{name}/slot",
+                                 spheres=[fx.sphere(self.slot_enu_m, 2 * self.radius_m, SLOT_RGBA)]))
+        return out
+
+
+def log_photo(mcap: McapLog, photo: messages.Photo) -> None:
+    """A captured photo: image, calibration and the camera's transform from the body, at capture time."""
+    uid, t = photo.uav_id, photo.capture_t_ns
+    cam = camera_frame(uid)
+    mcap.image(uav_topic(uid, "camera", "image"), t, photo.jpeg, cam)
+    mcap.foxglove(uav_topic(uid, "camera", "calibration"), t,
+                  *fx.camera_calibration(t, cam, photo.width, photo.height, photo.intrinsics))
+    trans, rot = fx.relative_pose(photo.pos_enu_m, body_quat(photo.att_rpy_rad),
+                                  photo.cam_pos_enu_m, tuple(photo.cam_quat_xyzw))
+    mcap.foxglove(uav_topic(uid, "tf"), t, *fx.frame_transform(t, uav_frame(uid), cam, trans, rot))

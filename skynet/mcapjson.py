@@ -1,0 +1,194 @@
+"""Mesh messages in MCAP as JSON with a JSON schema, so Foxglove plots their fields.
+
+The mesh carries msgpack (skynet.wire); the log carries the same fields as
+JSON (message encoding ``json``, schema encoding ``jsonschema``, schema
+named after the message: ``skynet.UavState``, ...), generated from the
+message dataclasses' fields, units and ranges. JSON has no 64-bit integers
+(JavaScript reads numbers as doubles, exact up to 2^53), so:
+
+* a time in ns (a field named ``*_ns``) is written ``{"sec", "nsec"}``;
+* any other integer above 2^53 is written as a decimal string;
+* bytes (a Photo's JPEG, once the RCU has dropped it; a probe's padding) are base64.
+
+:func:`mesh_json` does this on the writer thread from the msgpack payload;
+:func:`decode_logged` reads a logged record back into its message, from
+this JSON or from the msgpack of older logs. A payload that is not a
+message is logged whole as ``skynet.Undecodable`` (its bytes in base64):
+bad input is kept, never dropped.
+"""
+
+from __future__ import annotations
+
+import base64
+import dataclasses
+import enum
+import json
+import typing
+from typing import Any
+
+import msgpack
+
+from skynet import messages, wire
+
+#: Integers above this lose precision in JavaScript (2^53).
+JS_SAFE_INT = 2**53
+NS_PER_S = 1_000_000_000
+UNDECODABLE = "skynet.Undecodable"
+
+_BY_KIND: dict[str, type[wire.Message]] = dict(messages.MESSAGE_TYPES)
+_SCHEMAS: dict[str, dict[str, Any]] = {}
+
+
+def schema_name(cls: type) -> str:
+    return f"skynet.{cls.__name__}"
+
+
+def _is_time(name: str) -> bool:
+    return name.endswith("_ns")
+
+
+_TIME_SCHEMA = {"type": "object", "title": "time",
+                "properties": {"sec": {"type": "integer", "minimum": 0},
+                               "nsec": {"type": "integer", "minimum": 0, "maximum": NS_PER_S - 1}},
+                "required": ["sec", "nsec"]}
+
+
+def _type_schema(tp: Any, md: Any, name: str) -> dict[str, Any]:
+    origin = typing.get_origin(tp)
+    lo, hi = md.get("lo"), md.get("hi")
+    if tp is bool:
+        return {"type": "boolean"}
+    if tp is int:
+        if _is_time(name):
+            return dict(_TIME_SCHEMA)
+        if hi is not None and hi > JS_SAFE_INT:
+            return {"type": ["integer", "string"], "description": "a string above 2^53"}
+        return {"type": "integer", **({"minimum": lo} if lo is not None else {}),
+                **({"maximum": hi} if hi is not None else {})}
+    if tp is float:
+        return {"type": "number", **({"minimum": lo} if lo is not None else {}),
+                **({"maximum": hi} if hi is not None else {})}
+    if tp is str:
+        return {"type": "string"}
+    if tp is bytes:
+        return {"type": "string", "contentEncoding": "base64"}
+    if isinstance(tp, type) and issubclass(tp, enum.Enum):
+        return {"type": "string", "enum": [m.value for m in tp]}
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if args and args[-1] is Ellipsis:
+            return {"type": "array", "items": _type_schema(args[0], {"lo": lo, "hi": hi}, "")}
+        return {"type": "array", "items": _type_schema(args[0], {"lo": lo, "hi": hi}, ""),
+                "minItems": len(args), "maxItems": len(args)}
+    if dataclasses.is_dataclass(tp):
+        return _object_schema(tp)
+    return {}
+
+
+def _object_schema(cls: type) -> dict[str, Any]:
+    hints = typing.get_type_hints(cls)
+    props: dict[str, Any] = {}
+    required = []
+    for f in dataclasses.fields(cls):
+        props[f.name] = _type_schema(hints[f.name], f.metadata, f.name)
+        if f.default is dataclasses.MISSING:
+            required.append(f.name)
+    return {"title": schema_name(cls), "type": "object", "properties": props, "required": required}
+
+
+def message_schema(cls: type[wire.Message]) -> dict[str, Any]:
+    """The JSON schema of mesh message ``cls`` as :func:`mesh_json` writes it."""
+    name = schema_name(cls)
+    s = _SCHEMAS.get(name)
+    if s is None:
+        s = _object_schema(cls)
+        s["description"] = (cls.__doc__ or "").strip().split("\n\n")[0]
+        s["properties"] = {"v": {"type": "integer", "const": wire.SCHEMA_VERSION},
+                           "k": {"type": "string", "const": cls.KIND}, **s["properties"]}
+        _SCHEMAS[name] = s
+    return s
+
+
+UNDECODABLE_SCHEMA = {"title": UNDECODABLE, "type": "object",
+                      "description": "a payload on a mesh key that is not a SkyNet message",
+                      "properties": {"bytes": {"type": "integer", "minimum": 0},
+                                     "data": {"type": "string", "contentEncoding": "base64"},
+                                     "expected": {"type": "string"}},
+                      "required": ["bytes", "data"]}
+
+
+def _to_json(v: Any, name: str = "") -> Any:
+    if isinstance(v, dict):
+        return {k: _to_json(x, k) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_to_json(x) for x in v]
+    if isinstance(v, bool):
+        return v
+    if isinstance(v, int):
+        if _is_time(name) and v >= 0:
+            return {"sec": v // NS_PER_S, "nsec": v % NS_PER_S}
+        return str(v) if abs(v) > JS_SAFE_INT else v
+    if isinstance(v, (bytes, bytearray)):
+        return base64.b64encode(v).decode("ascii")
+    return v
+
+
+def mesh_json(payload: bytes, expected: str = "") -> tuple[str, dict[str, Any], bytes]:
+    """(schema name, JSON schema, JSON bytes) of a msgpack mesh ``payload``;
+    ``expected`` names the schema the key implies, for an undecodable payload."""
+    try:
+        obj = msgpack.unpackb(payload, raw=False, strict_map_key=False)
+        cls = _BY_KIND[obj["k"]]
+    except Exception:  # not msgpack, not a map, unknown kind: kept whole
+        return UNDECODABLE, UNDECODABLE_SCHEMA, json.dumps(
+            {"bytes": len(payload), "data": base64.b64encode(payload).decode("ascii"),
+             "expected": expected}, separators=(",", ":")).encode()
+    data = json.dumps(_to_json(obj), separators=(",", ":"), allow_nan=False).encode()
+    return schema_name(cls), message_schema(cls), data
+
+
+def _from_json(tp: Any, v: Any, name: str) -> Any:
+    origin = typing.get_origin(tp)
+    if origin is typing.Union or origin is getattr(__import__("types"), "UnionType"):
+        tp = next(a for a in typing.get_args(tp) if a is not type(None))
+        origin = typing.get_origin(tp)
+    if tp is int:
+        if isinstance(v, dict) and set(v) == {"sec", "nsec"}:
+            return int(v["sec"]) * NS_PER_S + int(v["nsec"])
+        return int(v) if isinstance(v, str) else v
+    if tp is bytes and isinstance(v, str):
+        return base64.b64decode(v)
+    if origin is tuple and isinstance(v, list):
+        args = typing.get_args(tp)
+        if args and args[-1] is Ellipsis:
+            return [_from_json(args[0], x, "") for x in v]
+        return [_from_json(a, x, "") for a, x in zip(args, v)]
+    if dataclasses.is_dataclass(tp) and isinstance(v, dict):
+        return _fields_from_json(tp, v)
+    return v
+
+
+def _fields_from_json(cls: type, obj: dict[str, Any]) -> dict[str, Any]:
+    hints = typing.get_type_hints(cls)
+    return {k: (_from_json(hints[k], v, k) if k in hints else v) for k, v in obj.items()}
+
+
+M = typing.TypeVar("M", bound=wire.Message)
+
+
+def decode_logged(cls: type[M], data: bytes) -> M:
+    """The message ``cls`` of a logged record: this module's JSON, or the
+    msgpack of older logs. Raises skynet.wire.WireError when it is neither."""
+    if data[:1] == b"{":
+        try:
+            obj = json.loads(data)
+        except ValueError:
+            raise wire.FormatError(cls.KIND, "not a JSON message") from None
+        if not isinstance(obj, dict):
+            raise wire.FormatError(cls.KIND, "payload is not a map")
+        try:
+            fields = _fields_from_json(cls, obj)
+        except (ValueError, TypeError, KeyError, AttributeError) as exc:
+            raise wire.FormatError(cls.KIND, f"not a logged {cls.KIND} ({exc})") from None
+        return cls.from_dict(fields)
+    return cls.decode(data)
