@@ -209,7 +209,7 @@ class LinkMonitor:
                 if self.mcap is not None:
                     self.mcap.raw(key, payload, now)
                     # percentiles do not fit LinkReport: they go to the log only
-                    self.mcap.event(f"/link/summary/{self.me}/{peer}",
+                    self.mcap.event(f"/{self.me}/link/summary/{peer}",
                                     st.summary(now).to_dict(), now)
                 try:
                     self.mesh.put(key, payload, QoS.CONTROL)
