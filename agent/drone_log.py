@@ -31,9 +31,9 @@ from skynet.mcaplog import McapLog
 from skynet.mcaptopics import SITE_FRAME, camera_frame, uav_frame, uav_topic
 from skynet.plan import Plan
 
-#: Trail: poses kept (TRAIL_POSES / TRAIL_HZ = 60 s of flight) and their rate (Hz).
-TRAIL_POSES = 120
-TRAIL_HZ = 2.0
+#: Trail: poses kept (TRAIL_POSES / TRAIL_HZ = 60 s of flight) and their rate (Hz); a message holds them all.
+TRAIL_POSES = 60
+TRAIL_HZ = 1.0
 #: The drone's scene entity is sent again at this rate (Hz), so a player seeking into the file finds it.
 SCENE_HZ = 1.0
 #: |lat| and |lon| below this (deg, ~1 cm) together are Null Island: an autopilot without a fix.

@@ -1,10 +1,12 @@
 """Mesh messages in MCAP: msgpack with a JSON schema, or JSON with a JSON schema?
 
-    .venv/bin/python bench/mcap_mesh_encoding.py RUN_DIR [--repeat 3]
+    .venv/bin/python bench/mcap_mesh_encoding.py [RUN_DIR] [--repeat 3]
 
-Takes every msgpack mesh record of a run's logs (RUN_DIR/logs/*.mcap and
-RUN_DIR/rcu/*.mcap, written before the logs turned JSON; a newer run has
-none) and writes them twice with McapLog's chunking and zstd:
+Takes every mesh record of a run's logs (RUN_DIR/logs/*.mcap and
+RUN_DIR/rcu/*.mcap; default: the newest run under runs/, skipped when there
+is none), as the msgpack that was on the mesh (older logs hold it; newer
+ones' JSON is encoded back), and writes them twice with McapLog's chunking
+and zstd:
 
 * ``msgpack``: message encoding msgpack, the message's JSON schema
   (skynet.mcapjson.message_schema) as a ``jsonschema`` schema: the bytes as
@@ -27,22 +29,31 @@ import time
 
 from mcap.writer import CompressionType, Writer
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 
 from skynet import messages  # noqa: E402
 from skynet.logmerge import run_files  # noqa: E402
-from skynet.mcapjson import mesh_json, message_schema  # noqa: E402
+from skynet.mcapjson import decode_logged, mesh_json, message_schema  # noqa: E402
 from skynet.mcaplog import raw_schema_name, read_messages  # noqa: E402
 
 CHUNK_BYTES = 1 << 20  # McapLog's default chunk
 
 
-def records(run_dir: pathlib.Path) -> list[tuple[str, int, bytes]]:
+def records(run_dir: pathlib.Path) -> list[tuple[str, str, int, bytes]]:
+    """(topic, schema name, log time, msgpack payload) of every mesh message of the run."""
     out = []
     for f in run_files(run_dir):
         for topic, schema, t, data in read_messages(f):
-            if schema.startswith("skynet.") and schema != "skynet.Event" and data[:1] != b"{":
-                out.append((topic, t, data))
+            if data[:1] != b"{":
+                name = raw_schema_name(topic) if schema in ("", "skynet.msgpack") else schema
+                if name in _BY_NAME:
+                    out.append((topic, name, t, data))
+            elif schema in _BY_NAME:
+                try:
+                    out.append((topic, schema, t, decode_logged(_BY_NAME[schema], data).encode()))
+                except ValueError:
+                    continue
     return out
 
 
@@ -53,14 +64,11 @@ def write(recs: list[tuple[str, int, bytes]], how: str) -> tuple[int, float]:
     w.start(profile="", library="bench")
     sids: dict[str, int] = {}
     cids: dict[tuple[str, str], int] = {}
-    for topic, t, data in recs:
+    for topic, kind, t, data in recs:
         if how == "json":
             name, doc, payload = mesh_json(data)
         else:  # the writer knows the kind from the key, as McapLog's raw() does
-            cls = _BY_NAME.get(raw_schema_name(topic))
-            name = f"skynet.{cls.__name__}" if cls else "skynet.msgpack"
-            doc = message_schema(cls) if cls else {}
-            payload = data
+            name, doc, payload = kind, message_schema(_BY_NAME[kind]), data
         sid = sids.get(name)
         if sid is None:
             sid = sids[name] = w.register_schema(name, "jsonschema", json.dumps(doc).encode())
@@ -77,14 +85,21 @@ _BY_NAME = {f"skynet.{c.__name__}": c for c in messages.MESSAGE_TYPES.values()}
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("run_dir", type=pathlib.Path)
+    ap.add_argument("run_dir", type=pathlib.Path, nargs="?")
     ap.add_argument("--repeat", type=int, default=3)
     a = ap.parse_args()
+    if a.run_dir is None:
+        runs = sorted(p for p in (ROOT / "runs").glob("*") if (p / "logs").is_dir())
+        if not runs:
+            print("mcap_mesh_encoding: no run under runs/ (make demo makes one): skipped")
+            return 0
+        a.run_dir = runs[-1]
     recs = records(a.run_dir)
     if not recs:
-        print(f"{a.run_dir}: no msgpack mesh records (a run logged before JSON is needed)", file=sys.stderr)
+        print(f"{a.run_dir}: no mesh messages in its logs", file=sys.stderr)
         return 1
-    result: dict[str, object] = {"records": len(recs), "payload_bytes": sum(len(r[2]) for r in recs)}
+    result: dict[str, object] = {"run": str(a.run_dir), "records": len(recs),
+                                 "payload_bytes": sum(len(r[3]) for r in recs)}
     for how in ("msgpack", "json"):
         runs = [write(recs, how) for _ in range(max(1, a.repeat))]
         size = runs[0][0]

@@ -115,7 +115,7 @@ def run_sitl(args: argparse.Namespace) -> int:
     truth = None
     if args.truth_log is not None:
         try:
-            truth = TruthLog(args.truth_log, sysid)
+            truth = TruthLog(args.truth_log, vehicle.cfg.sysid)
         except McapLogError as exc:
             print(f"skynet sitl: --truth-log: {exc}", file=sys.stderr)
             return EXIT_USAGE
