@@ -9,7 +9,8 @@ the camera; skynet.mcaptopics):
   and ``uavN`` -> ``uavN_camera`` at every photo (from the Photo's camera pose);
 * ``/uavN/trail`` foxglove.PosesInFrame, the last TRAIL_POSES poses, at TRAIL_HZ;
 * ``/uavN/scene`` foxglove.SceneUpdate at SCENE_HZ: the drone (in its own
-  frame, so it moves with the transforms), its planned path and its slot;
+  frame, so it moves with the transforms); every PLAN_SCENE_S also its
+  planned path (decimated) and its slot;
 * ``/uavN/camera/image`` foxglove.CompressedImage and
   ``/uavN/camera/calibration`` foxglove.CameraCalibration (the Photo's intrinsics).
 
@@ -32,10 +33,14 @@ from skynet.mcaptopics import SITE_FRAME, camera_frame, uav_frame, uav_topic
 from skynet.plan import Plan
 
 #: Trail: poses kept (TRAIL_POSES / TRAIL_HZ = 60 s of flight) and their rate (Hz); a message holds them all.
-TRAIL_POSES = 60
-TRAIL_HZ = 1.0
-#: The drone's scene entity is sent again at this rate (Hz), so a player seeking into the file finds it.
+TRAIL_POSES = 30
+TRAIL_HZ = 0.5
+#: The drone's scene entity is sent again at this rate (Hz), so a player seeking into the file finds it;
+#: its planned path and slot (thousands of points, unchanging) only every PLAN_SCENE_S.
 SCENE_HZ = 1.0
+PLAN_SCENE_S = 30.0
+#: The drawn planned path keeps at most this many points (a line in a 3D view, not the plan).
+PATH_POINTS_MAX = 200
 #: |lat| and |lon| below this (deg, ~1 cm) together are Null Island: an autopilot without a fix.
 NULL_ISLAND_DEG = 1e-7
 #: Drawn size of a drone (m): a Solo is ~0.5 m across its motors.
@@ -70,6 +75,7 @@ class DroneLog:
         self.trail: collections.deque = collections.deque(maxlen=TRAIL_POSES)
         self._next_trail_ns = 0
         self._next_scene_ns = 0
+        self._next_plan_ns = 0
         self.path_enu_m: np.ndarray | None = None
         self.slot_enu_m: tuple[float, float, float] | None = None
         self.radius_m = DRONE_SIZE_M[0] / 2
@@ -78,7 +84,9 @@ class DroneLog:
         """Draw this drone's planned path and slot (the plan's first sample) from now on."""
         for up in plan.uavs:
             if up.uav_id == self.id and len(up.samples):
-                self.path_enu_m = np.asarray(up.samples[:, 1:4], float)
+                xyz = np.asarray(up.samples[:, 1:4], float)
+                step = max(1, -(-len(xyz) // PATH_POINTS_MAX))
+                self.path_enu_m = np.vstack([xyz[::step], xyz[-1:]])
                 self.slot_enu_m = tuple(float(v) for v in up.samples[0, 1:4])
         self.radius_m = float(plan.uav_radius_m)
 
@@ -99,14 +107,20 @@ class DroneLog:
             self.mcap.foxglove(uav_topic(self.id, "trail"), t_ns, *fx.poses_in_frame(t_ns, SITE_FRAME, self.trail))
         if t_ns >= self._next_scene_ns:
             self._next_scene_ns = t_ns + int(NS_PER_S / SCENE_HZ)
-            self.mcap.foxglove(uav_topic(self.id, "scene"), t_ns, *fx.scene_update(self._entities(t_ns)))
+            with_plan = t_ns >= self._next_plan_ns
+            if with_plan:
+                self._next_plan_ns = t_ns + int(NS_PER_S * PLAN_SCENE_S)
+            self.mcap.foxglove(uav_topic(self.id, "scene"), t_ns,
+                               *fx.scene_update(self._entities(t_ns, with_plan)))
 
-    def _entities(self, t_ns: int) -> list[dict]:
+    def _entities(self, t_ns: int, with_plan: bool) -> list[dict]:
         name = f"uav{self.id}"
         out = [fx.entity(t_ns, self.frame, name,
                          cubes=[fx.cube((0, 0, 0), DRONE_SIZE_M, DRONE_RGBA)],
                          arrows=[fx.arrow((0, 0, 0), fx.IDENTITY, HEADING_ARROW_M, DRONE_RGBA)],
                          texts=[fx.text((0, 0, 0.4), name, DRONE_RGBA)])]
+        if not with_plan:
+            return out
         if self.path_enu_m is not None:
             out.append(fx.entity(t_ns, SITE_FRAME, f"{name}/path", lines=[fx.line(self.path_enu_m, PATH_RGBA)]))
         if self.slot_enu_m is not None:
