@@ -23,6 +23,12 @@ Example (deploy/agent-uav1.toml)::
     [log]
     dir = "/var/log/skynet"
 
+    [camera]                       # the autopilot's camera (default), or one on this board
+    backend = "companion"          # "autopilot": MAV_CMD_IMAGE_START_CAPTURE -> CAMERA_IMAGE_CAPTURED
+    source = "v4l2"                # or "directory" (a GoPro, a mass-storage camera) or "simulated"
+    device = "/dev/video0"
+    mount_pitch_deg = -10.0        # gimbal pitch, 0 = horizontal (see CameraConfig)
+
     [failsafe]
     neighbour_lost = "hold"        # after hold_timeout_s: "continue" or "land"
     ...
@@ -126,6 +132,74 @@ class PhotoConfig:
     capture: bool = True
 
 
+class CameraBackend(enum.Enum):
+    """Who takes the photos: the autopilot's camera (MAV_CMD_IMAGE_START_CAPTURE ->
+    CAMERA_IMAGE_CAPTURED) or a camera on the agent's own board, geotagged from its telemetry."""
+
+    AUTOPILOT = "autopilot"
+    COMPANION = "companion"
+
+
+class CameraSource(enum.Enum):
+    """Where a companion camera's frames come from (agent/camera_sources.py)."""
+
+    V4L2 = "v4l2"              # /dev/videoN, MJPEG, through linuxpy (pip install 'skynet[camera]')
+    DIRECTORY = "directory"    # JPEG files a camera writes (GoPro over Wi-Fi, USB mass storage)
+    SIMULATED = "simulated"    # the mission's synthetic site rendered from the reported pose ([sim])
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class CameraConfig:
+    """``[camera]``. With ``backend = "companion"`` the agent captures a frame itself at each of the
+    plan's triggers and geotags it from its own telemetry (position, attitude) and the mount below.
+
+    ``device`` (v4l2) and ``width`` x ``height`` (px: v4l2's stream format, the simulated render);
+    ``directory`` (directory source: where the camera's JPEGs appear) and ``timeout_s`` (how long a
+    trigger waits for its frame before it is given up with a warning); ``mission_file`` and
+    ``world_seed`` (simulated: the site and its defects, as the loopback's ground truth). Lens: the
+    mission file's ``[camera]`` when given, else ``focal_length_mm`` and ``sensor_size_mm`` (a GoPro
+    Hero 4 by default); the intrinsics are scaled to each frame's size. Mount: ``mount_pitch_deg``
+    (optical axis above the horizon, negative down), ``mount_yaw_deg`` (right of the heading),
+    ``mount_offset_m`` (forward, left, up from the vehicle's centre), ``stabilised`` (a gimbal: roll
+    and pitch taken out; false: fixed to the frame), ``pitch_from_plan`` (the gimbal is pointed at each
+    trigger's planned pitch instead of ``mount_pitch_deg``)."""
+
+    backend: CameraBackend = CameraBackend.AUTOPILOT
+    source: CameraSource = CameraSource.V4L2
+    device: str = "/dev/video0"
+    width: int = 640
+    height: int = 480
+    directory: pathlib.Path | None = None
+    timeout_s: float = 10.0
+    mission_file: pathlib.Path | None = None
+    world_seed: int = 1
+    focal_length_mm: float = 2.92
+    sensor_size_mm: tuple[float, float] = (6.17, 4.55)
+    mount_pitch_deg: float = 0.0
+    mount_yaw_deg: float = 0.0
+    mount_offset_m: tuple[float, float, float] = (0.05, 0.0, -0.1)
+    stabilised: bool = True
+    pitch_from_plan: bool = False
+    jpeg_quality: int = 90
+
+    def __post_init__(self) -> None:
+        if self.backend is not CameraBackend.COMPANION:
+            return
+        if self.source is CameraSource.DIRECTORY and self.directory is None:
+            raise ValueError("camera.directory is required with camera.source = 'directory'")
+        if self.source is CameraSource.SIMULATED and self.mission_file is None:
+            raise ValueError("camera.mission_file is required with camera.source = 'simulated' "
+                             "(the mission whose synthetic site is rendered)")
+        if not 0.0 < self.timeout_s <= 600.0:
+            raise ValueError(f"camera.timeout_s {self.timeout_s} must be within (0, 600] s")
+        if min(self.width, self.height) < 8:
+            raise ValueError(f"camera.width x height {self.width}x{self.height}: at least 8 px a side")
+        if not -90.0 <= self.mount_pitch_deg <= 90.0:
+            raise ValueError(f"camera.mount_pitch_deg {self.mount_pitch_deg} must be within -90..90")
+        if not 1 <= self.jpeg_quality <= 100:
+            raise ValueError(f"camera.jpeg_quality {self.jpeg_quality} must be within 1..100")
+
+
 @dataclasses.dataclass(frozen=True, slots=True)
 class LogConfig:
     dir: pathlib.Path = pathlib.Path("logs")
@@ -163,6 +237,7 @@ class AgentConfig:
     mesh: MeshConfig = MeshConfig()
     photos: PhotoConfig = PhotoConfig()
     log: LogConfig = LogConfig()
+    camera: CameraConfig = CameraConfig()
     failsafe: FailsafeConfig = FailsafeConfig()
     flight: FlightConfig = FlightConfig()
     keeper: KeeperParams = KeeperParams()

@@ -14,6 +14,7 @@ from skynet.config import ConfigError
 from skynet.plan import Plan, PlanError
 
 from . import config as agent_config
+from .camera_companion import library_problem
 from .config import AgentConfig, Backend
 from .service import Agent
 
@@ -39,6 +40,9 @@ def configure(args: argparse.Namespace) -> AgentConfig:
         cfg = dataclasses.replace(cfg, flight=dataclasses.replace(cfg.flight, autostart=True))
     if cfg.plan_file is not None:
         check_plan_file(cfg.plan_file, cfg.uav_id)
+    problem = library_problem(cfg.camera)
+    if problem is not None:          # a camera this install cannot drive: bad input, before anything starts
+        raise ConfigError(str(args.config), "camera.source", problem)
     return cfg
 
 

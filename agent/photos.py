@@ -4,7 +4,9 @@ The flight policy says which of the plan's camera triggers are due
 (:meth:`Photos.fire`); the autopilot's camera reports each capture
 (:meth:`Photos.run`, a supervised task), which is read and geotagged
 (agent/camera) and persisted in the disk queue (agent/forwarder) for the
-forwarder to send. When the queue's byte budget or the disk is full,
+forwarder to send. With a companion camera (``[camera] backend =
+"companion"``, agent/camera_companion) the agent takes each frame itself
+and geotags it from its own telemetry instead. When the queue's byte budget or the disk is full,
 capture stops (nothing already queued is dropped; the JPEG stays on the
 camera) and resumes once the acknowledged photos free half the budget.
 """
@@ -20,6 +22,8 @@ from skynet.mcaplog import McapLog
 
 from .autopilot.base import AutopilotError, PhotoCaptured
 from .camera import photo_from_capture
+from .camera_companion import CompanionCamera, photo_from_frame
+from .camera_sources import Frame, FrameRequest
 from .config import PhotoConfig
 from .forwarder import PhotoQueue, QueueFull
 
@@ -36,8 +40,10 @@ class Photos:
     def __init__(self, cfg: PhotoConfig, queue: PhotoQueue, ap, *, uav_id: int, mission_id: str, flight: str,
                  origin: frames.Origin, header: Callable[[], dict],
                  attitude: Callable[[], tuple[float, float, float]], changed: Callable[[], None],
-                 mcap: McapLog | None = None, event: Callable[..., None] | None = None) -> None:
+                 mcap: McapLog | None = None, event: Callable[..., None] | None = None,
+                 companion: CompanionCamera | None = None) -> None:
         self.cfg = cfg
+        self.companion = companion        # None: the autopilot's camera takes the photos
         self.queue = queue
         self.ap = ap
         self.uav_id = uav_id
@@ -68,6 +74,12 @@ class Photos:
                 self.event("camera", skipped=ordinal, reason="capture stopped: queue full")
                 continue
             self.index += 1
+            if self.companion is not None:
+                problem = self.companion.trigger(self.index, ordinal)
+                if problem is not None:
+                    log.warning("camera trigger %d skipped: %s", self.index, problem)
+                    self.event("camera", trigger=self.index, error=problem)
+                continue
             self.pending[self.index] = ordinal
             try:
                 await self.ap.trigger_camera(self.index)
@@ -77,8 +89,21 @@ class Photos:
 
     async def run(self) -> None:
         """Queue every capture the camera reports (runs until cancelled)."""
+        if self.companion is not None:
+            await self.companion.run(self.on_frame, self._missed)
+            return
         async for cap in self.ap.photos():
             await self.on_capture(cap)
+
+    def _missed(self, req: FrameRequest, reason: str) -> None:
+        log.warning("camera trigger %d: no photo: %s", req.index, reason)
+        self.event("camera", trigger=req.index, error=reason)
+
+    async def on_frame(self, req: FrameRequest, frame: Frame) -> None:
+        """Queue a companion camera's frame, geotagged with the pose of its trigger."""
+        photo = photo_from_frame(req, frame, self.companion.lens, uav_id=self.uav_id, mission_id=self.mission_id,
+                                 flight=self.flight, header=self.header())
+        await self._enqueue(photo, frame.origin)
 
     def _stop_capture(self, note: str) -> None:
         self.capture_enabled = False
@@ -98,13 +123,17 @@ class Photos:
             log.error("photo %d (%s) unreadable: %s", cap.index, cap.file_url, exc)
             self.event("camera", index=cap.index, error=f"unreadable: {exc}", file=cap.file_url)
             return
+        await self._enqueue(photo, cap.file_url)
+
+    async def _enqueue(self, photo: messages.Photo, where: str) -> None:
+        """Persist ``photo`` in the disk queue; ``where`` names the image at its source (for logs)."""
         data = photo.encode()
         try:
             await asyncio.to_thread(self.queue.put, data)
         except QueueFull as exc:
             # capture stops; the JPEG stays where the camera wrote it
-            log.error("%s; %s kept on the camera", exc, cap.file_url)
-            self.event("camera", index=cap.index, error="queue full", kept=cap.file_url)
+            log.error("%s; %s kept on the camera", exc, where)
+            self.event("camera", index=photo.photo_seq, error="queue full", kept=where)
             self._stop_capture(f"{CAPTURE_STOPPED} ({exc})")
             return
         if not self.queue.has_room(len(data)):

@@ -35,8 +35,9 @@ from skynet.supervision import Supervisor, backoff, never
 
 from .autopilot.base import AutopilotError, VehicleState
 from .camera import flight_nonce
+from .camera_companion import CompanionCamera, make_source
 from .commands import Commands
-from .config import AgentConfig, OnStop
+from .config import AgentConfig, CameraBackend, OnStop
 from .forwarder import Forwarder, PhotoQueue
 from .neighbours import Neighbours
 from .phases import AIRBORNE
@@ -189,6 +190,16 @@ class Agent:
             self.notifier.stopping()
             await self._on_stop()
 
+    def _companion_camera(self, plan: Plan) -> CompanionCamera | None:
+        """The camera on this board (``[camera] backend = "companion"``), or None: the autopilot's."""
+        cam = self.cfg.camera
+        if cam.backend is not CameraBackend.COMPANION:
+            return None
+        source, lens = make_source(cam, self.id)
+        log.info("camera: companion, %s source", cam.source.value)
+        return CompanionCamera(cam, source, lens, triggers=plan.uav(self.id).triggers, origin=self.origin,
+                               state=lambda: self.telemetry.state)
+
     async def _start(self) -> None:
         cfg = self.cfg
         if self.plan is None:
@@ -202,7 +213,8 @@ class Agent:
                                    progress=self.policy.progress_out, header=self._hdr, mcap=self.mcap)
         self.photos = Photos(cfg.photos, self.queue, self.ap, uav_id=self.id, mission_id=plan.mission_id,
                              flight=self.flight, origin=self.origin, header=self._hdr, attitude=self.telemetry.attitude,
-                             changed=self._publish_status, mcap=self.mcap, event=self.event)
+                             changed=self._publish_status, mcap=self.mcap, event=self.event,
+                             companion=self._companion_camera(plan))
         self.forwarder = Forwarder(self.queue, self.mesh, self.site, self.id,
                                    timeout_s=cfg.photos.send_timeout_s, on_ack=self.photos.on_ack)
         self.commands = Commands(cfg, self.ap, self.policy, self.origin, apply=self.apply,

@@ -51,7 +51,7 @@ LOOPBACK_DESCRIPTION = """\
                     [--autopilot builtin|external] [--out DIR] [--json] [--secure]
                     [--view [HOST:]PORT] [--backend pymavlink|mavsdk]
                     [--autopilot-url TEMPLATE --port-base PORT --port-step N]
-                    [--autopilot-flavour ardupilot|px4]"""
+                    [--autopilot-flavour ardupilot|px4] [--camera autopilot|companion]"""
 
 
 def _host_port(text: str) -> str:
@@ -71,6 +71,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--autopilot", choices=["builtin", "external"], default="builtin",
                    help="builtin: start `skynet sitl` per UAV; external: connect to --autopilot-url "
                         "(default tcp:127.0.0.1:5760+10*I)")
+    p.add_argument("--camera", choices=["autopilot", "companion"], default=None,
+                   help="who takes the photos: the autopilot's camera (the built-in SITL's; default with "
+                        "builtin) or a simulated camera on each agent's board, rendering the same world from "
+                        "the pose the autopilot reports (default with external: ArduPilot SITL has no camera)")
     p.add_argument("--backend", choices=["pymavlink", "mavsdk"], default=None,
                    help="the agents' autopilot backend (default pymavlink; mavsdk with --autopilot-flavour px4)")
     p.add_argument("--autopilot-url", default=None, metavar="TEMPLATE",

@@ -38,6 +38,9 @@ def takeoff_positions(mission: Mission, n: int) -> np.ndarray:
     return mission.takeoff[:n]
 
 
+#: --camera: the autopilot's camera, or the agents' own (simulated) companion camera
+AUTOPILOT_CAMERA, COMPANION = "autopilot", "companion"
+
 #: Where --autopilot external looks by default: ArduPilot SITL instance I's TCP port
 DEFAULT_AUTOPILOT_URL = f"tcp:{LOOPBACK_HOST}:{{port}}"
 
@@ -51,6 +54,15 @@ def external_autopilot_url(uid: int, template: str = DEFAULT_AUTOPILOT_URL, port
         return template.format(port=port_base + port_step * i, i=i)
     except (KeyError, IndexError, ValueError) as exc:
         raise ValueError(f"--autopilot-url {template!r}: only {{port}} and {{i}} may be replaced ({exc})") from None
+
+
+def camera_choice(args) -> str:
+    """Who takes the photos (``--camera``): the autopilot's camera by default with the built-in SITL,
+    a simulated companion camera on each agent by default with ``--autopilot external``."""
+    chosen = getattr(args, "camera", None)
+    if chosen:
+        return chosen
+    return COMPANION if getattr(args, "autopilot", "builtin") == "external" else AUTOPILOT_CAMERA
 
 
 def merge_tables(cfg: dict[str, Any], extra: dict[str, Any] | None) -> dict[str, Any]:
@@ -69,7 +81,8 @@ class RunConfigs:
     host)} for an agent in another network namespace; ``listen_host`` of
     the others; ``full_mesh``: every agent dials every other one (else only
     those started before it); ``agent_extra`` {uid: {section: {key: value}}}
-    merged into an agent's config."""
+    merged into an agent's config; ``camera`` (:func:`camera_choice`): "companion" gives each agent a
+    simulated companion camera and the SITLs none."""
 
     out: pathlib.Path
     mission: Mission
@@ -82,6 +95,7 @@ class RunConfigs:
     listen_host: str = LOOPBACK_HOST
     full_mesh: bool = True
     agent_extra: dict[int, dict[str, Any]] = dataclasses.field(default_factory=dict)
+    camera: str = AUTOPILOT_CAMERA
 
     @property
     def site(self) -> str:
@@ -149,9 +163,10 @@ class RunConfigs:
                 else ["--port", str(port)])
         argv = ["sitl", "-I", str(uid - 1), *link, "--speedup", str(self.speedup),
                 f"--home={lat:.9f},{lon:.9f},{alt:.3f},0", "--seed", str(self.seed + uid),
-                "--camera-mission", str(self.mission_file),
-                "--camera-dir", str(self.out / "photos" / f"uav{uid}"), "--world-seed", str(self.seed),
                 "--truth-log", str(self.out / "logs" / f"sitl-uav{uid}.mcap")]
+        if self.camera == AUTOPILOT_CAMERA:
+            argv += ["--camera-mission", str(self.mission_file), "--world-seed", str(self.seed),
+                     "--camera-dir", str(self.out / "photos" / f"uav{uid}")]
         if self.mission.site.geoid_separation_m is not None:
             argv += ["--geoid-separation-m", f"{self.mission.site.geoid_separation_m:g}"]
         return argv
@@ -183,6 +198,10 @@ class RunConfigs:
                "photos": {"queue_dir": str(self.out / "queue" / f"uav{uid}")},
                "log": {"dir": str(self.out / "logs")},
                "flight": {"time_scale": self.speedup}}
+        if self.camera == COMPANION:
+            # the world of the SITL camera's arguments: the mission's site, the run's world seed
+            cfg["camera"] = {"backend": COMPANION, "source": "simulated", "mission_file": str(self.mission_file),
+                             "world_seed": self.seed}
         merge_tables(cfg, self.agent_extra.get(uid))
         path = self.config_dir / f"agent-uav{uid}.toml"
         path.write_text(toml_text(cfg))

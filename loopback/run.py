@@ -28,7 +28,7 @@ from skynet.mission import load_mission
 from skynet.ports import free_ports
 
 from .configs import (ARDUPILOT_SITL_PORT, ARDUPILOT_SITL_PORT_STEP, DEFAULT_AUTOPILOT_URL, LOOPBACK_HOST, RunConfigs,
-                      external_autopilot_url, takeoff_positions)
+                      camera_choice, external_autopilot_url, takeoff_positions)
 from .processes import Child, Launcher
 
 #: Scheduling priority of the SITL processes (root only; else they run at the default).
@@ -133,7 +133,7 @@ class LoopbackRun:
         self.configs = RunConfigs(self.out, self.mission, pathlib.Path(args.mission).resolve(), ids,
                                   speedup=args.speedup, seed=args.seed, secure=self.secure,
                                   endpoints=endpoints or {}, listen_host=listen_host, full_mesh=full_mesh,
-                                  agent_extra=agent_extra or {})
+                                  agent_extra=agent_extra or {}, camera=camera_choice(args))
         self.env = env or {}
         self.prefix = prefix or {}
         self.gcs_direct = gcs_direct

@@ -1,5 +1,5 @@
 """The SITL camera: a GoPro Hero 4 on a 1-axis (pitch) gimbal that renders
-the synthetic site (sitl/world/) by ray casting.
+the synthetic site (skynet/world/) by ray casting (skynet/render.py).
 
 The gimbal stabilises roll and pitch and follows the vehicle's yaw, like the
 Solo gimbal (thesis 4.4.6): the optical axis points at the vehicle's heading,
@@ -29,16 +29,13 @@ from collections.abc import Sequence
 import numpy as np
 
 from skynet import frames
-from skynet.pinhole import camera_rotation_enu, matrix_to_quat_xyzw, pixel_rays
+from skynet.pinhole import camera_rotation_enu, matrix_to_quat_xyzw
+from skynet.render import DEFAULT_NOISE, Renderer
 from sitl.camera.capture import Capture, write_capture
 from sitl.camera.model import CameraError, CameraModel
 from sitl.world import World
 
 _ENU_TO_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
-_TINT_CONCRETE = np.array([1.0, 0.98, 0.94], np.float32)
-_TINT_GROUND = np.array([0.80, 0.88, 0.62], np.float32)
-_TINT_SKY = np.array([0.78, 0.86, 1.0], np.float32)
-CHUNK_PX = 1 << 18      # pixels shaded at once: bounds memory at 12 MP, keeps arrays in cache
 
 
 class AttitudeFrame(enum.StrEnum):
@@ -61,7 +58,7 @@ class SiteCamera:
     def __init__(self, world: World, out_dir: str | pathlib.Path, model: CameraModel = CameraModel(), *,
                  home_enu_m: Sequence[float] = (0.0, 0.0, 0.0), site_origin: frames.Origin | None = None,
                  gimbal_pitch_rad: float = 0.0, attitude_frame: AttitudeFrame | str = AttitudeFrame.ENU,
-                 mount_offset_m: Sequence[float] = (0.05, 0.0, -0.1), noise: float = 0.008,
+                 mount_offset_m: Sequence[float] = (0.05, 0.0, -0.1), noise: float = DEFAULT_NOISE,
                  jpeg_quality: int = 90, seed: int = 0) -> None:
         try:
             attitude_frame = AttitudeFrame(attitude_frame)
@@ -78,7 +75,7 @@ class SiteCamera:
         self.noise = float(noise)
         self.jpeg_quality = int(jpeg_quality)
         self.seed = int(seed)
-        self._grid: tuple[np.ndarray, np.ndarray] | None = None
+        self.renderer = Renderer(world, model, self.noise)
 
     # ---- gimbal ---------------------------------------------------------
 
@@ -109,61 +106,11 @@ class SiteCamera:
 
     # ---- rendering ------------------------------------------------------
 
-    def _pixels(self) -> tuple[np.ndarray, np.ndarray]:
-        if self._grid is None:
-            w, h = self.model.width_px, self.model.height_px
-            rows, cols = np.mgrid[0:h, 0:w]
-            self._grid = (cols.ravel() + 0.5, rows.ravel() + 0.5)
-        return self._grid
-
     def render(self, cam_pos_enu_m: np.ndarray, rot_cam_to_enu: np.ndarray,
                rng: np.random.Generator | None = None) -> np.ndarray:
-        """RGB image (H, W, 3) uint8 of the world from a camera pose (site ENU)."""
-        w, h = self.model.width_px, self.model.height_px
-        cols, rows = self._pixels()
-        origin = np.asarray(cam_pos_enu_m, float)
-        out = np.empty((w * h, 3), np.uint8)
-        for a in range(0, w * h, CHUNK_PX):
-            b = min(a + CHUNK_PX, w * h)
-            rgb = self._shade(origin, pixel_rays(rot_cam_to_enu, self.model.intrinsics, cols[a:b], rows[a:b]))
-            if rng is not None and self.noise > 0:
-                rgb += rng.normal(0.0, self.noise, (b - a, 1)).astype(np.float32)
-            out[a:b] = (np.clip(rgb, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
-        return out.reshape(h, w, 3)
-
-    def _shade(self, origin: np.ndarray, dirs: np.ndarray) -> np.ndarray:
-        """Linear RGB (N, 3) float32 seen along rays ``dirs`` from ``origin``."""
-        hits = self.world.site.raycast(origin, dirs)
-        n = dirs.shape[0]
-        rgb = np.empty((n, 3), np.float32)
-        norm_d = np.sqrt(dirs[:, 0] ** 2 + dirs[:, 1] ** 2 + dirs[:, 2] ** 2)
-        fpix = 1.0 / self.model.intrinsics[0]
-        hit = hits.hit
-        idx = np.flatnonzero(hit)
-        if idx.size:
-            nrm = hits.normal[idx]
-            d = dirs[idx]
-            cos_i = (nrm[:, 0] * d[:, 0] + nrm[:, 1] * d[:, 1] + nrm[:, 2] * d[:, 2]) / norm_d[idx]
-            sun = self.world.sun_dir_enu
-            n_sun = nrm[:, 0] * sun[0] + nrm[:, 1] * sun[1] + nrm[:, 2] * sun[2]
-            n_sun = np.where(cos_i > 0, -n_sun, n_sun)         # back face of a thin polygon
-            # pixel footprint on the surface: depth x angular pixel size / obliquity
-            fp = hits.t[idx] * fpix / np.maximum(np.abs(cos_i), 0.25)
-            alb = self.world.albedo(hits.surface[idx], hits.uv_m[idx], fp)
-            light = 1.25 * (0.7 + 0.3 * np.maximum(0.0, n_sun))  # exposure x (ambient + sun)
-            rgb[idx] = (alb * light.astype(np.float32))[:, None] * _TINT_CONCRETE
-        miss = np.flatnonzero(~hit)
-        if miss.size:
-            down = dirs[miss, 2] < -1e-6
-            gi = miss[down] if origin[2] > 0 else miss[:0]
-            if gi.size:
-                t = -origin[2] / dirs[gi, 2]
-                xy = origin[:2] + t[:, None] * dirs[gi, :2]
-                rgb[gi] = (0.85 * self.world.ground_albedo(xy, t * norm_d[gi] * fpix))[:, None] * _TINT_GROUND
-            si = miss[~down] if origin[2] > 0 else miss
-            el = np.clip(dirs[si, 2] / norm_d[si], 0.0, 1.0)
-            rgb[si] = (0.78 + 0.15 * el)[:, None] * _TINT_SKY
-        return rgb
+        """RGB image (H, W, 3) uint8 of the world from a camera pose (site ENU), by
+        :meth:`skynet.render.Renderer.render`."""
+        return self.renderer.render(cam_pos_enu_m, rot_cam_to_enu, rng)
 
     # ---- capture --------------------------------------------------------
 

@@ -1,13 +1,8 @@
-"""The synthetic inspection site: structures, concrete texture, defects with their ground truth.
+"""The synthetic inspection site the SITL camera renders: :mod:`skynet.world`, shared with the agent's
+simulated companion camera (the same world, the same seed, the same defects)."""
 
-texture (the concrete) and defects (kinds, shapes, coverage) -> placement (where defects go) -> scene
-(:class:`World`: the site and how it looks) ; ground_truth (the JSON file of the defects).
-"""
-
-from sitl.world.defects import DefectKind, DefectSpec, TrueDefect
-from sitl.world.ground_truth import GROUND_TRUTH_VERSION, load_ground_truth, save_ground_truth
-from sitl.world.scene import World
-from sitl.world.texture import TEXEL_M, TILE_PX, concrete_tile, mipmaps
+from skynet.world import (GROUND_TRUTH_VERSION, TEXEL_M, TILE_PX, DefectKind, DefectSpec, TrueDefect, World,
+                          concrete_tile, load_ground_truth, mipmaps, save_ground_truth)
 
 __all__ = ["GROUND_TRUTH_VERSION", "TEXEL_M", "TILE_PX", "DefectKind", "DefectSpec", "TrueDefect", "World",
            "concrete_tile", "load_ground_truth", "mipmaps", "save_ground_truth"]

@@ -9,7 +9,7 @@ import pathlib
 from collections.abc import Sequence
 
 from skynet.fsio import atomic_write
-from sitl.world.defects import TrueDefect
+from skynet.world.defects import TrueDefect
 
 GROUND_TRUTH_VERSION = 1
 

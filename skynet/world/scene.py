@@ -1,9 +1,9 @@
 """The synthetic inspection site: a :class:`World` is a :class:`skynet.site.Site` (the geometry, shared
-with the RCU) plus how it looks: the concrete texture (:mod:`sitl.world.texture`) and a seeded set of
-defects with known positions and sizes (:mod:`sitl.world.defects`), the ground truth the RCU's detector
+with the RCU) plus how it looks: the concrete texture (:mod:`skynet.world.texture`) and a seeded set of
+defects with known positions and sizes (:mod:`skynet.world.defects`), the ground truth the RCU's detector
 is scored against.
 
-:meth:`World.albedo` tells the camera (sitl/camera/) the reflectance of surface points given each
+:meth:`World.albedo` tells the renderer (skynet/render.py) the reflectance of surface points given each
 pixel's footprint on the surface (m), so thin cracks are drawn with their true sub-pixel coverage (a box
 filter) instead of aliasing. Everything is in site ENU metres.
 """
@@ -18,10 +18,10 @@ import numpy as np
 
 from skynet.mission import Mission
 from skynet.site import Site
-from sitl.world.defects import DefectKind, DefectSpec, TrueDefect, crack_coverage, spall_coverage
-from sitl.world.ground_truth import save_ground_truth
-from sitl.world.placement import generate_defects
-from sitl.world.texture import CONCRETE, LOWFREQ_TEXEL_M, TEXEL_M, TILE_PX, bilinear_wrap, texture
+from skynet.world.defects import DefectKind, DefectSpec, TrueDefect, crack_coverage, spall_coverage
+from skynet.world.ground_truth import save_ground_truth
+from skynet.world.placement import generate_defects
+from skynet.world.texture import CONCRETE, LOWFREQ_TEXEL_M, TEXEL_M, TILE_PX, bilinear_wrap, texture
 
 CRACK_DARKEN = 0.8        # a fully covered crack pixel keeps 20 % of its albedo
 SPALL_DARKEN = 0.55       # spall albedo factor (exposed aggregate, shadowed)
@@ -97,7 +97,7 @@ class World:
         return self.defects
 
     def save_ground_truth(self, path: str | pathlib.Path) -> None:
-        """Write the defects as JSON (:func:`sitl.world.ground_truth.save_ground_truth`)."""
+        """Write the defects as JSON (:func:`skynet.world.ground_truth.save_ground_truth`)."""
         save_ground_truth(path, self.seed, self.defects)
 
     # ---- appearance ---------------------------------------------------

@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from skynet.site import Cylinder, Polygon, Site
-from sitl.world.defects import DefectKind, DefectSpec, TrueDefect, crack_polyline, spall_radii
+from skynet.world.defects import DefectKind, DefectSpec, TrueDefect, crack_polyline, spall_radii
 
 #: Attempts to place one defect before giving up on it
 PLACE_ATTEMPTS = 60
