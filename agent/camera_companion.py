@@ -22,7 +22,6 @@ from skynet.camera_model import CameraModel
 from skynet.mission import load_mission
 from skynet.pinhole import matrix_to_quat_xyzw
 from skynet.plan import Trigger
-from skynet.world import World
 
 from . import camera_sources as sources
 from .autopilot.base import VehicleState
@@ -68,8 +67,8 @@ def make_source(cfg: CameraConfig, uav_id: int) -> tuple[FrameSource, CameraMode
         return sources.V4l2Source(cfg.device, cfg.width, cfg.height, cfg.timeout_s), lens
     if cfg.source is CameraSource.DIRECTORY:
         return sources.DirectorySource(cfg.directory, cfg.timeout_s), lens
-    world = World.from_mission(mission, seed=cfg.world_seed)
-    return sources.SimulatedSource(world, lens, noise_seed=cfg.world_seed * SEED_STRIDE + uav_id - 1,
+    return sources.SimulatedSource(cfg.mission_file, cfg.world_seed, lens,
+                                   noise_seed=cfg.world_seed * SEED_STRIDE + uav_id - 1,
                                    jpeg_quality=cfg.jpeg_quality), lens
 
 

@@ -21,6 +21,8 @@ import subprocess
 import sys
 import threading
 import time
+import tomllib
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -33,7 +35,7 @@ from agent.camera_companion import CompanionCamera, library_problem, photo_from_
 from agent.camera_geotag import MAX_EXTRAPOLATION_S, Mount, geotag
 from agent.camera_sources import DirectorySource, Frame, FrameRequest, FrameTimeout, SimulatedSource, jpeg_size
 from agent.config import CameraBackend, CameraConfig, CameraSource
-from loopback.configs import takeoff_positions
+from loopback.configs import RunConfigs, camera_choice, takeoff_positions
 from skynet import frames
 from skynet.ardupilot import MavResult
 from skynet.camera_model import CameraModel
@@ -48,6 +50,8 @@ from sitl.camera import AttitudeFrame, SiteCamera
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 MISSION = ROOT / "deploy" / "missions" / "bridge-ch6.toml"
 ORIGIN = frames.Origin(-33.87601, 151.191182, 3.0)
+#: The loopback gives up (and shuts its children down) after this, inside the test's own time limit (s)
+LOOPBACK_TIMEOUT_S = 720
 
 
 def jpeg_bytes(w: int = 64, h: int = 48, shade: int = 128) -> bytes:
@@ -80,8 +84,8 @@ def test_a_gimbal_geotag_is_the_pose_the_sitl_camera_renders_from(heading_deg, p
     st = state(pos, att=att)
     mount = Mount(pitch_rad=math.radians(pitch_deg))
     pose = geotag(st.lat_deg, st.lon_deg, st.alt_amsl_m, st.vel_ned_mps, att, ORIGIN, mount)
-    sitl_cam = SiteCamera(World(Site.from_mission(load_mission(MISSION)), (), 1), "/unused", attitude_frame=AttitudeFrame.NED,
-                          gimbal_pitch_rad=math.radians(pitch_deg))
+    world = World(Site.from_mission(load_mission(MISSION)), (), 1)
+    sitl_cam = SiteCamera(world, "/unused", attitude_frame=AttitudeFrame.NED, gimbal_pitch_rad=math.radians(pitch_deg))
     cam_pos, rot = sitl_cam.pose(pos, att)
     # 1 mm: the WGS84 round trip of pymap3d is exact to far below this
     assert np.allclose(pose.cam_pos_enu_m, cam_pos, atol=1e-3)
@@ -246,9 +250,36 @@ def test_v4l2_without_linuxpy_is_refused_at_start_naming_the_extra(tmp_path):
 async def test_the_simulated_source_opens_renders_and_encodes(tmp_path):
     mission = load_mission(MISSION)
     model = CameraModel.from_mission(mission).scaled(64, 48)
-    async with SimulatedSource(World.from_mission(mission, seed=1), model, noise_seed=1, jpeg_quality=80) as src:
-        frame = await src.grab(request(1))
+    req = request(1)
+    async with SimulatedSource(MISSION, 1, model, noise_seed=9, jpeg_quality=95) as src:
+        frame = await src.grab(req)
     assert jpeg_size(frame.jpeg) == (64, 48) == (frame.width, frame.height)
+    # what the worker rendered is the renderer's picture of that world from that pose
+    here = Renderer(World.from_mission(mission, seed=1), model).render(
+        np.asarray(req.pose.cam_pos_enu_m), req.pose.rot_cam_to_enu, np.random.default_rng([9, 1]))
+    got = np.asarray(Image.open(io.BytesIO(frame.jpeg)).convert("RGB"), float)
+    assert np.abs(got - here).mean() < 3.0            # JPEG q95 keeps the mean error to ~1 grey level
+
+
+# ------------------------------------------------------------------------------------------- the loopback's choice
+@pytest.mark.parametrize("autopilot,camera,expected", [("builtin", None, "autopilot"), ("external", None, "companion"),
+                                                        ("builtin", "companion", "companion"),
+                                                        ("external", "autopilot", "autopilot")])
+def test_the_loopback_gives_the_agents_a_simulated_companion_camera_exactly_when_chosen(
+        tmp_path, autopilot, camera, expected):
+    choice = camera_choice(SimpleNamespace(autopilot=autopilot, camera=camera))
+    assert choice == expected
+    cfgs = RunConfigs(tmp_path, load_mission(MISSION), MISSION, [1, 2], speedup=2.0, seed=4, camera=choice)
+    cfgs.config_dir.mkdir()
+    agent = tomllib.loads(cfgs.write_agent(1, "tcp:127.0.0.1:5760", [], []).read_text())
+    sitl = cfgs.sitl_argv(1, 5760, (-33.0, 151.0, 3.0))
+    if expected == "companion":
+        assert agent["camera"] == {"backend": "companion", "source": "simulated", "mission_file": str(MISSION),
+                                   "world_seed": 4}
+        assert "--camera-mission" not in sitl          # one camera per drone: the SITL's is off
+    else:
+        assert "camera" not in agent
+        assert sitl[sitl.index("--camera-mission") + 1] == str(MISSION)
 
 
 # ------------------------------------------------------------------------------------------- a flight
@@ -293,7 +324,7 @@ def _camera_refused(port: int) -> int:
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(900)
+@pytest.mark.timeout(1080)
 def test_a_loopback_flight_against_camera_less_sitls_takes_its_photos_with_the_companion_camera(
         spawn, tmp_path):
     mission = load_mission(MISSION)
@@ -315,7 +346,8 @@ def test_a_loopback_flight_against_camera_less_sitls_takes_its_photos_with_the_c
     out = tmp_path / "run"
     proc = subprocess.run([sys.executable, "-m", "skynet", "loopback", str(MISSION), "--autopilot", "external",
                            "--port-base", str(base), "--port-step", "1", "--speedup", str(speedup),
-                           "--out", str(out), "--json"], capture_output=True, text=True, timeout=840)
+                           "--out", str(out), "--json", "--timeout", str(LOOPBACK_TIMEOUT_S)],
+                          capture_output=True, text=True, timeout=LOOPBACK_TIMEOUT_S + 120)
     assert proc.stdout.strip(), proc.stderr[-3000:]
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     print(json.dumps(summary, indent=1))
