@@ -51,7 +51,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 MISSION = ROOT / "deploy" / "missions" / "bridge-ch6.toml"
 ORIGIN = frames.Origin(-33.87601, 151.191182, 3.0)
 #: The loopback gives up (and shuts its children down) after this, inside the test's own time limit (s)
-LOOPBACK_TIMEOUT_S = 720
+LOOPBACK_TIMEOUT_S = 900
 
 
 def jpeg_bytes(w: int = 64, h: int = 48, shade: int = 128) -> bytes:
@@ -324,11 +324,13 @@ def _camera_refused(port: int) -> int:
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(1080)
+@pytest.mark.timeout(1500)
 def test_a_loopback_flight_against_camera_less_sitls_takes_its_photos_with_the_companion_camera(
         spawn, tmp_path):
     mission = load_mission(MISSION)
-    n, speedup = 3, 2.0
+    # real time: with 2x, on this 2-core machine shared at a load of 60-130, the agents starved into
+    # "neighbour lost" holds and the run outlived its time limit; 1x flew (11/11 photos, recall 1.0)
+    n, speedup = 3, 1.0
     origin = frames.Origin.from_seq(mission.site.origin)
     base = _free_run(n)
     sitls = []
@@ -347,7 +349,7 @@ def test_a_loopback_flight_against_camera_less_sitls_takes_its_photos_with_the_c
     proc = subprocess.run([sys.executable, "-m", "skynet", "loopback", str(MISSION), "--autopilot", "external",
                            "--port-base", str(base), "--port-step", "1", "--speedup", str(speedup),
                            "--out", str(out), "--json", "--timeout", str(LOOPBACK_TIMEOUT_S)],
-                          capture_output=True, text=True, timeout=LOOPBACK_TIMEOUT_S + 120)
+                          capture_output=True, text=True, timeout=LOOPBACK_TIMEOUT_S + 300)   # + its shutdown
     assert proc.stdout.strip(), proc.stderr[-3000:]
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
     print(json.dumps(summary, indent=1))
