@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rcu.planning.feasibility import check
+from rcu.planning.feasibility import PROGRESS_TOL_M, check, doubles_back
 from skynet.mission import parse_mission
 
 BASE = {
@@ -73,7 +73,8 @@ def test_separation_comm_range_bounds_altitude(m):
     assert close.worst.check == "separation" and close.worst.amount_m == pytest.approx(-0.4)
     far = check(m, t, {1: a, 2: a + [0, 25.0, 0]})
     assert far.worst.check == "comm_range" and far.worst.amount_m == pytest.approx(-5.0)
-    out = check(m, t, {1: _line([1, 10, 10], [-2, 10, 10]), 2: _line([4, 10, 10], [1, 10, 10])})
+    # (flown towards the target: flying away from it would also breach "progress")
+    out = check(m, t, {1: _line([-2, 10, 10], [1, 10, 10]), 2: _line([1, 10, 10], [4, 10, 10])})
     assert out.worst.check == "bounds" and out.worst.amount_m == pytest.approx(-2.0)
     high = check(m, t, {1: a + [0, 1.5, 8.0], 2: a + [0, -1.5, 8.0]})
     assert high.worst.check == "altitude" and high.worst.amount_m == pytest.approx(-3.0)
@@ -82,3 +83,29 @@ def test_separation_comm_range_bounds_altitude(m):
 def test_mismatched_samples_raise(m):
     with pytest.raises(ValueError):
         check(m, np.linspace(0, 1, 5), {1: np.zeros((4, 3)), 2: np.zeros((5, 3))})
+
+
+def _pair(centroid):
+    """The two UAVs of BASE (offsets +-1.5 m in y) around a centroid path (T, 3)."""
+    return {1: centroid + [0.0, 1.5, 0.0], 2: centroid - [0.0, 1.5, 0.0]}
+
+
+def test_overshooting_the_target_and_returning_is_flagged(m):
+    # Start (10, 10) -> target (90, 10): fly 8 m past the target's projection and back to it.
+    c = np.vstack([_line([10, 10, 10], [98, 10, 10]), _line([98, 10, 10], [90, 10, 10], 41)[1:]])
+    assert doubles_back(c, m.start, m.target)
+    f = check(m, np.arange(len(c)) * 0.1, _pair(c))
+    assert not f.feasible and f.worst.check == "progress"
+    # 8 m beyond the target's projection, 8 m back from the best progress: both exceed the tolerance by 7 m
+    assert f.margins["progress"] == pytest.approx(PROGRESS_TOL_M - 8.0)
+
+
+def test_doubling_back_midway_is_flagged_and_sideways_detours_are_not(m):
+    back = np.vstack([_line([10, 10, 10], [60, 10, 10]), _line([60, 10, 10], [55, 20, 10], 51)[1:],
+                      _line([55, 20, 10], [90, 10, 10])[1:]])
+    assert doubles_back(back, m.start, m.target)               # 5 m back along start->target, tolerance 1 m
+    side = np.vstack([_line([10, 10, 10], [50, 10, 10]), _line([50, 10, 10], [50, 40, 10])[1:],
+                      _line([50, 40, 10], [90, 10, 10])[1:]])
+    assert not doubles_back(side, m.start, m.target)           # a lateral leg keeps the progress
+    f = check(m, np.arange(len(side)) * 0.1, _pair(side))
+    assert f.margins["progress"] == pytest.approx(PROGRESS_TOL_M)

@@ -10,7 +10,11 @@ midpoint between consecutive samples:
   widened to include the start and target altitudes (a mission may start or
   end outside the band, as the ch5 example's target at 34 m does);
 * ``separation``: every pair of UAVs at least 2 r_Q apart at equal times (6.1);
-* ``comm_range``: every pair within d_com (6.1).
+* ``comm_range``: every pair within d_com (6.1);
+* ``progress``: the formation centroid's progress along the start->target
+  axis never falls more than ``PROGRESS_TOL_M`` below its best so far (no
+  doubling back) and never passes the target's projection by more than that
+  (no overshoot).
 
 Each check reports its smallest margin (m, negative = violated); the worst
 violation names the check, the UAV(s), the time and the amount.
@@ -24,6 +28,10 @@ from typing import Any
 import numpy as np
 
 from skynet.mission import Mission
+
+#: how far (m) the centroid may fall back along start->target, or pass beyond the target's projection:
+#: above the trajectory's corner rounding and sampling jitter (cm), well below a real doubling back
+PROGRESS_TOL_M = 1.0
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -78,6 +86,25 @@ def obstacle_margin(m: Mission, points) -> float:
     return float(dist.min() - m.formation.uav_radius)
 
 
+def progress_margin(points, start, target, tol_m: float = PROGRESS_TOL_M) -> np.ndarray:
+    """The ``progress`` margin (m, negative = violated) at each of ``points`` (T, 3):
+    with s the progress along the horizontal start->target axis, the lesser of
+    tol - (max so far of s - s) (doubling back) and tol + D - s (beyond the
+    target's projection, D = |target - start|)."""
+    p = np.asarray(points, float)
+    a, b = np.asarray(start, float)[:2], np.asarray(target, float)[:2]
+    d = float(np.linalg.norm(b - a))
+    if d < 1e-9:
+        return np.full(len(p), np.inf)
+    s = (p[:, :2] - a) @ ((b - a) / d)
+    return np.minimum(tol_m - (np.maximum.accumulate(s) - s), tol_m + d - s)
+
+
+def doubles_back(points, start, target, tol_m: float = PROGRESS_TOL_M) -> bool:
+    """Whether the path ``points`` (T, 3) doubles back or overshoots (see :func:`progress_margin`)."""
+    return bool(np.min(progress_margin(points, start, target, tol_m), initial=np.inf) < 0)
+
+
 def check(m: Mission, t_s, positions: dict[int, np.ndarray], tol_m: float = 1e-6) -> Feasibility:
     """Check UAV ``positions`` {id: (T, 3) ENU m} sampled at common times ``t_s`` (T,)."""
     ids = list(positions)
@@ -125,5 +152,8 @@ def check(m: Mission, t_s, positions: dict[int, np.ndarray], tol_m: float = 1e-6
                lambda k: f"UAVs closer than 2 r_Q = {2 * r_q} m")
         record("comm_range", m.formation.comm_range - d, lambda i: (ids[pairs[i][0]], ids[pairs[i][1]]),
                lambda k: f"UAVs farther apart than comm_range = {m.formation.comm_range} m")
+    centroid = p.mean(axis=0)
+    record("progress", progress_margin(centroid, m.start, m.target)[None], lambda i: tuple(ids),
+           lambda k: f"the centroid doubles back or passes an end of start->target by more than {PROGRESS_TOL_M} m")
     worst = min(found, key=lambda v: v.amount_m) if found else None
     return Feasibility(worst is None, worst, margins)

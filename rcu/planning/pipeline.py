@@ -1,11 +1,14 @@
 """The planning pipeline: mission -> :class:`~skynet.plan.Plan` (pure; no I/O).
 
 1. candidate IWPs (6.1-6.3), 2. the swarm cost J = J_F + J_R (5.6-5.15,
-6.4-6.5), 3. the optimiser (θ-PSO by default), 4. the centroid reference
-and per-UAV trajectories with reconfiguration phases (6.6-6.9),
-5. slot assignment and transfer paths, 6. camera triggers (4.1-4.3),
-7. the independent feasibility check. An infeasible result is still a
-Plan, with ``plan.feasible`` False and the worst violation in
+6.4-6.5), 3. candidate corridors (corridors.py, not in the thesis) and the
+initial population, half of it in the corridors, 4. the optimiser (θ-PSO
+by default); a best path that doubles back or overshoots the target is
+replaced by the cheapest one that does not (:func:`non_doubling`), 5. the
+centroid reference and per-UAV trajectories with reconfiguration phases
+(6.6-6.9), 6. slot assignment and transfer paths, 7. camera triggers
+(4.1-4.3), 8. the independent feasibility check. An infeasible result is
+still a Plan, with ``plan.feasible`` False and the worst violation in
 ``plan.feasibility``; callers must look (the CLI exits 3).
 """
 
@@ -20,7 +23,7 @@ from skynet import formation as fm
 from skynet.mission import Mission
 from skynet.plan import Plan, Reconfiguration, UavPlan
 
-from . import assessment, feasibility, init_assign, iwp as iwp_mod, trajectory
+from . import assessment, corridors as corridors_mod, feasibility, init_assign, iwp as iwp_mod, trajectory
 from .cost import CostModel
 from .optimisers import Progress, optimise
 
@@ -32,6 +35,10 @@ FIRST_SAMPLE_DT_S = 0.1
 MAX_SAMPLE_STEP_M = 0.5
 SAMPLE_STEP_AIM = 0.9
 MIN_SAMPLE_DT_S = 1e-3
+#: the fraction of the swarm started in the candidate corridors (corridors.py); the rest as in the thesis
+CORRIDOR_FRAC = 0.5
+#: spread (m, per axis) of the corridor particles around their corridor; the first of each is exact
+CORRIDOR_NOISE_M = 0.5
 
 
 def build_cost(m: Mission, iwps: list[iwp_mod.Iwp]) -> CostModel:
@@ -58,12 +65,24 @@ def build_cost(m: Mission, iwps: list[iwp_mod.Iwp]) -> CostModel:
 
 
 def initial_population(m: Mission, cm: CostModel, n: int, rng: np.random.Generator,
-                       iwps: list[iwp_mod.Iwp] = ()) -> np.ndarray:
-    """(n, 3v) particles: waypoints spread evenly (by arc length) along a guide line
-    plus Gaussian noise of ``init_spread`` times the site size per axis, clipped to
-    the box. The guide is the straight start-target line; with candidate IWPs, half
-    of the particles follow start -> IWPs -> target instead (the IWPs are known
-    before the optimisation, section 6.2.4, and the path should include them)."""
+                       iwps: list[iwp_mod.Iwp] = (), corridors: list | None = None) -> np.ndarray:
+    """(n, 3v) particles. ``CORRIDOR_FRAC`` of them start in the candidate corridors
+    (``corridors``, by default :func:`corridors.for_cost`; ``()`` for none), an equal
+    share each, the first exactly on it, the others within ``CORRIDOR_NOISE_M``.
+    The rest as the thesis does (section 5.2.4, step 4): waypoints spread evenly
+    (by arc length) along a guide line plus Gaussian noise of ``init_spread``
+    times the site size per axis, clipped to the box. The guide is the straight
+    start-target line; with candidate IWPs, half of these follow start -> IWPs ->
+    target instead (the IWPs are known before the optimisation, section 6.2.4)."""
+    if corridors is None:
+        corridors = corridors_mod.for_cost(cm)
+    n_c = int(round(CORRIDOR_FRAC * n)) if len(corridors) else 0
+    ks = np.arange(n_c) * len(corridors) // max(n_c, 1)              # corridor of each seed
+    exact = np.r_[True, ks[1:] != ks[:-1]][:n_c]
+    shape = (cm.waypoints, 3)
+    seeds = np.array([corridors_mod.waypoints(cm, corridors[k]) for k in ks]).reshape((n_c,) + shape)
+    seeds += rng.normal(0.0, CORRIDOR_NOISE_M, seeds.shape) * ~exact[:, None, None]
+    seeds = np.clip(seeds, cm.lo, cm.hi)
     v = cm.waypoints
     frac = np.arange(1, v + 1) / (v + 1)
     guides = [np.array([m.start, m.target])]
@@ -76,15 +95,16 @@ def initial_population(m: Mission, cm: CostModel, n: int, rng: np.random.Generat
             mids.append([c.xy[0], c.xy[1], m.start[2] + a * (m.target[2] - m.start[2])])
         guides.append(np.vstack([m.start, mids, m.target]))
     sigma = m.planner.init_spread * (cm.hi - cm.lo)
-    which = np.arange(n) % len(guides)
-    w = np.empty((n, v, 3))
+    n_r = n - n_c
+    which = np.arange(n_r) % len(guides)
+    w = np.empty((n_r, v, 3))
     for g, guide in enumerate(guides):
         s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(guide, axis=0), axis=1))]
         line = np.column_stack([np.interp(frac * s[-1], s, guide[:, k]) for k in range(3)])
         sel = which == g
         w[sel] = line[None] + rng.normal(0.0, 1.0, (int(sel.sum()), v, 3)) * sigma
     w = np.clip(w, cm.lo, cm.hi)
-    return cm.encode(w)
+    return cm.encode(np.concatenate([seeds, w]))
 
 
 def plan_mission(mission: Mission, *, algorithm: str | None = None, seed: int | None = None,
@@ -106,11 +126,15 @@ def plan_mission(mission: Mission, *, algorithm: str | None = None, seed: int | 
         rng = np.random.default_rng(p.seed)
     candidates = iwp_mod.find_iwps(m)
     cm = build_cost(m, candidates)
-    x0 = initial_population(m, cm, p.particles, rng, candidates)
+    corridors = corridors_mod.for_cost(cm)
+    x0 = initial_population(m, cm, p.particles, rng, candidates, corridors)
     res = optimise(p.algorithm, cm, cm.lo_vec, cm.hi_vec, x0, p.iterations, rng, progress=progress,
                    inertia=p.inertia, c1=p.c1, c2=p.c2)
-    terms = {k: float(v[0]) for k, v in cm.terms(res.x[None]).items()}
-    path = cm.full_path(res.x)
+    best_x, fallback = res.x, None
+    if feasibility.doubles_back(cm.full_path(best_x), m.start, m.target):
+        best_x, fallback = non_doubling(cm, res.x, x0, corridors)
+    terms = {k: float(v[0]) for k, v in cm.terms(best_x[None]).items()}
+    path = cm.full_path(best_x)
 
     ids = m.formation.ids
     offsets = m.offsets
@@ -172,7 +196,9 @@ def plan_mission(mission: Mission, *, algorithm: str | None = None, seed: int | 
             feasibility.obstacle_margin(m, u.transfer[:, 1:4]) for u in uavs)
     costs = {"J": terms["J"], "J1": terms["J1"], "J2": terms["J2"], "J3": terms["J3"], "JR": terms["JR"],
              "initial": res.initial_cost, "beta": list(p.beta), "beta_r": p.beta_r,
-             "optimiser_s": res.elapsed_s, "candidate_iwps": len(candidates)}
+             "optimiser_s": res.elapsed_s, "candidate_iwps": len(candidates), "corridors": len(corridors)}
+    if fallback is not None:
+        costs["doubling_back_fallback"] = fallback
     return Plan(m.id, m.site.name, tuple(float(x) for x in m.site.origin), m.leg.ground_speed_mps, p.algorithm,
                 seed_used, path, ref.as_array(), tuple(uavs),
                 tuple(reconf), costs, res.history, res.evaluations, time.perf_counter() - t0,
@@ -180,6 +206,22 @@ def plan_mission(mission: Mission, *, algorithm: str | None = None, seed: int | 
                 bounds_min=tuple(float(x) for x in m.site.bounds_min),
                 bounds_max=tuple(float(x) for x in m.site.bounds_max),
                 uav_radius_m=float(m.formation.uav_radius), altitude=tuple(float(x) for x in m.leg.altitude))
+
+
+def non_doubling(cm: CostModel, x: np.ndarray, x0: np.ndarray, corridors) -> tuple[np.ndarray, str]:
+    """The cheapest path that does not double back (feasibility.doubles_back) among the
+    optimiser's best ``x`` made monotone (corridors.monotone), the corridors and the
+    initial population ``x0``; and which it was ("monotone", "corridor", "initial").
+    The monotone one never doubles back, so there is always one."""
+    cands = [("monotone", corridors_mod.monotone(cm, x)[None]),
+             ("corridor", cm.encode(np.array([corridors_mod.waypoints(cm, c) for c in corridors])
+                                    .reshape(-1, cm.waypoints, 3))),
+             ("initial", np.asarray(x0, float))]
+    kinds = np.concatenate([[k] * len(c) for k, c in cands])
+    xs = np.vstack([c for _, c in cands])
+    j = np.where([not feasibility.doubles_back(q, cm.start, cm.target) for q in cm.full_path(xs)], cm(xs), np.inf)
+    i = int(np.argmin(j))
+    return xs[i], str(kinds[i])
 
 
 def _phases(ref: trajectory.CentroidRef, c: iwp_mod.Iwp, m: Mission) -> tuple[float, float, float, float]:

@@ -1,6 +1,7 @@
 """Population optimisers with one interface and one evaluation budget.
 
-θ-PSO (5.1)-(5.4), the default (theta_pso.py); PSO (5.5) (pso.py); a
+θ-PSO (5.1)-(5.4), the default, with restarts of stuck particles
+(theta_pso.py); PSO (5.5) (pso.py); a
 real-coded GA (ga.py); TLBO (tlbo.py); and scipy's
 ``differential_evolution`` (de.py). Each follows the template of base.py: a
 vectorised cost ``f(X (P, D)) -> (P,)``, box bounds, an initial population
