@@ -34,6 +34,12 @@ from skynet.mcaplog import LogLevel, McapLog
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 MISSION = ROOT / "deploy" / "missions" / "bridge-ch6.toml"
+#: The plan every run here flies: MISSION planned without reconfiguration (so the formation keeps
+#: its nominal shape the whole flight, which the flight-metric tests need), written by
+#:   m = load_mission(MISSION)
+#:   m = dataclasses.replace(m, reconfiguration=dataclasses.replace(m.reconfiguration, shapes=()))
+#:   PLAN_FILE.write_text(plan_mission(m, particles=10, iterations=5).to_json())
+PLAN_FILE = ROOT / "tests" / "data" / "report-plan-ch6.json"
 SITE = "bridge"
 T0 = 1_800_000_000_000_000_000   # ns
 
@@ -58,10 +64,10 @@ def _photo(uid: int, seq: int) -> messages.Photo:
 
 @pytest.fixture(scope="module")
 def plan():
-    from rcu.planning.pipeline import plan_mission
-    from skynet.mission import load_mission
+    """A fixed plan of MISSION (PLAN_FILE), so the report's numbers do not move with the planner."""
+    from skynet.plan import Plan
 
-    return plan_mission(load_mission(MISSION), particles=10, iterations=5)
+    return Plan.from_json(PLAN_FILE.read_text())
 
 
 @pytest.fixture(scope="module")
@@ -139,7 +145,7 @@ def run_dir(tmp_path_factory, plan) -> pathlib.Path:
     return rd
 
 
-def test_summarise_numbers_match_what_was_written(run_dir: pathlib.Path) -> None:
+def test_summarise_numbers_match_what_was_written(run_dir: pathlib.Path, plan) -> None:
     from loopback.report import summarise
 
     s = summarise(run_dir)
@@ -147,12 +153,14 @@ def test_summarise_numbers_match_what_was_written(run_dir: pathlib.Path) -> None
     assert s["keeper_max_m"] == pytest.approx(0.3)
     # the shape error comes from the positions: no SITL truth here, so the UavStates on each
     # agent's own key. While both keepers run (s = 0, 1, 2 at 0.6..0.8 s: three 10 Hz instants)
-    # uav2 flies 3 m east of uav1 where the plan's offsets (0, 2, 0) and (-2, -1, 0) put it
-    # sqrt(13) m away; fitting two members over translation and yaw leaves half the difference
-    # on each, along their baseline
+    # uav2 flies 3 m east of uav1 where the plan's offsets put it planned_m away (sqrt(13) m
+    # for slots (0, 2, 0) and (-2, -1, 0), 4 m for (2, -1, 0) and (-2, -1, 0)); fitting two
+    # members over translation and yaw leaves half the difference on each, along their baseline
+    planned_m = float(np.linalg.norm(np.subtract(plan.uav(1).offset, plan.uav(2).offset)))
+    assert abs(planned_m - 3.0) > 0.1                       # the premise: a shape error to see
     assert s["formation_source"] == "autopilot telemetry" and s["formation_samples"] == 3
-    assert s["formation_rms_m"] == pytest.approx((math.sqrt(13) - 3) / 2, abs=1e-3)
-    assert s["formation_max_m"] == pytest.approx((math.sqrt(13) - 3) / 2, abs=1e-3)
+    assert s["formation_rms_m"] == pytest.approx(abs(planned_m - 3) / 2, abs=1e-3)
+    assert s["formation_max_m"] == pytest.approx(abs(planned_m - 3) / 2, abs=1e-3)
     # the keepers' s gains 2 s of plan time in 0.2 s (time_scale 1 without an agent config):
     # the formation is 1.8 s ahead of the plan, and ahead is negative
     assert s["lag_s"] == pytest.approx(-1.8, abs=1e-3)

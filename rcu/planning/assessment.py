@@ -26,6 +26,16 @@ whose yaws differ by Δψ need at least 0.5 s + Δψ / YAW_RATE_RADPS + YAW_SETT
 between them. A surface whose triggers would break that for every UAV goes
 to the least conflicting one and its conflicting triggers are dropped (and
 reported in the warnings).
+
+View bands (:func:`view_bands`, used by the cost, not in the thesis). The
+camera of a vertical surface is level, so one pass photographs the band of
+heights a(d) tall around the camera's altitude: only a path that passes the
+surface at the right altitude covers it. In front of each vertical surface
+(within d_max of its plane, along its width plus the formation's extent
+either side) the path's altitude should lie where a level camera at that
+point's distance d from the plane sees the surface's whole height, z in
+[z_top - a_h(d)/2, z_bot + a_h(d)/2] with a_h(d) = d s_h / f (4.2), or at
+its mid-height when no altitude does; clipped to the altitude band.
 """
 
 from __future__ import annotations
@@ -118,6 +128,41 @@ def primitives(s: Surface, g_m: tuple[float, float]) -> np.ndarray:
     grid = np.array([(a, b) for a in cu for b in cw])
     grid = grid[_inside(grid, uv)] if len(grid) else grid
     return o + grid[:, :1] * u + grid[:, 1:2] * w
+
+
+#: a surface whose normal has a vertical component below this is photographed with a level camera
+LEVEL_NORMAL_Z = 1e-3
+#: columns of a view band row (view_bands)
+VIEW_BAND_COLUMNS = ("o_x", "o_y", "n_x", "n_y", "along_lo_m", "along_hi_m", "depth_max_m", "z_bot_m", "z_top_m",
+                     "half_height_per_m")
+
+
+def view_bands(m: Mission, extent_m: float) -> np.ndarray:
+    """(S, 9) one row per vertical inspection surface (module docstring, columns
+    VIEW_BAND_COLUMNS): a point of its plane (ENU m), its horizontal unit normal,
+    the zone along the surface (m from the point along (-n_y, n_x), widened by
+    ``extent_m``, the formation's reach from its centroid), the zone's depth
+    (d_max, m), the surface's lowest and highest altitude (m) and the level
+    camera's half footprint height per metre of distance, s_h / 2f (4.2).
+    Empty without [inspection] or [camera]."""
+    rows = []
+    if m.inspection is None or m.camera is None:
+        return np.zeros((0, len(VIEW_BAND_COLUMNS)))
+    d_max = m.inspection.standoff[1]
+    half_h = float(footprint_m(m.camera, 1.0)[1]) / 2
+    for s in m.inspection.surface:
+        poly = np.array(s.polygon, float)
+        n = np.array(s.normal, float)
+        n /= np.linalg.norm(n)
+        if abs(n[2]) >= LEVEL_NORMAL_Z:
+            continue
+        nh = n[:2] / np.linalg.norm(n[:2])
+        t = np.array([-nh[1], nh[0]])
+        o = poly[0, :2]
+        along = (poly[:, :2] - o) @ t
+        rows.append([o[0], o[1], nh[0], nh[1], along.min() - extent_m, along.max() + extent_m, d_max,
+                     poly[:, 2].min(), poly[:, 2].max(), half_h])
+    return np.array(rows, float).reshape(-1, len(VIEW_BAND_COLUMNS))
 
 
 def _blocked(p: np.ndarray, q: np.ndarray, obstacles: tuple[Obstacle, ...], skip: str) -> np.ndarray:

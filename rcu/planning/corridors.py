@@ -41,6 +41,8 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from .cost import view_limits
+
 #: polygon sides per obstacle circle
 POLYGON_SIDES = 8
 #: the polygon's inscribed circle is this much larger than r^S, so its edges clear the circle
@@ -53,6 +55,8 @@ DEFAULT_CORRIDORS = 6
 EDGE_TOL_M = 1e-6
 #: start, target and IWPs are this far (m) outside every circle their edges are tested against
 NODE_CLEAR_M = 1e-3
+#: points per leg at which a corridor seed's view limits are evaluated
+VIEW_SAMPLES_PER_LEG = 21
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -259,10 +263,35 @@ def monotone(cm, x) -> np.ndarray:
 def waypoints(cm, corridor: Corridor) -> np.ndarray:
     """The corridor as ``cm.waypoints`` free waypoints (v, 3): corners kept, altitude
     linear in arc length from the start's to the target's, clipped to the altitude
-    band (J3, 5.15) and the search box."""
+    band (J3, 5.15), to the view limits where a waypoint is in front of a surface
+    to inspect (J_V, cost.view_limits) and to the search box."""
     xy = resample(corridor.xy, cm.waypoints)
     full = np.vstack([cm.start[:2], xy, cm.target[:2]])
     s = np.r_[0.0, np.cumsum(np.hypot(*np.diff(full, axis=0).T))]
     z = cm.start[2] + (cm.target[2] - cm.start[2]) * s[1:-1] / max(s[-1], 1e-12)
     z = np.clip(z, *cm.z_band)
+    if len(cm.view_bands):
+        z = _view_altitudes(cm, full, np.r_[cm.start[2], z, cm.target[2]])[1:-1]
     return np.clip(np.column_stack([xy, z]), cm.lo, cm.hi)
+
+
+def _view_altitudes(cm, full_xy: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Altitudes ``z`` (N,) of the polyline ``full_xy`` (N, 2), its free vertices
+    (not the first and last) moved into the view limits of the legs they bound:
+    each leg's limits are the tightest over its points in a view zone
+    (cost.view_limits), so the straight leg between two such vertices stays in
+    them (the distance to a surface, hence the limits, barely changes along it)."""
+    z = np.array(z, float)
+    for i in range(len(full_xy) - 1):
+        f = np.linspace(0.0, 1.0, VIEW_SAMPLES_PER_LEG)[:, None]
+        pts = np.column_stack([full_xy[i] + f * (full_xy[i + 1] - full_xy[i]), np.zeros(len(f))])
+        lo, hi = -np.inf, np.inf
+        for zone, zl, zh in view_limits(pts, cm.view_bands, cm.z_band):
+            if zone.any():
+                lo, hi = max(lo, float(zl[zone].max())), min(hi, float(zh[zone].min()))
+        if lo > hi:
+            lo = hi = 0.5 * (lo + hi)
+        for j in (i, i + 1):
+            if 0 < j < len(z) - 1:
+                z[j] = float(np.clip(z[j], lo, hi))
+    return z

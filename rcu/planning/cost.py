@@ -21,6 +21,11 @@ is what lets a single file pass a gap the triangle cannot.
 0.5 m by default), which absorbs the corner rounding of the trajectory and
 the gaps between midpoints.
 
+J_V (not in the thesis): in front of each vertical surface to inspect, the
+altitude band narrows to the heights from which the level camera sees the
+whole surface (assessment.view_bands); J_V is, like J3 (5.15), the sum over
+the midpoints in that zone of the metres outside it, weighted by β3.
+
 β weights (documented in docs/mission-file.md): β1 = 1 (length, m),
 β2 = 1e5 (violation; J2 is an average over L·K pairs, so even a shallow
 incursion over a few segments must outweigh metres of detour), β3 = 1
@@ -57,6 +62,7 @@ class CostModel:
     iwp_r_f: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))       # (M,)
     iwp_axis: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2)))  # (M, 2) unit P_p -> P_q
     iwp_half_gap: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))  # (M,)
+    view_bands: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 9)))  # (S, 10) J_V
 
     @property
     def dim(self) -> int:
@@ -102,7 +108,7 @@ class CostModel:
         return np.concatenate([pts, p[..., -1:, :]], axis=-2)
 
     def terms(self, x) -> dict[str, np.ndarray]:
-        """All cost terms for particle(s) ``x`` (P, 3v): J1, J2, J3, JR and J, each (P,)."""
+        """All cost terms for particle(s) ``x`` (P, 3v): J1, J2, J3, JR, JV and J, each (P,)."""
         x = np.atleast_2d(np.asarray(x, float))
         path = self.full_path(x)                                    # (P, v+2, 3)
         leg = np.diff(path, axis=1)
@@ -115,6 +121,7 @@ class CostModel:
         mid = mid.reshape(len(x), -1, 3)
         j2 = self._violation(mid)
         j3 = altitude_cost(mid[..., 2], *self.z_band)
+        jv = view_cost(mid, self.view_bands, self.z_band)
         if len(self.iwp_xy):
             nodes = self.nodes(x)
             dxy = nodes[:, 1:, None, :2] - self.iwp_xy[None, None]   # (P, L, M, 2)
@@ -123,8 +130,8 @@ class CostModel:
             jr = np.zeros(len(x))
         b1, b2, b3 = self.beta
         with np.errstate(invalid="ignore"):
-            j = b1 * j1 + b2 * j2 + b3 * j3 + self.beta_r * jr      # (5.6), (6.4)
-        return {"J1": j1, "J2": j2, "J3": j3, "JR": jr, "J": j}
+            j = b1 * j1 + b2 * j2 + b3 * (j3 + jv) + self.beta_r * jr      # (5.6), (6.4), J_V
+        return {"J1": j1, "J2": j2, "J3": j3, "JR": jr, "JV": jv, "J": j}
 
     def __call__(self, x) -> np.ndarray:
         """Total cost J for a swarm (P, 3v) -> (P,)."""
@@ -184,6 +191,33 @@ def altitude_cost(z, z_min: float, z_max: float) -> np.ndarray:
     delta = np.where(z > z_max, z - z_max, np.where(z < z_min, z_min - z, 0.0))
     out = delta.sum(axis=-1)
     return np.where(np.any(z <= 0, axis=-1), np.inf, out)
+
+
+def view_limits(pts: np.ndarray, bands: np.ndarray, z_band: tuple[float, float]):
+    """The view altitude limits at points ``pts`` (..., 3) ENU m for view ``bands``
+    (S, 10) (assessment.view_bands): per band, which points are in its zone and
+    the altitudes from which a level camera at the point's distance d sees the
+    whole surface, [z_top - k d, z_bot + k d] (its mid-height when empty),
+    clipped to the altitude band ``z_band``. Yields (zone, lo, hi), each (...,)."""
+    for ox, oy, nx, ny, a_lo, a_hi, d_max, z_bot, z_top, k in bands:
+        rx, ry = pts[..., 0] - ox, pts[..., 1] - oy
+        depth = rx * nx + ry * ny
+        along = ry * nx - rx * ny
+        zone = (depth >= 0.0) & (depth <= d_max) & (along >= a_lo) & (along <= a_hi)
+        mid_h = 0.5 * (z_bot + z_top)
+        lo = np.clip(np.minimum(z_top - k * depth, mid_h), *z_band)
+        hi = np.clip(np.maximum(z_bot + k * depth, mid_h), *z_band)
+        yield zone, lo, hi
+
+
+def view_cost(mid: np.ndarray, bands: np.ndarray, z_band: tuple[float, float]) -> np.ndarray:
+    """J_V for midpoints ``mid`` (P, L, 3) ENU m: Σ over each view band's zone of
+    the metres outside its limits (:func:`view_limits`) -> (P,)."""
+    out = np.zeros(mid.shape[0])
+    z = mid[..., 2]
+    for zone, lo, hi in view_limits(mid, bands, z_band):
+        out += np.where(zone, np.maximum(lo - z, 0.0) + np.maximum(z - hi, 0.0), 0.0).sum(axis=1)
+    return out
 
 
 def path_length(points) -> float:

@@ -1,7 +1,7 @@
 """The planning pipeline: mission -> :class:`~skynet.plan.Plan` (pure; no I/O).
 
 1. candidate IWPs (6.1-6.3), 2. the swarm cost J = J_F + J_R (5.6-5.15,
-6.4-6.5), 3. candidate corridors (corridors.py, not in the thesis) and the
+6.4-6.5) plus the view altitude J_V (cost.py), 3. candidate corridors (corridors.py, not in the thesis) and the
 initial population, half of it in the corridors, 4. the optimiser (θ-PSO
 by default); a best path that doubles back or overshoots the target is
 replaced by the cheapest one that does not (:func:`non_doubling`), 5. the
@@ -53,6 +53,8 @@ def build_cost(m: Mission, iwps: list[iwp_mod.Iwp]) -> CostModel:
     lo = np.minimum(lo, np.minimum(m.start, m.target))
     hi = np.maximum(hi, np.maximum(m.start, m.target))
     p = m.planner
+    # the formation's reach from its centroid, in any shape it flies (the view bands' zones)
+    reach = max([r_f] + [float(np.max(np.linalg.norm(np.asarray(i.offsets, float), axis=1))) for i in iwps])
     return CostModel(
         start=m.start, target=m.target, lo=lo, hi=hi, waypoints=p.waypoints, centers=c, radii=r, heights=h,
         r_q=m.formation.uav_radius + p.margin_m, r_f=r_f, z_band=tuple(m.leg.altitude),
@@ -61,7 +63,8 @@ def build_cost(m: Mission, iwps: list[iwp_mod.Iwp]) -> CostModel:
         iwp_zone_m=np.array([i.hold_m for i in iwps], float),
         iwp_r_f=np.array([i.half_width_m for i in iwps], float),
         iwp_axis=np.array([i.axis for i in iwps], float).reshape(-1, 2),
-        iwp_half_gap=np.array([i.gap_m / 2 for i in iwps], float))
+        iwp_half_gap=np.array([i.gap_m / 2 for i in iwps], float),
+        view_bands=assessment.view_bands(m, reach + m.formation.uav_radius))
 
 
 def initial_population(m: Mission, cm: CostModel, n: int, rng: np.random.Generator,
@@ -195,7 +198,7 @@ def plan_mission(mission: Mission, *, algorithm: str | None = None, seed: int | 
         init_summary["transfer_obstacle_margin_m"] = min(
             feasibility.obstacle_margin(m, u.transfer[:, 1:4]) for u in uavs)
     costs = {"J": terms["J"], "J1": terms["J1"], "J2": terms["J2"], "J3": terms["J3"], "JR": terms["JR"],
-             "initial": res.initial_cost, "beta": list(p.beta), "beta_r": p.beta_r,
+             "JV": terms["JV"], "initial": res.initial_cost, "beta": list(p.beta), "beta_r": p.beta_r,
              "optimiser_s": res.elapsed_s, "candidate_iwps": len(candidates), "corridors": len(corridors)}
     if fallback is not None:
         costs["doubling_back_fallback"] = fallback
