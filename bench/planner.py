@@ -1,7 +1,8 @@
 """Planner benchmark: every algorithm x N seeds x the example missions (cf. Table 5.1).
 
     python bench/planner.py [--seeds 30] [--algorithms theta-pso,pso,ga,tlbo,de]
-                            [--missions deploy/missions/bridge-ch5.toml,...] [--best-seeds 2] [--plot DIR]
+                            [--missions deploy/missions/bridge-ch5.toml,...] [--generated 10]
+                            [--best-seeds 2] [--plot DIR]
 
 Prints, per mission and algorithm: min / median / worst final cost, median
 initial cost, median iterations to converge (first iteration within 0.1 %
@@ -11,10 +12,12 @@ back to a path that does not double back, pipeline.non_doubling); plus ratios ag
 θ-PSO side by side, and against the best-known cost: the least cost any
 algorithm finds, at the mission's budget or at 10x it (sqrt(10) x the
 particles and the iterations, ``--best-seeds`` seeds each; 0 skips these
-runs). "med/best" is median/best - 1, "spread" (worst - best)/best. Then
+runs). ``--generated N`` adds N missions of skynet/missiongen.py (seeds 1..N,
+3 UAVs). "med/best" is median/best - 1, "spread" (worst - best)/best. Then
 times θ-PSO at 100 particles x 300 iterations x 10 waypoints, corridor
 enumeration and initial population included (target: < 1 s on one core).
-Single-threaded BLAS. The machine is shared: wall times are noisy.
+Single-threaded BLAS. The machine is shared: wall times are noisy; the
+process's CPU time beside them is what one core spends.
 """
 
 from __future__ import annotations
@@ -35,7 +38,8 @@ import numpy as np  # noqa: E402
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from skynet.mission import load_mission  # noqa: E402
+from skynet.mission import load_mission, parse_mission  # noqa: E402
+from skynet.missiongen import random_mission  # noqa: E402
 from rcu.planning.optimisers import optimise  # noqa: E402
 from rcu.planning.pipeline import build_cost, initial_population, plan_mission  # noqa: E402
 from rcu.planning import corridors, iwp as iwp_mod  # noqa: E402
@@ -46,8 +50,13 @@ MISSIONS = ("deploy/missions/bridge-ch5.toml", "deploy/missions/bridge-ch6.toml"
 BEST_BUDGET_SCALE = np.sqrt(10.0)
 
 
-def run(mission_path: str, algs, seeds: int):
-    m = load_mission(mission_path)
+def generated(seed: int):
+    """Generated mission ``seed`` (skynet mission random --seed N, 3 UAVs)."""
+    g = random_mission(np.random.default_rng(seed), 3, name=f"random-{seed}")
+    return parse_mission(g.table, default_id=f"random-{seed}")
+
+
+def run(m, algs, seeds: int):
     rows = {}
     hist = {}
     for alg in algs:
@@ -105,15 +114,16 @@ def time_theta_pso(repeats: int = 7):
     m = load_mission(ROOT / "deploy" / "missions" / "bridge-ch5.toml")
     m = m.replace_planner(particles=100, iterations=300, waypoints=10)
     cm = build_cost(m, iwp_mod.find_iwps(m))
-    ts, tc = [], []
+    ts, tc, cpu = [], [], []
     for seed in range(repeats):
         rng = np.random.default_rng(seed)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         cs = corridors.for_cost(cm)
         tc.append(time.perf_counter() - t0)
         x0 = initial_population(m, cm, 100, rng, corridors=cs)
         optimise("theta-pso", cm, cm.lo_vec, cm.hi_vec, x0, 300, rng)
         ts.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
     t_eval = []
     X = initial_population(m, cm, 100, np.random.default_rng(0))
     for _ in range(200):
@@ -122,7 +132,8 @@ def time_theta_pso(repeats: int = 7):
         t_eval.append(time.perf_counter() - t0)
     print(f"\nθ-PSO 100 particles x 300 iterations x 10 waypoints (bridge-ch5, {cm.segments_per_leg} segments/leg, "
           f"{len(m.obstacles)} obstacles): min {min(ts):.3f} s, median {np.median(ts):.3f} s over {repeats} runs "
-          f"(target < 1 s), of which corridor enumeration median {1e3 * np.median(tc):.0f} ms; "
+          f"(target < 1 s; CPU time, single-threaded: min {min(cpu):.3f} s, median {np.median(cpu):.3f} s), "
+          f"of which corridor enumeration median {1e3 * np.median(tc):.0f} ms; "
           f"one swarm cost call: median {1e3 * np.median(t_eval):.2f} ms")
 
 
@@ -131,13 +142,16 @@ def main() -> int:
     ap.add_argument("--seeds", type=int, default=30)
     ap.add_argument("--algorithms", default=",".join(ALGS))
     ap.add_argument("--missions", default=",".join(str(ROOT / f) for f in MISSIONS))
+    ap.add_argument("--generated", type=int, default=0, help="also N generated missions (seeds 1..N)")
     ap.add_argument("--best-seeds", type=int, default=2, help="seeds per algorithm at 10x the budget (0: none)")
     ap.add_argument("--plot", type=pathlib.Path, help="write convergence_<mission>.png (median history) here")
     args = ap.parse_args()
     algs = args.algorithms.split(",")
     print("Planner benchmark (shared 2-core machine: wall times are noisy; BLAS single-threaded)")
-    for mp in args.missions.split(","):
-        m, rows, hist = run(mp, algs, args.seeds)
+    missions = [load_mission(mp) for mp in args.missions.split(",") if mp]
+    missions += [generated(k) for k in range(1, args.generated + 1)]
+    for mission in missions:
+        m, rows, hist = run(mission, algs, args.seeds)
         print_table(m, rows, best_known(m, algs, args.best_seeds))
         if args.plot:
             from rcu.planning.plots import convergence
