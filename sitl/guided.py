@@ -24,6 +24,17 @@ def bearing_to(sim: Sim, xy) -> float | None:
     return math.atan2(dy, dx) if math.hypot(dx, dy) > YAW_TOWARD_MIN_DISTANCE_M else None
 
 
+def stopping_point(sp) -> tuple:
+    """Where the reference shaper ``sp`` can stop from its velocity (m, ENU): v^2 / 2a plus the jerk
+    ramp v a / 2j, per axis (AC_PosControl's stopping point)."""
+    v = sp.vel
+    out = []
+    for i in range(3):
+        a, j = (sp.accel_xy, sp.jerk_xy) if i < 2 else (sp.accel_z, sp.jerk_z)
+        out.append(sp.pos[i] + v[i] * abs(v[i]) / (2 * a) + v[i] * a / (2 * j))
+    return tuple(out)
+
+
 class GuidedTargets:
     """The live GUIDED target of one vehicle's flying core."""
 

@@ -10,7 +10,8 @@ drains :attr:`Vehicle.outbox`. Behaviour follows ArduCopter 4.x as measured on A
 * Takeoff (MAV_CMD_NAV_TAKEOFF, https://ardupilot.org/dev/docs/copter-commands-in-guided-mode.html):
   refused with MAV_RESULT_FAILED when disarmed or not in GUIDED; DISARM_DELAY (10 s) disarms an armed
   copter that has not taken off.
-* GCS failsafe: :mod:`sitl.gcs_failsafe`. Parameters: :mod:`sitl.copter_params`.
+* GCS failsafe: :mod:`sitl.gcs_failsafe`. Parameters: :mod:`sitl.copter_params`. Mode refusals:
+  :mod:`sitl.mode_rules`. AUTO: :mod:`sitl.auto` (plans: :mod:`sitl.mission_store`); fence: :mod:`sitl.fence`.
 * LAND descends at WPNAV_SPEED_DN above 10 m and LAND_SPEED (0.5 m/s) below; disarms ~2 s after touchdown.
 
 Frames: the local frame is ENU about home (m); the MAVLink edge converts to NED and WGS84.
@@ -28,18 +29,22 @@ from collections import deque
 import numpy as np
 
 from skynet.ardupilot import CopterMode, MavResult, Severity
+from sitl.auto import AUTO_PARAMS, Auto
 from sitl.camera_api import TriggeredCamera
-from sitl.copter_params import CM_PER_M, DEFAULT_PARAMS, SPEED_PARAM_OF_TYPE, SYSID_PARAMS, apply_speeds, wpnav_mps
+from sitl.copter_params import CM_PER_M, SPEED_PARAM_OF_TYPE, SYSID_PARAMS, apply_speeds, wpnav_mps
+from sitl.copter_params import DEFAULT_PARAMS as COPTER_PARAMS
+from sitl.fence import FENCE_PARAMS, Fence
 from sitl.gcs_failsafe import FailsafeChange, GcsFailsafe, mode_of_action
-from sitl.guided import GuidedTargets, bearing_to
+from sitl.guided import GuidedTargets, bearing_to, stopping_point
+from sitl.mission_store import MissionStore
+from sitl.mode_rules import ARMABLE_MODES, mode_refusal
 from sitl.sim import Sim, SimConfig
 from sitl.vehicle_config import Dialect, Event, StatusText, VehicleConfig
 
 __all__ = ["DEFAULT_PARAMS", "CopterMode", "Event", "MavResult", "StatusText", "Vehicle", "VehicleConfig"]
 
-#: modes that need a position estimate (ArduCopter's mode->requires_GPS())
-POSITION_MODES = {CopterMode.GUIDED, CopterMode.LOITER, CopterMode.RTL, CopterMode.BRAKE}
-ARMABLE_MODES = {CopterMode.STABILIZE, CopterMode.ALT_HOLD, CopterMode.GUIDED, CopterMode.LOITER, CopterMode.BRAKE}
+#: The copter's parameters with those of AUTO and the fence
+DEFAULT_PARAMS = {**COPTER_PARAMS, **AUTO_PARAMS, **FENCE_PARAMS}
 #: Below this height (m above home) LAND descends at LAND_SPEED instead of WPNAV_SPEED_DN
 LAND_ALT_LOW_REL_M = 10.0
 LOGIC_DIV = 8       # vehicle logic every 8 physics steps (50 Hz at 400 Hz)
@@ -97,6 +102,7 @@ class Vehicle:
         self._rtl_phase = RtlPhase.NONE
         self._gcs = GcsFailsafe()
         self._batt_low_sent = False
+        self.missions, self.auto, self.fence = MissionStore(), Auto(), Fence()
         self._apply_speeds()
 
     # -- time ---------------------------------------------------------------------------------------
@@ -146,14 +152,18 @@ class Vehicle:
                     self._disarm()
             else:
                 self._touchdown_at = None
+        if self.mode == CopterMode.AUTO:
+            self.auto.update(self)
         self._update_mode_targets()
+        self.fence.enforce(self)
         self._gcs_failsafe_check()
         if sim.voltage_v < self.params["BATT_LOW_VOLT"] and self.armed and not self._batt_low_sent:
             self._batt_low_sent = True
             self._say(Severity.CRITICAL, f"Battery 1 is low {sim.voltage_v:.2f}V used {self.mah_used:.0f} mAh")
 
     def _descending(self) -> bool:
-        return self.mode == CopterMode.RTL and self._rtl_phase == RtlPhase.LAND
+        return ((self.mode == CopterMode.RTL and self._rtl_phase == RtlPhase.LAND)
+                or (self.mode == CopterMode.AUTO and self.auto.descending))
 
     def _update_mode_targets(self) -> None:
         sim = self.sim
@@ -198,17 +208,11 @@ class Vehicle:
         self._gcs.heartbeat(self.t_s)
 
     def set_mode(self, mode: int) -> MavResult:
-        try:
-            m = CopterMode(int(mode))
-        except ValueError:
+        refusal = mode_refusal(self, mode)
+        if refusal is not None:
+            self._say(*refusal)
             return MavResult.FAILED
-        if m in POSITION_MODES and m != CopterMode.GUIDED and not self.ekf_ready:
-            self._say(Severity.WARNING, f"Mode change to {m.name} failed: requires position")
-            return MavResult.FAILED
-        if m == CopterMode.GUIDED and not self.ekf_ready and self.armed:
-            self._say(Severity.WARNING, "Mode change to GUIDED failed: requires position")
-            return MavResult.FAILED
-        self._enter_mode(m)
+        self._enter_mode(CopterMode(int(mode)))
         return MavResult.ACCEPTED
 
     def _enter_mode(self, m: CopterMode) -> None:
@@ -217,6 +221,9 @@ class Vehicle:
         self.mode = m
         self._guided.clear()
         if m == prev and m != CopterMode.RTL:
+            return
+        if m == CopterMode.AUTO:
+            self.auto.start(self)
             return
         if not sim.flying:
             return
@@ -230,7 +237,7 @@ class Vehicle:
                 # BRAKE stops as hard as the tilt limit allows
                 sp.accel_xy = BRAKE_ACCEL_FRACTION * sim.nominal.g_mps2 * math.tan(sim.pos_ctrl.k.angle_max_rad)
                 sp.jerk_xy = BRAKE_JERK_PER_ACCEL_PER_S * sp.accel_xy
-            sp.set_position(self._stopping_point())
+            sp.set_position(stopping_point(sp))
         elif m == CopterMode.LAND:
             self._start_descent()
         elif m == CopterMode.RTL:
@@ -242,16 +249,6 @@ class Vehicle:
         sp = self.sim.shaper
         x, y = (sp.goal_pos[0], sp.goal_pos[1]) if sp.goal_pos is not None else self.sim.pos_enu_m[:2]
         sp.set_position((x, y, DESCENT_TARGET_REL_M))
-
-    def _stopping_point(self) -> tuple:
-        """Where the shaper can stop from its current velocity: v^2 / 2a plus the jerk ramp v a / 2j."""
-        sp = self.sim.shaper
-        v = sp.vel
-        out = []
-        for i in range(3):
-            a, j = (sp.accel_xy, sp.jerk_xy) if i < 2 else (sp.accel_z, sp.jerk_z)
-            out.append(sp.pos[i] + v[i] * abs(v[i]) / (2 * a) + v[i] * a / (2 * j))
-        return tuple(out)
 
     def arm(self, force: bool = False) -> MavResult:
         if self.armed:
@@ -297,6 +294,11 @@ class Vehicle:
             return MavResult.FAILED      # already flying
         if not (math.isfinite(alt_rel_m) and alt_rel_m > 0):
             return MavResult.FAILED
+        self.lift_off(alt_rel_m)
+        return MavResult.ACCEPTED
+
+    def lift_off(self, alt_rel_m: float) -> None:
+        """Start flying from here up to ``alt_rel_m`` above home (a GUIDED or an AUTO takeoff)."""
         sim = self.sim
         sim.start_flying()
         self._apply_speeds()
@@ -304,7 +306,6 @@ class Vehicle:
         sim.shaper.set_position((x, y, alt_rel_m))
         self._taken_off = True
         self._takeoff_t = self.t_s
-        return MavResult.ACCEPTED
 
     def do_set_mode(self, base_mode: float, custom: float, sub: float) -> MavResult:
         """MAV_CMD_DO_SET_MODE: param2 is the ArduCopter mode number."""

@@ -16,6 +16,7 @@ from sitl.mavlink import params
 from sitl.mavlink.camera_trigger import CameraTrigger
 from sitl.mavlink.commands import CommandHandler
 from sitl.mavlink.link import Link
+from sitl.mavlink.mission_protocol import MISSION_MESSAGES, MissionProtocol, progress_message
 from sitl.mavlink.px4_dialect import PX4_DEFAULT_RATES_HZ
 from sitl.mavlink.signing import Signing
 from sitl.mavlink.streams import request_data_stream, send_due
@@ -23,6 +24,7 @@ from sitl.mavlink.targets import target_global_int, target_local_ned
 from sitl.mavlink.telemetry import Telemetry
 from sitl.mavlink.wire import STATUSTEXT_LEN, text
 from sitl.pacer import Pacer
+from sitl.auto import MissionProgress
 from sitl.truth import TruthLog
 from sitl.vehicle import Event, StatusText, Vehicle
 from sitl.vehicle_config import Dialect
@@ -68,6 +70,7 @@ class Endpoint:
         self.stop_event = asyncio.Event()
         self.trigger = CameraTrigger(vehicle, self.tel, self.broadcast)
         self.commands = CommandHandler(vehicle, self.tel, self.trigger)
+        self.missions = MissionProtocol(vehicle)
         self.pacer = Pacer(vehicle, self.speedup, self._on_slice)
         if vehicle.dialect is Dialect.PX4:
             vehicle.arrival_clock = self.pacer.sim_now_s
@@ -151,6 +154,8 @@ class Endpoint:
                 v.gcs_heartbeat()
         elif t in ("COMMAND_LONG", "COMMAND_INT"):
             self.commands.handle_command(link, msg)
+        elif t in MISSION_MESSAGES and v.dialect is Dialect.ARDUPILOT:
+            self.missions.handle(link, msg)
         elif t == "SET_MODE":
             self.commands.handle_set_mode(link, msg)
         elif t == "SET_POSITION_TARGET_LOCAL_NED":
@@ -184,6 +189,8 @@ class Endpoint:
             item = v.outbox.popleft()
             if isinstance(item, StatusText):
                 self.broadcast(self.tel.mav.statustext_encode(int(item.severity), text(item.text, STATUSTEXT_LEN)))
+            elif isinstance(item, MissionProgress):
+                self.broadcast(progress_message(self.tel.mav, v, item))
             elif item is Event.HOME_SET:
                 self.broadcast(self.tel.build(M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN))
                 self.broadcast(self.tel.build(M.MAVLINK_MSG_ID_HOME_POSITION))
@@ -191,6 +198,7 @@ class Endpoint:
     def _on_slice(self) -> None:
         """After each slice of physics steps: events, camera captures, streams, the truth log."""
         self._drain_outbox()
+        self.missions.poll()
         self.trigger.poll()
         send_due(self.links, self.tel, self.v.t_s)
         if self.truth is not None:
