@@ -16,7 +16,7 @@ from sitl.mavlink import params
 from sitl.mavlink.camera_trigger import CameraTrigger
 from sitl.mavlink.commands import CommandHandler
 from sitl.mavlink.link import Link
-from sitl.mavlink.mission_protocol import MISSION_MESSAGES, MissionProtocol, progress_message
+from sitl.mavlink.mission_protocol import MISSION_MESSAGES, MissionProtocol, mission_status, progress_message
 from sitl.mavlink.px4_dialect import PX4_DEFAULT_RATES_HZ
 from sitl.mavlink.signing import Signing
 from sitl.mavlink.streams import request_data_stream, send_due
@@ -71,6 +71,9 @@ class Endpoint:
         self.trigger = CameraTrigger(vehicle, self.tel, self.broadcast)
         self.commands = CommandHandler(vehicle, self.tel, self.trigger)
         self.missions = MissionProtocol(vehicle)
+        # what SYS_STATUS's geofence health and a streamed MISSION_CURRENT report (telemetry's hooks)
+        self.tel.fence_breached = lambda: bool(vehicle.fence.breached)
+        self.tel.mission_status = lambda: mission_status(vehicle)
         self.pacer = Pacer(vehicle, self.speedup, self._on_slice)
         if vehicle.dialect is Dialect.PX4:
             vehicle.arrival_clock = self.pacer.sim_now_s

@@ -70,12 +70,16 @@ def item_of(msg) -> MissionItem:
                        msg.param3, msg.param4, int(x), int(y), float(msg.z), getattr(msg, "mission_type", 0))
 
 
+def mission_status(v: Vehicle) -> tuple[int, int, int]:
+    """(current seq, the mission's size without home, MISSION_STATE) for MISSION_CURRENT."""
+    items = v.missions.items(MissionType.MISSION)
+    return (v.auto.seq if items else 0, len(items) if items else TOTAL_NO_MISSION, int(v.auto.mission_state(v)))
+
+
 def mission_current(mav: M.MAVLink, v: Vehicle):
     """MISSION_CURRENT now: the current item, the mission's size without home, its state and mode."""
-    items = v.missions.items(MissionType.MISSION)
     mode = MISSION_MODE_IN_MISSION if v.mode == CopterMode.AUTO else MISSION_MODE_SUSPENDED
-    return mav.mission_current_encode(v.auto.seq if items else 0, len(items) if items else TOTAL_NO_MISSION,
-                                      int(v.auto.mission_state(v)), mode)
+    return mav.mission_current_encode(*mission_status(v), mode)
 
 
 def progress_message(mav: M.MAVLink, v: Vehicle, event: MissionProgress):
