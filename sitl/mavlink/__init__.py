@@ -11,6 +11,8 @@ What a client sees (as on ArduCopter, see :mod:`sitl.vehicle` and the reference 
 * Commands (:mod:`.commands`): COMMAND_LONG and COMMAND_INT, answered by COMMAND_ACK on the link they
   came from; anything unknown gets MAV_RESULT_UNSUPPORTED. SET_MODE is acknowledged with command 11, as
   ArduPilot does. Position targets: :mod:`.targets`.
+* Missions (:mod:`.mission_protocol`): the mission protocol for mission, fence and rally, as
+  ArduCopter's MissionItemProtocol answers it; AUTO and the fence are :mod:`sitl.auto` and :mod:`sitl.fence`.
 * Frames (:mod:`.telemetry`): LOCAL_NED about home (each vehicle its own EKF origin; GPS_GLOBAL_ORIGIN
   and HOME_POSITION are sent when the EKF origin is set), WGS84 with AMSL altitude = home AMSL + height,
   and GPS_RAW_INT.alt_ellipsoid = AMSL + the geoid separation N.
