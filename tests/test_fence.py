@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import given, strategies as st
+from hypothesis import given, settings, strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from skynet.frames import Origin, enu_to_geodetic
@@ -23,6 +23,8 @@ def vertex(seq: int, east_m: float, north_m: float, n: int, cmd=M.MAV_CMD_NAV_FE
                        int(round(lat * 1e7)), int(round(lon * 1e7)), 0.0, MissionType.FENCE)
 
 
+# no deadline: how long an example takes on a loaded 2-core machine says nothing about the geometry
+@settings(deadline=None)
 @given(st.floats(-9.99, 9.99), st.floats(-9.99, 9.99))
 def test_points_of_a_square_are_inside_it_and_those_past_its_edge_are_not(x, y):
     assert inside_polygon((x, y), SQUARE)
