@@ -28,6 +28,7 @@ from collections import deque
 import numpy as np
 
 from skynet.ardupilot import CopterMode, MavResult, Severity
+from sitl.arming import PrearmReport, arming_failure
 from sitl.camera_api import TriggeredCamera
 from sitl.copter_params import CM_PER_M, DEFAULT_PARAMS, SPEED_PARAM_OF_TYPE, SYSID_PARAMS, apply_speeds, wpnav_mps
 from sitl.gcs_failsafe import FailsafeChange, GcsFailsafe, mode_of_action
@@ -55,9 +56,6 @@ DESCENT_TARGET_REL_M = -3.0
 #: BRAKE: deceleration as a fraction of the tilt limit's, and jerk per unit of deceleration (1/s)
 BRAKE_ACCEL_FRACTION = 0.9
 BRAKE_JERK_PER_ACCEL_PER_S = 4.0
-#: PreArm messages by the fraction of the EKF delay that has passed
-PREARM_ACCELS_BEFORE = 0.2
-PREARM_HOME_BEFORE = 0.4
 #: A LiPo cell's nominal voltage, V
 CELL_NOMINAL_V = 3.7
 
@@ -97,6 +95,7 @@ class Vehicle:
         self._rtl_phase = RtlPhase.NONE
         self._gcs = GcsFailsafe()
         self._batt_low_sent = False
+        self._prearm = PrearmReport()
         self._apply_speeds()
 
     # -- time ---------------------------------------------------------------------------------------
@@ -132,6 +131,9 @@ class Vehicle:
             self._say(Severity.INFO, "EKF3 IMU0 is using GPS")
             self.outbox.append(Event.HOME_SET)
         sim = self.sim
+        reporting = self.dialect is Dialect.ARDUPILOT and not self.armed and self._prearm.due(t)
+        if reporting and (why := self._arming_failure()):
+            self._say(Severity.CRITICAL, f"PreArm: {why}")
         if self.armed:
             landed = sim.on_ground and (not sim.flying or self.mode == CopterMode.LAND or self._descending())
             if not self._taken_off and self._armed_at is not None:
@@ -256,12 +258,8 @@ class Vehicle:
     def arm(self, force: bool = False) -> MavResult:
         if self.armed:
             return MavResult.ACCEPTED
-        if not self.ekf_ready and not force:
-            # ARMING_CHECK 0 skips the sensor checks, but a position estimate stays mandatory (notes)
-            frac = self.t_s / max(self.cfg.ekf_delay_s, 1e-9) if self.params["ARMING_CHECK"] else 1.0
-            why = ("Accels inconsistent" if frac < PREARM_ACCELS_BEFORE else "AHRS: waiting for home"
-                   if frac < PREARM_HOME_BEFORE else "Need Position Estimate")
-            self._say(Severity.CRITICAL, f"PreArm: {why}")
+        if (why := self._arming_failure()) and not force:
+            self._say(Severity.CRITICAL, f"Arm: {why}")
             return MavResult.FAILED
         if self.mode not in ARMABLE_MODES and not force:
             self._say(Severity.CRITICAL, "Arm: Mode not armable")
@@ -272,6 +270,9 @@ class Vehicle:
         self._touchdown_at = None
         self.sim.arm()
         return MavResult.ACCEPTED
+
+    def _arming_failure(self) -> str | None:
+        return arming_failure(self.t_s, self.cfg.ekf_delay_s, self.ekf_ready, bool(self.params["ARMING_CHECK"]))
 
     def disarm(self, force: bool = False) -> MavResult:
         if not self.armed:

@@ -128,9 +128,10 @@ def airborne(conn, alt_m=10.0):
 def test_refusals_and_default_streams(sitl_factory):
     s = sitl_factory("--no-rc-mode-switch")
     conn = s.connect()
-    # before the EKF: arming refused with FAILED and a PreArm text
+    # before the EKF: arming refused with FAILED and an "Arm:" text (AP_Arming words the checks of an
+    # arming request "Arm:", its periodic report "PreArm:")
     assert command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_FAILED
-    wait_text(conn, "PreArm: ")
+    wait_text(conn, "Arm: ")
     # takeoff while disarmed: FAILED (4)
     assert command(conn, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 10) == M.MAV_RESULT_FAILED
     # unknown command and camera without a camera: UNSUPPORTED
@@ -159,7 +160,7 @@ def test_refusals_and_default_streams(sitl_factory):
              and not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, timeout=30)
     # parameters: read and set
     conn.mav.param_request_read_send(conn.target_system, 1, b"WPNAV_SPEED", -1)
-    assert wait_msg(conn, "PARAM_VALUE", lambda m: m.param_id == "WPNAV_SPEED").param_value == 500.0
+    assert wait_msg(conn, "PARAM_VALUE", lambda m: m.param_id == "WPNAV_SPEED").param_value == 1000.0  # AP 4.6
     conn.mav.param_set_send(conn.target_system, 1, b"FS_GCS_TIMEOUT", 3.0, M.MAV_PARAM_TYPE_REAL32)
     assert wait_msg(conn, "PARAM_VALUE", lambda m: m.param_id == "FS_GCS_TIMEOUT").param_value == 3.0
 
@@ -201,7 +202,7 @@ def test_full_flight_takeoff_move_land(sitl_factory):
         return math.dist((m.x, m.y, m.z), (d_north, d_east, -10.0)) < 0.5 and math.hypot(m.vx, m.vy) < 0.3
 
     t1 = wait_msg(conn, "LOCAL_POSITION_NED", arrived, timeout=60).time_boot_ms
-    assert 3.0 < (t1 - t0) / 1000 < 15.0 and vmax < 5.5  # WPNAV_SPEED 5 m/s; ArduCopter took 5.6 s
+    assert 3.0 < (t1 - t0) / 1000 < 15.0 and vmax < 10.5  # WPNAV_SPEED 10 m/s; ArduCopter took 5.6 s
     # the position target persists: still there 5 simulated seconds later
     t_later = t1 + 5000
     m = wait_msg(conn, "LOCAL_POSITION_NED", lambda m: m.time_boot_ms > t_later, timeout=30)
@@ -528,7 +529,7 @@ def test_arming_check_0_still_needs_a_position_and_parametric_vehicle_flies():
                                       "--inertia-uncertainty", "--no-rc-mode-switch"))
     v.advance(0.1)
     assert v.arm() == MavResult.FAILED
-    assert v.outbox[-1].text == "PreArm: Need Position Estimate"
+    assert v.outbox[-1].text == "Arm: Need Position Estimate"
     v.advance(3.0)
     assert v.set_mode(CopterMode.GUIDED) == MavResult.ACCEPTED and v.arm() == MavResult.ACCEPTED
     assert v.takeoff(5.0) == MavResult.ACCEPTED

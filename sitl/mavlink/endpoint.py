@@ -12,7 +12,7 @@ from collections.abc import Callable
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from skynet.lifecycle import install_shutdown
-from sitl.mavlink import params
+from sitl.mavlink import ftp, logs, params
 from sitl.mavlink.camera_trigger import CameraTrigger
 from sitl.mavlink.commands import CommandHandler
 from sitl.mavlink.link import Link
@@ -67,7 +67,7 @@ class Endpoint:
         self.tel = Telemetry(vehicle, time.time())
         self.stop_event = asyncio.Event()
         self.trigger = CameraTrigger(vehicle, self.tel, self.broadcast)
-        self.commands = CommandHandler(vehicle, self.tel, self.trigger)
+        self.commands = CommandHandler(vehicle, self.tel, self.trigger, flush=self._drain_outbox)
         self.pacer = Pacer(vehicle, self.speedup, self._on_slice)
         if vehicle.dialect is Dialect.PX4:
             vehicle.arrival_clock = self.pacer.sim_now_s
@@ -165,6 +165,10 @@ class Endpoint:
             params.request_read(v, link, msg)
         elif t == "PARAM_SET":
             params.param_set(v, self.links, msg)
+        elif t == "FILE_TRANSFER_PROTOCOL" and v.dialect is Dialect.ARDUPILOT:
+            ftp.handle(link, msg)
+        elif t == "LOG_REQUEST_LIST" and v.dialect is Dialect.ARDUPILOT:
+            logs.request_list(link, msg)
         elif t == "TIMESYNC" and msg.tc1 == 0:
             link.send(link.enc.timesync_encode(int(v.t_s * NS_PER_S), msg.ts1))
 

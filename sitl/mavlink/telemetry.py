@@ -9,12 +9,17 @@ is the height above the WGS84 ellipsoid, AMSL + the geoid separation N of the ve
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from skynet.ardupilot import CopterMode
 from skynet.frames import enu_to_geodetic
+from sitl.mavlink.gcs_telemetry import BUILDERS as GCS_BUILDERS
+from sitl.mavlink.gcs_telemetry import servo_output_raw
+from sitl.mavlink.motor_test import MotorTest
+from sitl.mavlink.sys_status import battery_remaining_pct, sensor_flags
 from sitl.mavlink.wire import (CA_PER_A, HJ_PER_WH, INT16_UNKNOWN, MV_PER_V, PERCENT, UINT16_MAX_VALID,
                                UINT16_UNKNOWN, US_PER_S, cm, deg_e7, heading_cdeg, heading_deg, mm)
 from sitl.sim import GpsGrade
@@ -22,7 +27,8 @@ from sitl.mavlink.px4_dialect import PX4_CAPABILITIES, PX4_VERSION, px4_heartbea
 from sitl.vehicle import Vehicle
 from sitl.vehicle_config import Dialect
 
-#: The sensors SYS_STATUS reports present and enabled (all healthy once the EKF has a position)
+#: The sensors SYS_STATUS reports present and enabled on PX4 (all healthy once the EKF has a position);
+#: ArduCopter's are in :mod:`sitl.mavlink.sys_status`
 SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_3D_MAG
            | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | M.MAV_SYS_STATUS_SENSOR_GPS
            | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
@@ -45,8 +51,11 @@ COG_MIN_SPEED_MPS = 0.2
 #: EKF_STATUS_REPORT variances (velocity, horizontal position, vertical position, compass, terrain)
 EKF_VARIANCES = (0.05, 0.02, 0.02, 0.03, 0.0)
 
-#: AUTOPILOT_VERSION.flight_sw_version: major, minor, patch and FIRMWARE_VERSION_TYPE (ArduCopter 4.7.0-dev)
-ARDUCOPTER_VERSION = (4, 7, 0, M.FIRMWARE_VERSION_TYPE_DEV)
+#: AUTOPILOT_VERSION.flight_sw_version: major, minor, patch and FIRMWARE_VERSION_TYPE (ArduCopter 4.6.2,
+#: a release: OFFICIAL)
+ARDUCOPTER_VERSION = (4, 6, 2, M.FIRMWARE_VERSION_TYPE_OFFICIAL)
+#: The firmware banner ArduPilot sends on PARAM_REQUEST_LIST (the git hash is ours)
+BANNER = ("ArduCopter V4.6.2 (skynet sitl)", "Frame: QUAD/PLUS")
 CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
                 | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                 | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT)
@@ -61,16 +70,49 @@ def _wrap(a: float) -> float:
 
 
 def _version_word(major: int, minor: int, patch: int, kind: int) -> int:
+    """ArduPilot's encoding: major, minor, patch and type, one byte each from the top."""
     return (major << 24) | (minor << 16) | (patch << 8) | kind
 
 
+def banner() -> tuple[str, ...]:
+    """The STATUSTEXT lines of ArduCopter's banner."""
+    return BANNER
+
+
+def _no_mission() -> tuple[int, int, int]:
+    return 0, 0, M.MISSION_STATE_NO_MISSION
+
+
 class Telemetry:
-    """Builds MAVLink messages from a vehicle's state. ``boot_unix_s``: the wall time of simulated t = 0."""
+    """Builds MAVLink messages from a vehicle's state. ``boot_unix_s``: the wall time of simulated t = 0.
+
+    Hooks for the mission and fence code: ``fence_breached()`` (SYS_STATUS's geofence health) and
+    ``mission_status()`` -> (seq, total, MISSION_STATE) for MISSION_CURRENT."""
 
     def __init__(self, vehicle: Vehicle, boot_unix_s: float):
         self.v = vehicle
         self.mav = M.MAVLink(None, srcSystem=vehicle.cfg.sysid, srcComponent=1)
         self.boot_unix_s = boot_unix_s
+        self.fence_breached: Callable[[], bool] = lambda: False
+        self.mission_status: Callable[[], tuple[int, int, int]] = _no_mission
+        self.motor_test = MotorTest(vehicle)
+        self._mode_key = self._heartbeat_key()
+
+    def _heartbeat_key(self) -> tuple:
+        v = self.v
+        return (int(v.mode), v.armed)
+
+    def poll(self) -> list:
+        """Once per slice: the messages every link gets now (ArduCopter: a HEARTBEAT at once when the mode
+        or the armed state changed, as its set_mode does), and the motor test's timeout."""
+        self.motor_test.poll()
+        if self.v.dialect is not Dialect.ARDUPILOT:
+            return []
+        key = self._heartbeat_key()
+        if key == self._mode_key:
+            return []
+        self._mode_key = key
+        return [self.build(M.MAVLINK_MSG_ID_HEARTBEAT)]
 
     @property
     def unix_usec(self) -> int:
@@ -104,10 +146,15 @@ class Telemetry:
                 status = M.MAV_STATE_CRITICAL
             return mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, base, int(v.mode), status)
         if msgid == M.MAVLINK_MSG_ID_SYS_STATUS:
-            health = SENSORS if v.ekf_ready else SENSORS & ~(M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_PREARM_CHECK)
-            return mav.sys_status_encode(SENSORS, SENSORS, health, CPU_LOAD_DPERCENT, int(sim.voltage_v * MV_PER_V),
-                                         int(sim.current_a * CA_PER_A), int(round(sim.soc * PERCENT)),
-                                         0, 0, 0, 0, 0, 0)
+            if v.dialect is Dialect.ARDUPILOT:
+                fix = self._gps_fix(sim.cfg.gps == GpsGrade.RTK)
+                present, enabled, health = sensor_flags(v, fix, self.fence_breached())
+            else:
+                present = enabled = SENSORS
+                health = SENSORS if v.ekf_ready else SENSORS & ~(M.MAV_SYS_STATUS_SENSOR_GPS
+                                                                 | M.MAV_SYS_STATUS_PREARM_CHECK)
+            return mav.sys_status_encode(present, enabled, health, CPU_LOAD_DPERCENT, int(sim.voltage_v * MV_PER_V),
+                                         int(sim.current_a * CA_PER_A), self._remaining_pct(), 0, 0, 0, 0, 0, 0)
         pos = sim.nav_pos_enu_m()
         ve, vn, vu = sim.vel_enu_mps
         if msgid == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
@@ -132,7 +179,7 @@ class Telemetry:
                      + [UINT16_UNKNOWN] * (BATTERY_CELLS_FIELD - 1))
             return mav.battery_status_encode(0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, INT16_UNKNOWN,
                                              volts, int(sim.current_a * CA_PER_A), int(v.mah_used),
-                                             int(sim.energy_used_wh * HJ_PER_WH), int(round(sim.soc * PERCENT)))
+                                             int(sim.energy_used_wh * HJ_PER_WH), self._remaining_pct())
         if msgid == M.MAVLINK_MSG_ID_EKF_STATUS_REPORT:
             flags = (M.EKF_ATTITUDE | M.EKF_VELOCITY_VERT)
             if v.ekf_ready:
@@ -161,18 +208,34 @@ class Telemetry:
                                                     [0] * 8, 0, 0, v.cfg.sysid)
             return mav.autopilot_version_encode(CAPABILITIES, _version_word(*ARDUCOPTER_VERSION), 0, 0, 0,
                                                 [0] * 8, [0] * 8, [0] * 8, 0, 0, v.cfg.sysid)
+        if v.dialect is Dialect.ARDUPILOT:
+            if msgid == M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW:
+                return servo_output_raw(self, self.motor_test.pwm)
+            builder = GCS_BUILDERS.get(msgid)
+            if builder is not None:
+                return builder(self)
         return None
+
+    def _remaining_pct(self) -> int:
+        """Battery remaining, %: ArduPilot's from the consumed capacity, PX4's from the charge."""
+        if self.v.dialect is Dialect.ARDUPILOT:
+            return battery_remaining_pct(self.v)
+        return int(round(self.v.sim.soc * PERCENT))
+
+    def _gps_fix(self, rtk: bool) -> int:
+        """GPS_RAW_INT.fix_type now: 3D (RTK) with the EKF, before it a 3D fix after part of its delay."""
+        v = self.v
+        if v.ekf_ready:
+            return M.GPS_FIX_TYPE_RTK_FIXED if rtk else M.GPS_FIX_TYPE_3D_FIX
+        locked = v.t_s / max(v.cfg.ekf_delay_s, 1e-9) > GPS_LOCK_FRACTION_OF_EKF_DELAY
+        return M.GPS_FIX_TYPE_3D_FIX if locked else M.GPS_FIX_TYPE_NO_GPS
 
     def _gps_raw_int(self, pos: tuple, ve: float, vn: float):
         """GPS_RAW_INT: alt AMSL, alt_ellipsoid = AMSL + N (both mm, so their difference is N exactly)."""
         v, sim = self.v, self.v.sim
         lat, lon, alt_amsl_m = self.geodetic(pos)
         rtk = sim.cfg.gps == GpsGrade.RTK
-        if v.ekf_ready:
-            fix = M.GPS_FIX_TYPE_RTK_FIXED if rtk else M.GPS_FIX_TYPE_3D_FIX
-        else:
-            locked = v.t_s / max(v.cfg.ekf_delay_s, 1e-9) > GPS_LOCK_FRACTION_OF_EKF_DELAY
-            fix = M.GPS_FIX_TYPE_3D_FIX if locked else M.GPS_FIX_TYPE_NO_GPS
+        fix = self._gps_fix(rtk)
         eph, epv = DOP_X100_RTK if rtk else DOP_X100_GNSS
         gs = math.hypot(ve, vn)
         cog = heading_cdeg(math.atan2(vn, ve)) if gs > COG_MIN_SPEED_MPS else 0
