@@ -158,12 +158,13 @@ async def test_telemetry_refusal_then_takeoff_target_hold_land(spawn, free_port)
         assert 0.0 < st.battery_pct <= 100.0 and st.battery_v > 10.0
         assert not st.position_ok  # the EKF has no position for 20 simulated seconds
 
-        # before the EKF is ready ArduPilot refuses to arm: typed, with MAVSDK's result and the PreArm text
+        # before the EKF is ready ArduPilot refuses to arm: typed, with MAVSDK's result and the refusal's
+        # text ("Arm: ..." for the request, "PreArm: ..." in the periodic report)
         with pytest.raises(MavsdkCommandRefused) as ei:
             await ap.arm(timeout_s=1.5, require_ready=False)
         assert ei.value.command == 400 and ei.value.result != 0
         assert ei.value.text.startswith(ei.value.mavsdk_result)
-        assert any(t.startswith("PreArm") for t in ap.texts)
+        assert any(t.startswith(("Arm: ", "PreArm: ")) for t in ap.texts)
 
         st = await ap.wait_ready(60)
         assert st.position_ok and st.home is not None
