@@ -257,8 +257,8 @@ def test_refusals_say_why_before_the_ack_and_version_is_4_6_2(spawn, free_port):
 @pytest.mark.skipif(not MAVPROXY.exists(), reason="MAVProxy is not installed")
 def test_mavproxy_downloads_parameters_at_once_and_sees_no_fence_breach(spawn, free_port, tmp_path):
     sitl(spawn, free_port)
-    mp = subprocess.Popen([sys.executable, str(MAVPROXY), "--master", f"tcp:127.0.0.1:{free_port}", "--non-interactive", "--nowait",
-                           "--state-basedir", str(tmp_path), "--default-modules", "param,ftp,fence"],
+    mp = subprocess.Popen([sys.executable, str(MAVPROXY), "--master", f"tcp:127.0.0.1:{free_port}", "--non-interactive",
+                           "--nowait", "--state-basedir", str(tmp_path), "--default-modules", "param,ftp,fence"],
                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     lines, t_detect, t_params = [], None, None
     try:

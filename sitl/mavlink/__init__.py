@@ -15,6 +15,11 @@ What a client sees (as on ArduCopter, see :mod:`sitl.vehicle` and the reference 
   and HOME_POSITION are sent when the EKF origin is set), WGS84 with AMSL altitude = home AMSL + height,
   and GPS_RAW_INT.alt_ellipsoid = AMSL + the geoid separation N.
 * Garbage bytes are skipped by pymavlink's robust parser; the vehicle flies on.
+* Toward a ground station (ArduCopter 4.6.2 only): MAVFTP is refused with a NAK (:mod:`.ftp`), the log
+  list is empty (:mod:`.logs`), parameters are typed and stored in their type (:mod:`.params`),
+  SYS_STATUS carries AP's health bits and battery (:mod:`.sys_status`), the GCS streams come on request
+  (:mod:`.gcs_telemetry`), the motor test is answered (:mod:`.motor_test`), every FAILED or DENIED ACK
+  follows a STATUSTEXT saying why (:mod:`.refusals`), and a mode change sends a HEARTBEAT at once.
 
 Camera hook (:mod:`.camera_trigger`): ``vehicle.camera`` may hold an object implementing
 :class:`TriggeredCamera`; then MAV_CMD_IMAGE_START_CAPTURE and MAV_CMD_DO_DIGICAM_CONTROL are ACCEPTED
