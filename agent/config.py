@@ -104,7 +104,8 @@ class AutopilotConfig:
     vehicle_failsafe: VehicleFailsafe = VehicleFailsafe.BRAKE
     gcs_timeout_s: float = 5.0
     guided_timeout_s: float = 1.0   # GUID_TIMEOUT (PX4: COM_OF_LOSS_T) set at start: how long a target outlives us
-    #: PX4 only: MPC_XY_VEL_MAX set at start (m/s); unset leaves the vehicle's
+    #: the vehicle's horizontal speed limit set at start (m/s): ArduPilot WPNAV_SPEED (default
+    #: 10 m/s on ArduCopter 4.6), PX4 MPC_XY_VEL_MAX; unset leaves the vehicle's
     max_speed_mps: float | None = None
     #: udpin: only: the vehicle's "HOST:PORT"; we answer only it and drop datagrams from elsewhere.
     #: Unset: the peer is the source of the latest authentic (parsed, signed if signing is on)

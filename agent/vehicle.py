@@ -26,6 +26,8 @@ from .config import AgentConfig, Backend, VehicleFailsafe
 from .steps import Target
 
 log = logging.getLogger("agent.vehicle")
+#: ArduPilot's speed parameters are in cm/s
+CM_PER_M = 100.0
 
 GUIDED_MODE = CopterMode.GUIDED.name
 SIGNING_KEY_BYTES = 32  # MAVLink 2 signing secret key length
@@ -91,6 +93,11 @@ async def set_start_params(ap, cfg: AgentConfig) -> None:
     # default 3 s is 9 m of coasting; we stream targets at 20 Hz
     with contextlib.suppress(AutopilotError):
         await ap.set_param("GUID_TIMEOUT", a.guided_timeout_s)
+    if a.max_speed_mps is not None:  # ArduCopter's horizontal speed for GUIDED position targets, in cm/s
+        try:
+            await ap.set_param("WPNAV_SPEED", round(a.max_speed_mps * CM_PER_M))
+        except AutopilotError as exc:
+            log.warning("ArduPilot parameter WPNAV_SPEED not set: %s", exc)
 
 
 async def set_px4_params(ap, cfg: AgentConfig) -> None:
