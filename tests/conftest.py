@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 import asyncio
+import json
 import os
 import queue
 import signal
@@ -176,3 +177,17 @@ def spawn() -> Iterator[Callable[..., Proc]]:
         if p.popen.poll() is None:
             p.signal(signal.SIGCONT)
             p.kill()
+
+
+@pytest.fixture(scope="session")
+def ch6_flight(tmp_path_factory) -> dict:
+    """One `skynet loopback` flight of the default mission (bridge-ch6, 3 UAVs, --speedup 2),
+    shared by the tests that judge it (tests/test_loopback.py: the summary; tests/test_mcap_foxglove.py:
+    its logs), to keep CI time. Returns ``out`` (the run directory), ``proc`` (the finished
+    CompletedProcess) and ``summary`` (its --json line, or None)."""
+    out = tmp_path_factory.mktemp("ch6") / "run"
+    proc = subprocess.run([sys.executable, "-m", "skynet", "loopback", str(TESTS.parent / "deploy/missions/bridge-ch6.toml"),
+                           "--speedup", "2", "--out", str(out), "--json"],
+                          capture_output=True, text=True, timeout=840)
+    lines = proc.stdout.strip().splitlines()
+    return {"out": out, "proc": proc, "summary": json.loads(lines[-1]) if lines else None}

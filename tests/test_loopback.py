@@ -6,11 +6,8 @@ contract of its --json summary is asserted, and its MCAP files are read back.
 
 from __future__ import annotations
 
-import json
 import math
 import pathlib
-import subprocess
-import sys
 
 import pytest
 from mcap.reader import make_reader
@@ -24,13 +21,9 @@ FIELDS = {"completed", "uavs", "duration_s", "formation_rms_m", "formation_max_m
           "recall", "precision", "mesh_latency_ms", "rcu_latency_ms", "mcap_files", "report"}
 
 
-def test_loopback_mission(tmp_path):
-    out = tmp_path / "run"
-    proc = subprocess.run([sys.executable, "-m", "skynet", "loopback", str(ROOT / "deploy/missions/bridge-ch6.toml"),
-                           "--speedup", "2", "--out", str(out), "--json"],
-                          capture_output=True, text=True, timeout=840)
-    assert proc.stdout.strip(), proc.stderr[-3000:]
-    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+def test_loopback_mission(ch6_flight):
+    out, proc, summary = ch6_flight["out"], ch6_flight["proc"], ch6_flight["summary"]
+    assert summary is not None, proc.stderr[-3000:]
     assert FIELDS <= set(summary), FIELDS - set(summary)
     assert summary["completed"], proc.stderr[-3000:]
     assert summary["uavs"] == 3

@@ -35,13 +35,9 @@ SITE_RADIUS_DEG = 0.05
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory) -> dict:
-    out = tmp_path_factory.mktemp("foxglove") / "run"
-    proc = subprocess.run([sys.executable, "-m", "skynet", "loopback", str(ROOT / "deploy/missions/bridge-ch6.toml"),
-                           "--speedup", "2", "--out", str(out), "--json"],
-                          capture_output=True, text=True, timeout=1100)
-    assert proc.stdout.strip(), proc.stderr[-3000:]
-    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+def run(ch6_flight) -> dict:
+    out, proc, summary = ch6_flight["out"], ch6_flight["proc"], ch6_flight["summary"]
+    assert summary is not None, proc.stderr[-3000:]
     assert summary["completed"], proc.stderr[-3000:]
     files: dict[str, list] = {}
     schemas: dict[tuple[str, str], tuple[str, bytes]] = {}
