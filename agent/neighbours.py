@@ -11,17 +11,36 @@ refused and counted in ``implausible`` (see :meth:`Neighbours.on_state` for
 the ordering rule, which one forged state cannot wedge).
 :meth:`picture` gives the flight policy its plain view (agent/policy), with
 freshness decided by the failsafe's one staleness rule.
+
+**How long a silent member's progress may be presumed.** The keeper takes a
+member's progress as it is now: the value it last published, advanced at the
+shared rate for the age of its state (agent/keeper.progress_now). That is
+true only while its vehicle really flies on: an agent that stops publishing
+(hung, starved, SIGSTOPped) leaves its vehicle on its last moving target for
+the autopilot's GUID_TIMEOUT, then the vehicle stops. A member behind it in a
+single file that presumed it moving for the failsafe's ``stale_s`` (1 s of
+wall clock, i.e. ``time_scale`` s of plan time: 2 s at a 2x speed-up, twice
+the coast) and then braked would close on it by ``v·(H - coast) + v/(2·brake
+slew)``: below 2·r_Q at 3 m spacing. :func:`progress_horizon_s` bounds the
+presumption so that the gap left is at least 2·r_Q plus a margin; past it the
+member's progress is reported unknown (< 0), which the policy treats as it
+treats a member rejoining: it brakes its reference and waits, and counts the
+member again as soon as it is heard.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import time
 from collections.abc import AsyncIterator, Callable
+
+import numpy as np
 
 from skynet import keys, messages
 from skynet.mcaplog import McapLog
 from skynet.mesh import Mesh, QoS, Subscription
+from skynet.plan import Plan
 
 from .failsafe import is_stale
 from .steps import MemberView, Picture
@@ -31,6 +50,45 @@ from .steps import MemberView, Picture
 #: forged stamp far in the future (2^63-1) would otherwise outrank every genuine state after it.
 FUTURE_WINDOW_S = 5.0
 NS_PER_S = 1_000_000_000
+#: What the stopping gap must keep beyond 2·r_Q: a vehicle's lag behind its reference and the
+#: state's age on arrival (the mesh's latency and one state period), m
+HORIZON_MARGIN_M = 0.5
+#: The horizon is never shorter than this many state periods: a member heard on time always counts
+MIN_HORIZON_STATE_PERIODS = 3.0
+#: The plan is sampled this often (plan s) for the members' closest spacing and the fastest speed
+SPACING_SAMPLE_S = 0.5
+#: A member's progress reported while it is not known (before take-off, rejoining, silent too long)
+UNKNOWN_PROGRESS_S = -1.0
+
+
+def plan_spacing_speed(plan: Plan) -> tuple[float, float]:
+    """The closest two members' references come (m, at equal plan times) and the fastest any
+    reference moves (m/s), over the formation path."""
+    ids = list(plan.uav_ids)
+    ts = np.arange(0.0, plan.duration_s + SPACING_SAMPLE_S, SPACING_SAMPLE_S)
+    pos = np.array([[plan.reference(m, t)[0] for t in ts] for m in ids])      # (N, T, 3)
+    vel = np.array([[plan.reference(m, t)[1] for t in ts] for m in ids])
+    speed = float(np.linalg.norm(vel, axis=2).max()) if len(ids) else 0.0
+    gaps = [float(np.linalg.norm(pos[i] - pos[j], axis=1).min()) for i, j in itertools.combinations(range(len(ids)), 2)]
+    return (min(gaps) if gaps else float("inf")), max(speed, plan.ground_speed_mps)
+
+
+def progress_horizon_s(spacing_m: float, r_q_m: float, speed_mps: float, coast_s: float,
+                       brake_slew_per_s: float) -> float:
+    """How long (plan s) a silent member's progress may be presumed to advance.
+
+    The silent member's vehicle coasts ``coast_s`` (GUID_TIMEOUT) at ``speed_mps`` before it stops;
+    the member behind it, ``spacing_m`` back, runs on for the horizon H and then brakes its
+    reference at ``brake_slew_per_s`` (rate 1 -> 0: v/(2·slew) metres). The gap left,
+    spacing + v·coast - v·H - v/(2·slew), must stay >= 2·r_Q + HORIZON_MARGIN_M:
+
+        H = coast + (spacing - 2 r_Q - margin) / v - 1 / (2 slew)
+
+    (0 when even an immediate brake leaves too little: then the caller's floor applies)."""
+    if speed_mps <= 0:
+        return coast_s
+    h = coast_s + (spacing_m - 2.0 * r_q_m - HORIZON_MARGIN_M) / speed_mps - 1.0 / (2.0 * brake_slew_per_s)
+    return max(h, 0.0)
 
 
 @dataclasses.dataclass(slots=True)
@@ -94,15 +152,20 @@ class Neighbours:
         """Mesh input dropped: malformed (refused before or at decoding), forged and implausible."""
         return self.bad_input + self.forged + self.implausible + sum(sub.rejected for sub in self._subs)
 
-    def picture(self, now_s: float, stale_s: float) -> Picture:
-        """The members heard within ``stale_s`` (s), with every member's last-seen time and liveliness."""
+    def picture(self, now_s: float, stale_s: float, progress_horizon_s: float | None = None) -> Picture:
+        """The members heard within ``stale_s`` (s), with every member's last-seen time and liveliness.
+        A member whose state is older than ``progress_horizon_s`` (wall s; None: no bound) is in it
+        with its progress unknown (UNKNOWN_PROGRESS_S): see the module docstring."""
         fresh = {}
         for m, n in self.table.items():
             if n.state is None or is_stale(n.seen_s, now_s, stale_s):
                 continue
             st = n.status
+            age_s = now_s - n.seen_s
+            silent = progress_horizon_s is not None and age_s > progress_horizon_s
             fresh[m] = MemberView(
-                pos_enu_m=n.state.pos_enu_m, progress_s=n.state.progress_s, age_s=now_s - n.seen_s,
+                pos_enu_m=n.state.pos_enu_m, progress_s=UNKNOWN_PROGRESS_S if silent else n.state.progress_s,
+                age_s=age_s,
                 phase=st.phase if st is not None else None, c_i=st.c_i if st is not None else 0,
                 at_slot=st.at_slot if st is not None else False)
         return Picture(fresh=fresh,

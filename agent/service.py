@@ -38,7 +38,7 @@ from .camera import flight_nonce
 from .commands import Commands
 from .config import AgentConfig, OnStop
 from .forwarder import Forwarder, PhotoQueue
-from .neighbours import Neighbours
+from .neighbours import MIN_HORIZON_STATE_PERIODS, Neighbours, plan_spacing_speed, progress_horizon_s
 from .phases import AIRBORNE
 from .photos import Photos
 from .policy import FlightPolicy
@@ -92,6 +92,7 @@ class Agent:
         self.queue: PhotoQueue | None = None
         self.forwarder: Forwarder | None = None
         self.policy: FlightPolicy | None = None
+        self.progress_horizon_s: float | None = None
         self.photos: Photos | None = None
         self.commands: Commands | None = None
         self.telemetry: Telemetry | None = None
@@ -198,6 +199,14 @@ class Agent:
         plan.validate(cfg.site_limits, self.id)
         self.origin = frames.Origin.from_seq(plan.origin)
         self.policy = FlightPolicy(cfg, plan)
+        # how long a silent member's progress is presumed (agent/neighbours), in wall s
+        spacing_m, speed_mps = plan_spacing_speed(plan)
+        horizon_plan_s = progress_horizon_s(spacing_m, plan.uav_radius_m, speed_mps, cfg.autopilot.guided_timeout_s,
+                                            cfg.keeper.brake_slew_per_s)
+        self.progress_horizon_s = max(horizon_plan_s / cfg.flight.time_scale,
+                                      MIN_HORIZON_STATE_PERIODS / cfg.flight.state_rate_hz)
+        log.info("a silent member's progress is presumed for %.2f s (closest spacing %.1f m at %.1f m/s)",
+                 self.progress_horizon_s, spacing_m, speed_mps)
         self.telemetry = Telemetry(self.site, self.id, self.origin, rate_hz=cfg.flight.state_rate_hz,
                                    progress=self.policy.progress_out, header=self._hdr, mcap=self.mcap)
         self.photos = Photos(cfg.photos, self.queue, self.ap, uav_id=self.id, mission_id=plan.mission_id,
@@ -322,7 +331,7 @@ class Agent:
             own = self.telemetry.own()
             if own is None:
                 continue
-            picture = self.neighbours.picture(now, self.cfg.failsafe.stale_s)
+            picture = self.neighbours.picture(now, self.cfg.failsafe.stale_s, self.progress_horizon_s)
             try:
                 await self.apply(self.policy.tick(now, min(dt, MAX_TICK_DT_S), own, picture))
             except AutopilotError as exc:

@@ -1,14 +1,18 @@
-"""Real-time factor and CPU of `skynet sitl` (400 Hz physics), 1 and 3 vehicles in separate processes.
+"""Real-time factor and CPU of `skynet sitl` (400 Hz physics), 1, 3 and 10 vehicles in separate processes.
 
-Each vehicle is a real `skynet sitl` process with a pymavlink client that takes off and hovers with
-ATTITUDE, GLOBAL_POSITION_INT and LOCAL_POSITION_NED streamed at 10 Hz (what an agent asks for). CPU is
+Each vehicle is a real `skynet sitl` process with a pymavlink client that takes off and flies back and
+forth (GUIDED position+velocity targets at 20 Hz, as an agent sends) with the messages an agent asks
+for streamed at the agent's rates (agent.autopilot.mavlink.DEFAULT_RATES_HZ), and its ground-truth
+log on (as in a loopback run). CPU is
 read from /proc/PID/stat (user + system) over the measurement window; the RTF is simulated time
 (time_boot_ms) over wall time. A baseline row measures the bare physics step in-process (numpy array API
 vs the scalar hot path) so that the per-step cost can be compared with the whole process.
 
 Numbers are noisy on a shared machine: run it twice and compare ratios, not absolute values.
 
-    .venv/bin/python bench/sitl_rtf.py [--seconds 10] [--speedup 1]
+    .venv/bin/python bench/sitl_rtf.py [--seconds 10] [--speedup 1] [--sizes 1,3,10]
+
+Target (issue 15): 10 vehicles in real time (RTF >= 0.98) under 60 % of one core together.
 """
 
 from __future__ import annotations
@@ -17,10 +21,13 @@ import argparse
 import os
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 
 import numpy as np
+
+from agent.autopilot.mavlink import DEFAULT_RATES_HZ
 
 HZ = os.sysconf("SC_CLK_TCK")
 
@@ -31,9 +38,22 @@ def cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / HZ
 
 
-def start(instance: int, speedup: float):
-    p = subprocess.Popen([sys.executable, "-m", "skynet.cli", "sitl", "-I", str(instance), "--port", "0",
-                          "--speedup", str(speedup), "--ekf-delay", "2"], stdout=subprocess.PIPE, text=True)
+#: GUIDED targets per second, as an agent streams them (agent [autopilot] target_rate_hz)
+TARGET_RATE_HZ = 20.0
+#: The back-and-forth leg flown while measuring: m each way at m/s
+LEG_M, LEG_SPEED_MPS = 20.0, 3.0
+#: 10 vehicles in real time under this share of one core together (issue 15)
+TARGET_10_CPU = 0.60
+#: "real time": simulated seconds per wall second at least this (a starved pacer falls behind)
+REAL_TIME_RTF = 0.98
+
+
+def start(instance: int, speedup: float, truth_dir: str | None = None):
+    argv = [sys.executable, "-m", "skynet.cli", "sitl", "-I", str(instance), "--port", "0",
+            "--speedup", str(speedup), "--ekf-delay", "2"]
+    if truth_dir is not None:
+        argv += ["--truth-log", os.path.join(truth_dir, f"truth-{instance}.mcap")]
+    p = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True)
     line = p.stdout.readline().strip()
     return p, int(line.rsplit(":", 1)[1])
 
@@ -43,8 +63,8 @@ def fly(port: int, sysid: int, out: dict, ready: threading.Event, stop: threadin
     m = mavutil.mavlink
     c = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", source_system=255)
     c.wait_heartbeat(timeout=30)
-    for mid in (m.MAVLINK_MSG_ID_ATTITUDE, m.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, m.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
-        c.mav.command_long_send(sysid, 1, m.MAV_CMD_SET_MESSAGE_INTERVAL, 0, mid, 100_000, 0, 0, 0, 0, 0)
+    for mid, hz in DEFAULT_RATES_HZ.items():
+        c.mav.command_long_send(sysid, 1, m.MAV_CMD_SET_MESSAGE_INTERVAL, 0, mid, int(1e6 / hz), 0, 0, 0, 0, 0)
     while True:
         s = c.recv_match(type="STATUSTEXT", blocking=True, timeout=60)
         if s is None or "using GPS" in s.text:
@@ -56,8 +76,18 @@ def fly(port: int, sysid: int, out: dict, ready: threading.Event, stop: threadin
     c.mav.command_long_send(sysid, 1, m.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 5)
     c.recv_match(type="COMMAND_ACK", blocking=True, timeout=10)
     ready.set()
+    t0 = next_target = time.monotonic()
+    mask = 0b0000_1100_0000_0000  # position + velocity, no acceleration, no yaw
     while not stop.is_set():
-        g = c.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=1)
+        now = time.monotonic()
+        if now >= next_target:
+            next_target += 1.0 / TARGET_RATE_HZ
+            # back and forth along north at LEG_SPEED_MPS, 5 m up (NED)
+            phase = ((now - t0) * LEG_SPEED_MPS) % (2 * LEG_M)
+            north, vn = (phase, LEG_SPEED_MPS) if phase < LEG_M else (2 * LEG_M - phase, -LEG_SPEED_MPS)
+            c.mav.set_position_target_local_ned_send(0, sysid, 1, m.MAV_FRAME_LOCAL_NED, mask,
+                                                     north, 0, -5, vn, 0, 0, 0, 0, 0, 0, 0)
+        g = c.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=0.02)
         if g is not None:
             out["t_boot_ms"] = g.time_boot_ms
             out["wall"] = time.monotonic()
@@ -65,8 +95,8 @@ def fly(port: int, sysid: int, out: dict, ready: threading.Event, stop: threadin
     c.close()
 
 
-def run(n: int, seconds: float, speedup: float, base_instance: int) -> dict:
-    procs = [start(base_instance + i, speedup) for i in range(n)]
+def run(n: int, seconds: float, speedup: float, base_instance: int, truth_dir: str | None = None) -> dict:
+    procs = [start(base_instance + i, speedup, truth_dir) for i in range(n)]
     outs = [dict() for _ in procs]
     readies = [threading.Event() for _ in procs]
     stop = threading.Event()
@@ -76,7 +106,7 @@ def run(n: int, seconds: float, speedup: float, base_instance: int) -> dict:
         t.start()
     for r in readies:
         r.wait(120)
-    time.sleep(1.0)  # let the takeoff start so the loops are all active
+    time.sleep(4.0)  # let the takeoff finish and the legs start so the loops are all active
     c0 = [cpu_s(p.pid) for p, _ in procs]
     s0 = [(o.get("t_boot_ms", 0), o.get("wall", time.monotonic())) for o in outs]
     w0 = time.monotonic()
@@ -93,7 +123,8 @@ def run(n: int, seconds: float, speedup: float, base_instance: int) -> dict:
     cpu = [(b - a) / (w1 - w0) for a, b in zip(c0, c1)]
     rtf = [((b[0] - a[0]) / 1000) / max(b[1] - a[1], 1e-9) for a, b in zip(s0, s1)]
     return {"n": n, "cpu_per_vehicle": float(np.mean(cpu)), "cpu_total": float(np.sum(cpu)),
-            "rtf": float(np.mean(rtf)), "alt": [o.get("alt_m", float("nan")) for o in outs]}
+            "rtf": float(np.mean(rtf)), "rtf_min": float(np.min(rtf)),
+            "alt": [o.get("alt_m", float("nan")) for o in outs]}
 
 
 def numpy_rk4_step(s, cmd, dt, p, inertia, inertia_inv):
@@ -154,11 +185,19 @@ def step_baseline() -> tuple[float, float, float, float]:
     return vector_us, numpy_us, list_us, sim_us
 
 
+def load_line() -> str:
+    """The machine's load while measuring (it is shared): 1-minute load average over the cores."""
+    return f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=10.0, help="measurement window per run (wall s)")
     ap.add_argument("--speedup", type=float, default=1.0, help="speedup of the runs (1 = real time)")
+    ap.add_argument("--sizes", default="1,3,10", help="vehicle counts to run, comma-separated")
+    ap.add_argument("--no-truth", action="store_true", help="without the ground-truth logs")
     args = ap.parse_args()
+    sizes = [int(x) for x in args.sizes.split(",")]
     vector_us, numpy_us, list_us, sim_us = step_baseline()
     print("in-process step cost (one 400 Hz step); ratio against the plain-numpy baseline")
     print(f"  {'variant':<42}{'us/step':>9}{'core at 400 Hz':>16}{'ratio':>8}")
@@ -168,18 +207,30 @@ def main() -> int:
                      ("Sim.step (physics + both control loops)", sim_us)):
         print(f"  {name:<42}{us:>9.1f}{us * 400 / 1e6 * 100:>15.1f}%{us / vector_us:>8.2f}")
     print()
-    rows = [run(1, args.seconds, args.speedup, 40), run(3, args.seconds, args.speedup, 43)]
-    base = rows[0]["cpu_per_vehicle"]
-    print(f"skynet sitl processes at --speedup {args.speedup:g}, 400 Hz physics, 3 streams at 10 Hz each, "
-          f"{args.seconds:g} s window")
-    print(f"  {'vehicles':>8}{'RTF':>8}{'CPU/vehicle':>13}{'CPU total':>11}{'ratio/vehicle':>15}{'max RTF est.':>14}")
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="sitl-rtf-") as truth_dir:
+        base = 40
+        for n in sizes:
+            rows.append(run(n, args.seconds, args.speedup, base, None if args.no_truth else truth_dir))
+            rows[-1]["load"] = load_line()
+            base += n
+    one = rows[0]["cpu_per_vehicle"]
+    print(f"skynet sitl processes at --speedup {args.speedup:g}, 400 Hz physics, the agent's streams "
+          f"({len(DEFAULT_RATES_HZ)} messages), GUIDED targets at {TARGET_RATE_HZ:g} Hz, "
+          f"{'no truth log' if args.no_truth else 'truth log on'}, {args.seconds:g} s window")
+    print(f"  {'vehicles':>8}{'RTF':>8}{'RTF min':>9}{'CPU/vehicle':>13}{'CPU total':>11}{'ratio/vehicle':>15}"
+          f"{'max RTF est.':>14}  machine")
     for r in rows:
         est = args.speedup / r["cpu_per_vehicle"] if r["cpu_per_vehicle"] > 0 else float("inf")
-        print(f"  {r['n']:>8}{r['rtf']:>8.3f}{r['cpu_per_vehicle'] * 100:>12.1f}%{r['cpu_total'] * 100:>10.1f}%"
-              f"{r['cpu_per_vehicle'] / base:>15.2f}{est:>14.1f}")
-    target = rows[1]["cpu_total"] < 0.5 and args.speedup == 1.0
-    print(f"\ntarget (3 vehicles in real time under half of one core together): "
-          f"{'met' if target else 'NOT met' if args.speedup == 1.0 else 'n/a at this speedup'}")
+        print(f"  {r['n']:>8}{r['rtf']:>8.3f}{r['rtf_min']:>9.3f}{r['cpu_per_vehicle'] * 100:>12.1f}%"
+              f"{r['cpu_total'] * 100:>10.1f}%{r['cpu_per_vehicle'] / one:>15.2f}{est:>14.1f}  {r['load']}")
+    ten = next((r for r in rows if r["n"] == 10), None)
+    if ten is None or args.speedup != 1.0:
+        print("\ntarget (10 vehicles in real time under 60 % of one core together): n/a for these runs")
+    else:
+        met = ten["cpu_total"] <= TARGET_10_CPU and ten["rtf_min"] >= REAL_TIME_RTF
+        print(f"\ntarget (10 vehicles in real time under 60 % of one core together): {'met' if met else 'NOT met'}"
+              f" ({ten['cpu_total'] * 100:.0f} %, slowest RTF {ten['rtf_min']:.3f})")
     return 0
 
 

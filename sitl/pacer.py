@@ -1,8 +1,12 @@
 """The simulation pacer: advances a vehicle in simulated time at ``speedup`` times the wall clock.
 
-Every ``TICK_WALL_S`` of wall time it runs the physics steps that are due, in slices of at most
-``SLICE_STEPS`` steps, and calls ``on_slice`` after each slice so that telemetry rates, camera triggers
-and events stay on time.
+It runs the physics steps that are due in slices of at most ``SLICE_STEPS`` steps and calls
+``on_slice`` after each slice, then sleeps until the next slice is due, or until the simulated time
+``on_slice`` returned (the next telemetry message, camera capture or truth sample it has due), if
+that comes first. So a vehicle wakes 50 times a second of simulated time (SLICE_STEPS at 400 Hz) plus
+once per message due between two slices, not at a fixed fine tick: each wake costs an event-loop
+turn, a timer and the slice's bookkeeping, which at 200 wakes a second was a fifth of a vehicle's CPU.
+Messages still go out at their due times (to the wake), stamped with the state they carry.
 """
 
 from __future__ import annotations
@@ -13,8 +17,10 @@ from collections.abc import Callable
 
 from sitl.vehicle import Vehicle
 
-#: Pacer period, s of wall clock
-TICK_WALL_S = 0.005
+#: Longest sleep, s of wall clock: a stop, or a slow speed-up, is seen at least this often
+TICK_WALL_S = 0.05
+#: Shortest sleep, s of wall clock (a wake due now still yields to the links' I/O)
+MIN_SLEEP_WALL_S = 0.0005
 #: Physics steps per slice between two ``on_slice`` calls (8 steps = 20 ms at 400 Hz)
 SLICE_STEPS = 8
 #: Starved of CPU for up to this much wall time (s), the simulation catches up (a burst of steps, ~50 us
@@ -26,15 +32,17 @@ NS_PER_S = 1e9
 
 
 class Pacer:
-    """Runs ``vehicle`` against the wall clock until ``stop`` is set."""
+    """Runs ``vehicle`` against the wall clock until ``stop`` is set. ``on_slice()`` may return the
+    simulated time (s) of the next thing it has due, or None."""
 
-    def __init__(self, vehicle: Vehicle, speedup: float, on_slice: Callable[[], None]):
+    def __init__(self, vehicle: Vehicle, speedup: float, on_slice: Callable[[], float | None]):
         self.v = vehicle
         self.speedup = float(speedup)
         self.on_slice = on_slice
         self.steps_run = 0
         self._wall0_s = time.monotonic()
         self._sim0_s = vehicle.t_s
+        self._wanted_s: float | None = None
 
     def wall_time_ns(self, sim_t_s: float) -> int:
         """The UTC time (ns) that simulated time ``sim_t_s`` stands for: after a starved moment the steps
@@ -61,11 +69,18 @@ class Pacer:
                 self._sim0_s = v.t_s + max_backlog_sim_s
                 self._wall0_s = time.monotonic()
                 target = self._sim0_s
-            n = int((target - v.t_s) / dt)
+            # +1e-6: a wake timed for a step boundary runs that step despite float rounding
+            n = int((target - v.t_s) / dt + 1e-6)
             while n > 0:
                 k = min(n, SLICE_STEPS)
                 v.advance(k * dt)
                 self.steps_run += k
                 n -= k
-                self.on_slice()
-            await asyncio.sleep(TICK_WALL_S)
+                self._wanted_s = self.on_slice()
+            wake_sim = v.t_s + SLICE_STEPS * dt
+            wanted = self._wanted_s
+            if wanted is not None and v.t_s < wanted < wake_sim:
+                wake_sim = wanted
+            wake_wall = self._wall0_s + (wake_sim - self._sim0_s) / self.speedup
+            delay = wake_wall - time.monotonic()
+            await asyncio.sleep(min(max(delay, MIN_SLEEP_WALL_S), TICK_WALL_S))

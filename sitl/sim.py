@@ -26,6 +26,8 @@ class GpsGrade(enum.StrEnum):
     NONE = "none"    # perfect (tests)
 
 
+_NO_TORQUE = (0.0, 0.0, 0.0)
+
 GPS_SIGMA_M = {GpsGrade.RTK: (0.02, 0.03), GpsGrade.GPS: (1.5, 2.5), GpsGrade.NONE: (0.0, 0.0)}
 
 
@@ -91,6 +93,8 @@ class Sim:
         self._gps_err = [0.0, 0.0, 0.0]
         self.torque_nm = (0.0, 0.0, 0.0)
         self._noise = (0.0,) * 6     # IMU noise drawn at 50 Hz: attitude (rad) and gyro (rad/s)
+        self._at_rest = False        # the last step left the state unchanged (resting on the ground)
+        self._rest_inputs: tuple | None = None
 
     # -- inputs from the vehicle logic ------------------------------------------------------------
     def arm(self) -> None:
@@ -168,9 +172,16 @@ class Sim:
             self.torque_nm = tau
             cmd = dyn.mix_saturated(tau[0], tau[1], tau[2], self._thrust, p)
         self._cmd = cmd
-        self.s = s = dyn.rk4_step_list(s, cmd, dt, self.plant, self.wind_now, cfg.torque_dist_nm if self.flying
-                                       else (0.0, 0.0, 0.0))
-        self.on_ground = dyn.ground_contact_list(s)
+        dist = cfg.torque_dist_nm if self.flying else _NO_TORQUE
+        inputs = (cmd, self.wind_now, dist)
+        if not (self._at_rest and inputs == self._rest_inputs):
+            new = dyn.rk4_step_list(s, cmd, dt, self.plant, self.wind_now, dist)
+            self.on_ground = dyn.ground_contact_list(new)
+            # a vehicle resting on the ground under the same inputs is a fixed point of the step (the
+            # contact zeroes what the integrator moved): skip the integration until an input changes
+            self._at_rest = self.on_ground and new == s
+            self._rest_inputs = inputs
+            self.s = new
         self.t_s += dt
         self.steps += 1
 

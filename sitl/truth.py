@@ -25,10 +25,8 @@ from __future__ import annotations
 import pathlib
 import time
 
-import numpy as np
-
-from skynet.frames import enu_to_geodetic
 from skynet.mcaplog import McapLog
+from sitl.geodesy import EnuToGeodetic
 from sitl.vehicle import Vehicle
 
 TOPIC = "/sitl/truth"
@@ -43,7 +41,13 @@ class TruthLog:
             raise ValueError("truth log rate must be positive")
         self.period_s = 1.0 / rate_hz
         self._next_s = -1.0
+        self._to_geodetic: EnuToGeodetic | None = None
         self.log = McapLog(path, profile="skynet-sitl")
+
+    @property
+    def next_s(self) -> float:
+        """The simulated time (s) of the next sample."""
+        return self._next_s
 
     def sample(self, v: Vehicle, t_ns: int | None = None) -> None:
         """Log the vehicle's state if a period of sim time has passed since the
@@ -53,7 +57,9 @@ class TruthLog:
         self._next_s = v.t_s + self.period_s
         sim = v.sim
         pos = sim.pos_enu_m
-        lat, lon, _ = enu_to_geodetic(np.asarray(pos), v.home)
+        if self._to_geodetic is None:
+            self._to_geodetic = EnuToGeodetic(v.home.lat_deg, v.home.lon_deg, v.home.alt_amsl_m)
+        lat, lon, _ = self._to_geodetic(float(pos[0]), float(pos[1]), float(pos[2]))
         alt_amsl_m = v.home_alt_amsl_m + float(pos[2])
         t_ns = time.time_ns() if t_ns is None else int(t_ns)
         self.log.event(TOPIC, {

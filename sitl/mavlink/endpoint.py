@@ -188,13 +188,18 @@ class Endpoint:
                 self.broadcast(self.tel.build(M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN))
                 self.broadcast(self.tel.build(M.MAVLINK_MSG_ID_HOME_POSITION))
 
-    def _on_slice(self) -> None:
-        """After each slice of physics steps: events, camera captures, streams, the truth log."""
+    def _on_slice(self) -> float | None:
+        """After each slice of physics steps: events, camera captures, streams, the truth log; returns
+        the simulated time of the next of them due (the pacer wakes then if it is before the next slice)."""
         self._drain_outbox()
         self.trigger.poll()
         send_due(self.links, self.tel, self.v.t_s)
+        due = [d for link in self.links for d in link.due_s.values()]
+        due.extend(self.trigger.pending_s)
         if self.truth is not None:
             self.truth.sample(self.v, self.pacer.wall_time_ns(self.v.t_s))
+            due.append(self.truth.next_s)
+        return min(due, default=None)
 
     # -- main loop -----------------------------------------------------------------------------------
     async def run(self, ready: Callable[["Endpoint"], None] | None = None) -> None:

@@ -10,13 +10,12 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from skynet.ardupilot import CopterMode
-from skynet.frames import enu_to_geodetic
 from sitl.mavlink.wire import (CA_PER_A, HJ_PER_WH, INT16_UNKNOWN, MV_PER_V, PERCENT, UINT16_MAX_VALID,
                                UINT16_UNKNOWN, US_PER_S, cm, deg_e7, heading_cdeg, heading_deg, mm)
+from sitl.geodesy import EnuToGeodetic
 from sitl.sim import GpsGrade
 from sitl.mavlink.px4_dialect import PX4_CAPABILITIES, PX4_VERSION, px4_heartbeat
 from sitl.vehicle import Vehicle
@@ -71,6 +70,8 @@ class Telemetry:
         self.v = vehicle
         self.mav = M.MAVLink(None, srcSystem=vehicle.cfg.sysid, srcComponent=1)
         self.boot_unix_s = boot_unix_s
+        h = vehicle.home
+        self._to_geodetic = EnuToGeodetic(h.lat_deg, h.lon_deg, h.alt_amsl_m)
 
     @property
     def unix_usec(self) -> int:
@@ -79,8 +80,8 @@ class Telemetry:
 
     def geodetic(self, pos_enu_m) -> tuple[float, float, float]:
         """(lat deg, lon deg, alt_amsl_m) of a home-relative ENU position (m)."""
-        lat, lon, _ = enu_to_geodetic(np.asarray(pos_enu_m), self.v.home)
-        return float(lat), float(lon), self.v.home_alt_amsl_m + float(pos_enu_m[2])
+        lat, lon, _ = self._to_geodetic(float(pos_enu_m[0]), float(pos_enu_m[1]), float(pos_enu_m[2]))
+        return lat, lon, self.v.home_alt_amsl_m + float(pos_enu_m[2])
 
     def attitude_ned(self) -> tuple[float, float, float]:
         """Roll, pitch, yaw (rad) of the FRD body in NED, from the FLU body in ENU."""
