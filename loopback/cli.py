@@ -49,7 +49,7 @@ DEFAULT_TIMEOUT_S = 900.0
 LOOPBACK_DESCRIPTION = """\
     skynet loopback [MISSION.toml] [--uavs N] [--speedup K]
                     [--autopilot builtin|external] [--out DIR] [--json] [--secure]
-                    [--view [HOST:]PORT] [--backend pymavlink|mavsdk]
+                    [--view [HOST:]PORT] [--backend pymavlink|mavsdk] [--routers 1|2]
                     [--autopilot-url TEMPLATE --port-base PORT --port-step N]
                     [--autopilot-flavour ardupilot|px4]"""
 
@@ -93,6 +93,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="put the RCU behind an emulated 4G link (tc netem where permitted, else a delaying relay)")
     p.add_argument("--secure", action="store_true",
                    help="site CA and certificates in OUT/certs; every mesh link mutual TLS with the ACL")
+    p.add_argument("--routers", type=int, choices=[1, 2], default=1,
+                   help="1: the RCU is a client of the site's gateway; 2: of a second (cloud) router that "
+                        "federates with the gateway, as a site whose RCU sits behind a cloud router")
     p.add_argument("--view", type=_host_port, metavar="[HOST:]PORT",
                    help="also start `skynet view` (the live page) on this address, e.g. 127.0.0.1:8080")
     p.set_defaults(func="loopback.commands:run_loopback")

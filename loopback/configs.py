@@ -130,6 +130,15 @@ class RunConfigs:
         path.write_text(toml_text(site_cfg))
         return path, rcu_ep
 
+    def write_cloud_router(self, listen_ep: str, site_ep: str) -> pathlib.Path:
+        """A second Zenoh router (``skynet gateway``), as a cloud router in front of the RCU: it
+        listens on ``listen_ep`` and dials the site's gateway at ``site_ep``, so the two routers
+        federate; its log goes to OUT/logs/cloud (its own gateway.mcap). Plain mesh only."""
+        path = self.config_dir / "cloud-router.toml"
+        path.write_text(toml_text({"site": self.site, "mesh": {"listen": [listen_ep], "connect": [site_ep]},
+                                   "log": {"dir": str(self.out / "logs" / "cloud")}}))
+        return path
+
     def write_rcu(self, rcu_ep: str) -> pathlib.Path:
         """The RCU's config: a Zenoh client of ``rcu_ep``, its store in OUT/rcu."""
         path = self.config_dir / "rcu.toml"

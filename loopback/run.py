@@ -128,6 +128,11 @@ class LoopbackRun:
         if self.secure and args.emulate_4g:
             raise ValueError("--secure with --emulate-4g: the 4G relay needs a plain tcp/ router endpoint")
         self.flavour, self.backend = autopilot_choice(args)
+        self.routers = int(getattr(args, "routers", 1) or 1)
+        if self.routers not in (1, 2):
+            raise ValueError(f"--routers {self.routers}: 1 (the site's gateway) or 2 (and a cloud router for the RCU)")
+        if self.routers == 2 and (self.secure or args.emulate_4g):
+            raise ValueError("--routers 2 runs a plain mesh on loopback: not with --secure or --emulate-4g")
         if args.autopilot == "external":
             self.external_url(ids[0])  # a bad --autopilot-url template is bad input, before anything starts
         self.configs = RunConfigs(self.out, self.mission, pathlib.Path(args.mission).resolve(), ids,
@@ -218,9 +223,16 @@ class LoopbackRun:
 
         site_toml, rcu_ep = cfgs.write_site(self.gw_ep, gw_port, args.emulate_4g)
         await self._start("gateway", ["gateway", "--config", str(site_toml)], "gateway ready")
+        if self.routers == 2:
+            # the RCU behind a second router that federates with the site's gateway
+            cloud_port = free_ports(1)[0]
+            rcu_ep = cfgs.endpoint(LOOPBACK_HOST, cloud_port)
+            cloud_toml = cfgs.write_cloud_router(rcu_ep, cfgs.endpoint(LOOPBACK_HOST, gw_port))
+            await self._start("cloud-router", ["gateway", "--config", str(cloud_toml)], "gateway ready")
         rcu_toml = cfgs.write_rcu(rcu_ep)
         await self._start("rcu", ["rcu", "--config", str(rcu_toml)], "rcu ready", timeout=RCU_READY_TIMEOUT_S)
-        self.say(f"gateway on {self.gw_ep}; rcu up; starting {len(ids)} vehicles"
+        behind = f" behind a cloud router on {rcu_ep}" if self.routers == 2 else ""
+        self.say(f"gateway on {self.gw_ep}; rcu up{behind}; starting {len(ids)} vehicles"
                  + ("; every link mutual TLS with the ACL" if self.secure else ""))
 
         takeoffs = takeoff_positions(self.mission, len(ids))
