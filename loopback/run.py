@@ -42,6 +42,9 @@ RUN_DIRS = ("config", "logs", "rcu", "plan", "world", "photos", "queue", "report
 #: Seconds the RCU and each agent have to report ready (they load the mission, open their links).
 RCU_READY_TIMEOUT_S = 120.0
 AGENT_READY_TIMEOUT_S = 180.0
+SITL_READY_TIMEOUT_S = 60.0
+#: ... for this many processes started at once; N at once get N / this times as long
+STARTS_PER_DEADLINE = 3
 #: Take-off command: tries per UAV and seconds to wait for each reply
 #: (the agent answers once its initialisation checks have run).
 TAKEOFF_ATTEMPTS = 3
@@ -238,11 +241,16 @@ class LoopbackRun:
         takeoffs = takeoff_positions(self.mission, len(ids))
         agent_tomls = []
         flavour, backend = self.flavour, self.backend
+        # the vehicles start together, then the agents together: N starts share the machine, so
+        # each one's deadline grows with N (an interpreter start-up is CPU-bound)
+        share = max(1.0, len(ids) / STARTS_PER_DEADLINE)
+        sitls = []
         for k, uid in enumerate(ids):
             if args.autopilot == "builtin":
                 lat, lon, alt = frames.enu_to_geodetic(takeoffs[k], self.origin)
-                await self._start(f"sitl-uav{uid}", cfgs.sitl_argv(uid, sitl_ports[k], (lat, lon, alt), flavour),
-                                  "sitl", nice=SIM_NICE)
+                sitls.append(self._start(f"sitl-uav{uid}", cfgs.sitl_argv(uid, sitl_ports[k], (lat, lon, alt),
+                                                                          flavour),
+                                         "sitl", timeout=SITL_READY_TIMEOUT_S * share, nice=SIM_NICE))
                 # px4: the SITL sends to the agent's MAVSDK, listening as on PX4 SITL's onboard link
                 url = (f"udpin://{LOOPBACK_HOST}:{sitl_ports[k]}" if flavour == "px4"
                        else f"tcp:127.0.0.1:{sitl_ports[k]}")
@@ -250,9 +258,10 @@ class LoopbackRun:
                 url = self.external_url(uid)
             listen, connect, self.agent_eps[uid] = cfgs.agent_mesh(k, agent_ports, gw_port)
             agent_tomls.append(cfgs.write_agent(uid, url, listen, connect, backend))
-        for uid, toml in zip(ids, agent_tomls):
-            await self._start(f"agent-uav{uid}", ["agent", "--config", str(toml)], f"agent uav{uid} ready",
-                              timeout=AGENT_READY_TIMEOUT_S)
+        await asyncio.gather(*sitls)
+        await asyncio.gather(*(self._start(f"agent-uav{uid}", ["agent", "--config", str(toml)],
+                                           f"agent uav{uid} ready", timeout=AGENT_READY_TIMEOUT_S * share)
+                               for uid, toml in zip(ids, agent_tomls)))
         if getattr(args, "view", None):
             await self._start_view(args.view)
         self.say("all agents up; commanding take-off")
