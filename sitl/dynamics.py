@@ -113,24 +113,28 @@ def mix_saturated(tx: float, ty: float, tz: float, f: float, params: QuadParams)
     """Motor commands within [min, max] for the wanted torques and thrust.
 
     Like ArduCopter's mixer, yaw gives way first, then roll/pitch are scaled, so that
-    thrust and attitude keep authority when a motor saturates."""
+    thrust and attitude keep authority when a motor saturates. Scalar code: it runs at 400 Hz."""
     lo, hi = params.motor_min_n, params.motor_max_n
-    arm, c = params.arm_m, params.torque_coeff_m
+    arm = params.arm_m
     f = min(max(f, 4 * lo), 4 * hi)
     a = 0.25 * f
-    # roll/pitch part, scaled into the headroom around the collective
-    rp = [-0.5 * ty / arm, 0.5 * tx / arm, 0.5 * ty / arm, -0.5 * tx / arm]
+    # roll/pitch part, scaled into the headroom around the collective: motors 1..4 get
+    # (-py, px, py, -px) with py = 0.5 ty / arm, px = 0.5 tx / arm
+    py, px = 0.5 * ty / arm, 0.5 * tx / arm
     head = min(a - lo, hi - a)
-    peak = max(abs(v) for v in rp)
+    peak = max(abs(px), abs(py))
     if peak > head:
         k = head / peak if peak > 0 else 0.0
-        rp = [v * k for v in rp]
-    yaw = 0.25 * tz / c
-    room = min(min(a + v - lo, hi - a - v) for v in rp)
+        px, py = px * k, py * k
+    yaw = 0.25 * tz / params.torque_coeff_m
+    # the room yaw has: the smallest distance of any roll/pitch-mixed motor from a limit
+    m = max(abs(px), abs(py))
+    room = min(a - m - lo, hi - a - m)
     if abs(yaw) > room:
         yaw = math.copysign(max(room, 0.0), yaw)
-    s = (-1.0, 1.0, -1.0, 1.0)
-    return [min(max(a + rp[i] + s[i] * yaw, lo), hi) for i in range(4)]
+    m1, m2, m3, m4 = a - py - yaw, a + px + yaw, a + py - yaw, a - px + yaw
+    return [lo if m1 < lo else hi if m1 > hi else m1, lo if m2 < lo else hi if m2 > hi else m2,
+            lo if m3 < lo else hi if m3 > hi else m3, lo if m4 < lo else hi if m4 > hi else m4]
 
 
 def body_torques(thrust_n, params: QuadParams) -> np.ndarray:
