@@ -185,6 +185,41 @@ def step_baseline() -> tuple[float, float, float, float]:
     return vector_us, numpy_us, list_us, sim_us
 
 
+def flying_second_cpu_s(reps: int = 5) -> float:
+    """CPU seconds (min over ``reps``) of one simulated second of a flying vehicle in process: 400
+    physics steps in 8-step slices, a new GUIDED target, and the agent's streams built and packed
+    at the agent's rates plus 20 truth-log conversions to WGS84 (the pacer and sockets excluded)."""
+    from pymavlink.dialects.v20 import ardupilotmega as M
+
+    from sitl.mavlink.telemetry import Telemetry
+    from sitl.sim import SimConfig
+    from sitl.vehicle import Vehicle, VehicleConfig
+    from skynet.frames import Origin
+    v = Vehicle(VehicleConfig(sysid=1, home=Origin(-33.87, 151.19, 3.0), ekf_delay_s=0.5), SimConfig(),
+                np.random.default_rng(0))
+    v.advance(1.0)
+    v.set_mode(4)
+    v.arm()
+    v.takeoff(5.0)
+    v.advance(5.0)
+    tel, enc = Telemetry(v, time.time()), M.MAVLink(None, 1, 1)
+    best = float("inf")
+    for k in range(reps):
+        t = time.process_time()
+        v.set_target((10.0 * (k % 2), 5.0, 6.0), (1.0, 0.5, 0.0))
+        for _ in range(50):
+            v.advance(8 / 400)
+        for mid, hz in DEFAULT_RATES_HZ.items():
+            for _ in range(int(round(hz))):
+                msg = tel.build(mid)
+                if msg is not None:
+                    msg.pack(enc)
+        for _ in range(20):
+            tel.geodetic(v.sim.nav_pos_enu_m())
+        best = min(best, time.process_time() - t)
+    return best
+
+
 def load_line() -> str:
     """The machine's load while measuring (it is shared): 1-minute load average over the cores."""
     return f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores"
@@ -206,6 +241,8 @@ def main() -> int:
                      ("rk4_step_list (scalar hot path)", list_us),
                      ("Sim.step (physics + both control loops)", sim_us)):
         print(f"  {name:<42}{us:>9.1f}{us * 400 / 1e6 * 100:>15.1f}%{us / vector_us:>8.2f}")
+    fly_s = flying_second_cpu_s()
+    print(f"  {'one flying second in process (+ streams)':<42}{fly_s * 1e3:>8.1f}ms{fly_s * 100:>15.1f}%")
     print()
     rows = []
     with tempfile.TemporaryDirectory(prefix="sitl-rtf-") as truth_dir:
