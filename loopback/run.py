@@ -43,6 +43,9 @@ RUN_DIRS = ("config", "logs", "rcu", "plan", "world", "photos", "queue", "report
 #: Seconds the RCU and each agent have to report ready (they load the mission, open their links).
 RCU_READY_TIMEOUT_S = 120.0
 AGENT_READY_TIMEOUT_S = 180.0
+SITL_READY_TIMEOUT_S = 60.0
+#: ... for this many processes started at once; N at once get N / this times as long
+STARTS_PER_DEADLINE = 3
 #: Take-off command: tries per UAV and seconds to wait for each reply
 #: (the agent answers once its initialisation checks have run).
 TAKEOFF_ATTEMPTS = 3
@@ -129,6 +132,11 @@ class LoopbackRun:
         if self.secure and args.emulate_4g:
             raise ValueError("--secure with --emulate-4g: the 4G relay needs a plain tcp/ router endpoint")
         self.flavour, self.backend = autopilot_choice(args)
+        self.routers = int(getattr(args, "routers", 1) or 1)
+        if self.routers not in (1, 2):
+            raise ValueError(f"--routers {self.routers}: 1 (the site's gateway) or 2 (and a cloud router for the RCU)")
+        if self.routers == 2 and (self.secure or args.emulate_4g):
+            raise ValueError("--routers 2 runs a plain mesh on loopback: not with --secure or --emulate-4g")
         if args.autopilot == "external":
             self.external_url(ids[0])  # a bad --autopilot-url template is bad input, before anything starts
         self.configs = RunConfigs(self.out, self.mission, pathlib.Path(args.mission).resolve(), ids,
@@ -220,19 +228,31 @@ class LoopbackRun:
 
         site_toml, rcu_ep = cfgs.write_site(self.gw_ep, gw_port, args.emulate_4g)
         await self._start("gateway", ["gateway", "--config", str(site_toml)], "gateway ready")
+        if self.routers == 2:
+            # the RCU behind a second router that federates with the site's gateway
+            cloud_port = free_ports(1)[0]
+            rcu_ep = cfgs.endpoint(LOOPBACK_HOST, cloud_port)
+            cloud_toml = cfgs.write_cloud_router(rcu_ep, cfgs.endpoint(LOOPBACK_HOST, gw_port))
+            await self._start("cloud-router", ["gateway", "--config", str(cloud_toml)], "gateway ready")
         rcu_toml = cfgs.write_rcu(rcu_ep)
         await self._start("rcu", ["rcu", "--config", str(rcu_toml)], "rcu ready", timeout=RCU_READY_TIMEOUT_S)
-        self.say(f"gateway on {self.gw_ep}; rcu up; starting {len(ids)} vehicles"
+        behind = f" behind a cloud router on {rcu_ep}" if self.routers == 2 else ""
+        self.say(f"gateway on {self.gw_ep}; rcu up{behind}; starting {len(ids)} vehicles"
                  + ("; every link mutual TLS with the ACL" if self.secure else ""))
 
         takeoffs = takeoff_positions(self.mission, len(ids))
         agent_tomls = []
         flavour, backend = self.flavour, self.backend
+        # the vehicles start together, then the agents together: N starts share the machine, so
+        # each one's deadline grows with N (an interpreter start-up is CPU-bound)
+        share = max(1.0, len(ids) / STARTS_PER_DEADLINE)
+        sitls = []
         for k, uid in enumerate(ids):
             if args.autopilot == "builtin":
                 lat, lon, alt = frames.enu_to_geodetic(takeoffs[k], self.origin)
-                await self._start(f"sitl-uav{uid}", cfgs.sitl_argv(uid, sitl_ports[k], (lat, lon, alt), flavour),
-                                  "sitl", nice=SIM_NICE)
+                sitls.append(self._start(f"sitl-uav{uid}", cfgs.sitl_argv(uid, sitl_ports[k], (lat, lon, alt),
+                                                                          flavour),
+                                         "sitl", timeout=SITL_READY_TIMEOUT_S * share, nice=SIM_NICE))
                 # px4: the SITL sends to the agent's MAVSDK, listening as on PX4 SITL's onboard link
                 url = (f"udpin://{LOOPBACK_HOST}:{sitl_ports[k]}" if flavour == "px4"
                        else f"tcp:127.0.0.1:{sitl_ports[k]}")
@@ -240,9 +260,10 @@ class LoopbackRun:
                 url = self.external_url(uid)
             listen, connect, self.agent_eps[uid] = cfgs.agent_mesh(k, agent_ports, gw_port)
             agent_tomls.append(cfgs.write_agent(uid, url, listen, connect, backend))
-        for uid, toml in zip(ids, agent_tomls):
-            await self._start(f"agent-uav{uid}", ["agent", "--config", str(toml)], f"agent uav{uid} ready",
-                              timeout=AGENT_READY_TIMEOUT_S)
+        await asyncio.gather(*sitls)
+        await asyncio.gather(*(self._start(f"agent-uav{uid}", ["agent", "--config", str(toml)],
+                                           f"agent uav{uid} ready", timeout=AGENT_READY_TIMEOUT_S * share)
+                               for uid, toml in zip(ids, agent_tomls)))
         if getattr(args, "view", None):
             await self._start_view(args.view)
         self.say("all agents up; commanding take-off")

@@ -11,17 +11,16 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
-import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from skynet.ardupilot import CopterMode
-from skynet.frames import enu_to_geodetic
 from sitl.mavlink.gcs_telemetry import BUILDERS as GCS_BUILDERS
 from sitl.mavlink.gcs_telemetry import servo_output_raw
 from sitl.mavlink.motor_test import MotorTest
 from sitl.mavlink.sys_status import battery_remaining_pct, sensor_flags
 from sitl.mavlink.wire import (CA_PER_A, HJ_PER_WH, INT16_UNKNOWN, MV_PER_V, PERCENT, UINT16_MAX_VALID,
                                UINT16_UNKNOWN, US_PER_S, cm, deg_e7, heading_cdeg, heading_deg, mm)
+from sitl.geodesy import EnuToGeodetic
 from sitl.sim import GpsGrade
 from sitl.mavlink.px4_dialect import PX4_CAPABILITIES, PX4_VERSION, px4_heartbeat
 from sitl.vehicle import Vehicle
@@ -93,6 +92,8 @@ class Telemetry:
         self.v = vehicle
         self.mav = M.MAVLink(None, srcSystem=vehicle.cfg.sysid, srcComponent=1)
         self.boot_unix_s = boot_unix_s
+        h = vehicle.home
+        self._to_geodetic = EnuToGeodetic(h.lat_deg, h.lon_deg, h.alt_amsl_m)
         self.fence_breached: Callable[[], bool] = lambda: False
         self.mission_status: Callable[[], tuple[int, int, int]] = _no_mission
         self.motor_test = MotorTest(vehicle)
@@ -121,8 +122,8 @@ class Telemetry:
 
     def geodetic(self, pos_enu_m) -> tuple[float, float, float]:
         """(lat deg, lon deg, alt_amsl_m) of a home-relative ENU position (m)."""
-        lat, lon, _ = enu_to_geodetic(np.asarray(pos_enu_m), self.v.home)
-        return float(lat), float(lon), self.v.home_alt_amsl_m + float(pos_enu_m[2])
+        lat, lon, _ = self._to_geodetic(float(pos_enu_m[0]), float(pos_enu_m[1]), float(pos_enu_m[2]))
+        return lat, lon, self.v.home_alt_amsl_m + float(pos_enu_m[2])
 
     def attitude_ned(self) -> tuple[float, float, float]:
         """Roll, pitch, yaw (rad) of the FRD body in NED, from the FLU body in ENU."""
