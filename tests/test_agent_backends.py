@@ -26,6 +26,7 @@ import pytest
 
 from loopback.report import iter_mcap
 from skynet import frames, keys, messages
+from skynet.mcapjson import decode_logged
 from skynet.mesh import Mesh, MeshConfig, Mode, QoS
 
 ROOT = pathlib.Path(__file__).resolve().parent
@@ -37,8 +38,8 @@ pytestmark = pytest.mark.timeout(150)
 
 @pytest.fixture(scope="module")
 def plan():
-    from skynet.mission import load_mission
     from rcu.planning.pipeline import plan_mission
+    from skynet.mission import load_mission
 
     p = plan_mission(load_mission(MISSION))
     assert p.feasible
@@ -83,9 +84,9 @@ def read_log(logdir: pathlib.Path, site: str, uid: int):
     pos, phases = [], []
     (f,) = sorted(logdir.glob(f"agent-uav{uid}-*.mcap"))
     for topic, _schema, _t, data in iter_mcap(f):
-        if topic == keys.uav_state(site, uid):
-            pos.append(messages.UavState.decode(data).pos_enu_m)
-        elif topic == "/agent/phase":
+        if topic == f"/uav{uid}/state":  # its own state, as JSON (skynet/mcapjson.py)
+            pos.append(decode_logged(messages.UavState, data).pos_enu_m)
+        elif topic == f"/uav{uid}/agent/phase":
             phases.append(json.loads(data)["new"])
     return np.array(pos), phases
 
@@ -133,7 +134,7 @@ async def test_one_agent_one_sitl(backend, spawn, free_ports, tmp_path, plan):
     pos, phases = read_log(tmp_path / "logs", plan.site, uid)
     if backend == "pymavlink":
         (f,) = sorted((tmp_path / "logs").glob(f"agent-uav{uid}-*.mcap"))
-        stalls = [json.loads(d)["late_s"] for topic, _s, _t, d in iter_mcap(f) if topic == "/agent/stall"]
+        stalls = [json.loads(d)["late_s"] for topic, _s, _t, d in iter_mcap(f) if topic == f"/uav{uid}/agent/stall"]
         assert stalls and max(stalls) >= 0.35, stalls
     assert phases[:4] == ["takeoff", "initialise", "formation", "land"], phases
     assert phases[-1] == "done", phases

@@ -152,7 +152,7 @@ def read_truth(logdir: pathlib.Path, origin: frames.Origin) -> dict[int, list[tu
     for f in sorted(logdir.glob("sitl-uav*.mcap")):
         uid = int(f.stem.split("-")[1][3:])
         for topic, _schema, log_time, data in iter_mcap(f):
-            if topic == f"/uav{uid}/sitl/truth":
+            if topic.endswith("/sitl/truth"):  # /uavS/sitl/truth, S the vehicle's MAVLink sysid
                 ev = json.loads(data)
                 pos = frames.geodetic_to_enu(ev["lat_deg"], ev["lon_deg"], ev["alt_m"], origin)
                 truth.setdefault(uid, []).append((log_time / 1e9, np.asarray(pos, float)))

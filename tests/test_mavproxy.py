@@ -128,7 +128,7 @@ def test_mavproxy_flies_a_mission_downloads_parameters_and_sees_no_false_fence_b
         if gcs is not None:
             stop(gcs)
         stop(sitl)
-    rows = [json.loads(d) for topic, _s, _t, d in read_messages(truth_path) if topic == "/sitl/truth"]
+    rows = [json.loads(d) for topic, _s, _t, d in read_messages(truth_path) if topic.endswith("/sitl/truth")]  # /uavN/sitl/truth
     pos = np.array([r["pos_enu_m"] for r in rows])
     in_auto = np.array([r["mode"] == "AUTO" for r in rows])
     for wp in WAYPOINTS_ENU_M:

@@ -24,13 +24,16 @@ prints ``ack ID HEXREPLY`` or ``err ID TEXT``.
 from __future__ import annotations
 
 import asyncio
+import base64
 import hashlib
+import json
 import pathlib
 import signal
 import sys
 import time
 
 from skynet import keys, messages
+from skynet.mcaptopics import mesh_topic
 from skynet.mesh import Mesh, MeshConfig, Mode, QoS, QueryTimeout, RemoteError
 
 SITE = "bridge"
@@ -265,8 +268,9 @@ async def test_a_1_mib_plan_query_payload_leaves_a_bounded_log(spawn, free_port,
     with (tmp_path / "store" / "rcu.mcap").open("rb") as fh:
         for _schema, channel, msg in make_reader(fh).iter_messages():
             longest = max(longest, len(msg.data))
-            if channel.topic == keys.plan(SITE, MISSION_ID):
-                on_key.append(msg.data)
+            if channel.topic == mesh_topic(keys.plan(SITE, MISSION_ID), "rcu"):  # /rcu/plan/M
+                # a query that is no message is kept whole as skynet.Undecodable (base64)
+                on_key.append(base64.b64decode(json.loads(msg.data)["data"]))
     # one record of the query, its head only: a few hundred bytes tell an operator what came
     assert len(on_key) == 1 and 0 < len(on_key[0]) <= 1024 and big.startswith(on_key[0])
     # no record anywhere near the payload: the plan's own reply is logged as its size only,

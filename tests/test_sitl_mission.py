@@ -77,7 +77,7 @@ def download(conn, kind: int = MISSION) -> list:
 
 
 def truth(path) -> list[dict]:
-    return [json.loads(d) for topic, _s, _t, d in read_messages(path) if topic == "/sitl/truth"]
+    return [json.loads(d) for topic, _s, _t, d in read_messages(path) if topic.endswith("/sitl/truth")]  # /uavN/sitl/truth
 
 
 def test_mission_fence_and_rally_round_trip_field_for_field(sitl_factory):

@@ -29,6 +29,8 @@ import sys
 import time
 from collections.abc import Awaitable, Callable
 
+from skynet.mcapjson import decode_logged  # the logs' mesh messages are JSON (older logs msgpack)
+
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 MISSION = ROOT / "deploy" / "missions" / "bridge-ch6.toml"
 SPEEDUP = 2.0
@@ -98,14 +100,14 @@ def make_args(out: pathlib.Path, **kw) -> argparse.Namespace:
 
 
 def photo_accounting(out: pathlib.Path) -> dict:
-    """Captured photo ids (the agents' /agent/photo events) against the RCU store."""
+    """Captured photo ids (the agents' /uavN/agent/photo events) against the RCU store."""
     from rcu.intake import PhotoStore
     from loopback.report import iter_mcap
 
     captured: set[str] = set()
     for f in sorted((out / "logs").glob("agent-uav*.mcap")):
         for topic, _schema, _t, data in iter_mcap(f):
-            if topic == "/agent/photo":
+            if topic.endswith("/agent/photo"):  # /uavN/agent/photo
                 with contextlib.suppress(ValueError):
                     ev = json.loads(data)
                     if "photo_id" in ev:
@@ -127,7 +129,7 @@ def separation(out: pathlib.Path, observer: int | None = None) -> float | None:
     import numpy as np
 
     from loopback.report import iter_mcap, summarise
-    from skynet import keys, messages
+    from skynet import messages
 
     summary = summarise(out)
     if observer is None or summary.get("separation_source") == "simulation truth":
@@ -135,10 +137,10 @@ def separation(out: pathlib.Path, observer: int | None = None) -> float | None:
     tracks: dict[int, list[tuple[float, np.ndarray]]] = {}
     for f in sorted((out / "logs").glob(f"agent-uav{observer}-*.mcap")):
         for topic, _schema, t, data in iter_mcap(f):
-            if topic.endswith("/state"):
+            if topic.endswith("/state"):  # /uavN/state (its own), /uavN/neighbours/uavM/state
                 with contextlib.suppress(messages.WireError, ValueError):
-                    st = messages.UavState.decode(data)
-                    if keys.parse(topic).uav_id != st.uav_id:
+                    st = decode_logged(messages.UavState, data)
+                    if topic not in (f"/uav{observer}/state", f"/uav{observer}/neighbours/uav{st.uav_id}/state"):
                         continue
                     tracks.setdefault(st.uav_id, []).append((t / 1e9, np.asarray(st.pos_enu_m)))
     if len(tracks) < 2:
@@ -165,7 +167,7 @@ def agent_phases(out: pathlib.Path) -> dict[int, list[str]]:
     for f in sorted((out / "logs").glob("agent-uav*.mcap")):
         uid = int(f.name.split("-")[1][3:])
         for topic, _schema, _t, data in iter_mcap(f):
-            if topic == "/agent/phase":
+            if topic.endswith("/agent/phase"):  # /uavN/agent/phase
                 phases.setdefault(uid, []).append(json.loads(data)["new"])
     return phases
 
@@ -176,7 +178,7 @@ def agent_events(out: pathlib.Path, uid: int, topic_name: str) -> list[tuple[int
     evs = []
     for f in sorted((out / "logs").glob(f"agent-uav{uid}-*.mcap")):
         for topic, _schema, t, data in iter_mcap(f):
-            if topic == topic_name:
+            if topic.endswith(topic_name):  # /uavN + the agent's event topic
                 with contextlib.suppress(ValueError):
                     evs.append((t, json.loads(data)))
     return evs
@@ -465,13 +467,13 @@ async def partition(out: pathlib.Path) -> FaultResult:
 
 
 def truth(out: pathlib.Path, uid: int) -> list[tuple[int, dict]]:
-    """The SITL's ground truth of ``uid`` (logs/sitl-uavN.mcap, /sitl/truth): (wall t_ns, record)."""
+    """The SITL's ground truth of ``uid`` (logs/sitl-uavN.mcap, /uavN/sitl/truth): (wall t_ns, record)."""
     from loopback.report import iter_mcap
 
     rows = []
     for f in sorted((out / "logs").glob(f"sitl-uav{uid}*.mcap")):
         for topic, _schema, t, data in iter_mcap(f):
-            if topic == "/sitl/truth":
+            if topic.endswith("/sitl/truth"):  # /uavN/sitl/truth
                 with contextlib.suppress(ValueError):
                     rows.append((t, json.loads(data)))
     rows.sort(key=lambda r: r[0])
@@ -722,7 +724,7 @@ def states_received(out: pathlib.Path, observer: int, window: list[int]) -> dict
         for topic, _schema, t, data in iter_mcap(f):
             if topic.endswith("/state") and window[0] <= t <= window[1]:
                 with contextlib.suppress(messages.WireError, ValueError):
-                    st = messages.UavState.decode(data)
+                    st = decode_logged(messages.UavState, data)
                     if st.uav_id != observer:
                         n[st.uav_id] = n.get(st.uav_id, 0) + 1
     return n
@@ -781,9 +783,9 @@ async def clock_jump(out: pathlib.Path) -> FaultResult:
     rx = []
     for f in sorted((out / "logs").glob("agent-uav1-*.mcap")):
         for topic, _schema, t, data in iter_mcap(f):
-            if topic.endswith("/uav/2/state"):
+            if topic == "/uav1/neighbours/uav2/state":
                 with contextlib.suppress(messages.WireError):
-                    rx.append((t, messages.UavState.decode(data).t_ns))
+                    rx.append((t, decode_logged(messages.UavState, data).t_ns))
     rx.sort()
     res.facts["uav2_clock_ahead_max_s"] = round(max((a - t) / 1e9 for t, a in rx), 2) if rx else None
     res.facts["uav2_clock_step_back_s"] = (round(min((b[1] - a[1]) / 1e9 for a, b in zip(rx, rx[1:])), 2)
