@@ -14,7 +14,6 @@ import asyncio
 import contextlib
 import pathlib
 import signal
-import socket
 import sys
 import time
 from collections.abc import Callable
@@ -27,10 +26,18 @@ from skynet.messages import Phase
 from skynet.mission import load_mission
 from skynet.ports import free_ports
 
-from .configs import (ARDUPILOT_SITL_PORT, ARDUPILOT_SITL_PORT_STEP, DEFAULT_AUTOPILOT_URL, LOOPBACK_HOST, RunConfigs,
-                      camera_choice, external_autopilot_url, takeoff_positions)
+from .configs import (
+    ARDUPILOT_SITL_PORT,
+    ARDUPILOT_SITL_PORT_STEP,
+    DEFAULT_AUTOPILOT_URL,
+    LOOPBACK_HOST,
+    RunConfigs,
+    camera_choice,
+    external_autopilot_url,
+    takeoff_positions,
+)
 from .processes import Child, Launcher
-from .screenshot import SCREENSHOT_NAME, ScreenshotUnavailable, capture
+from .view_child import screenshot_in_flight, start_view
 
 #: Scheduling priority of the SITL processes (root only; else they run at the default).
 #: The simulated world must not slow down when the machine is busy: a starved
@@ -57,8 +64,6 @@ PROGRESS_EVERY_S = 2.0
 RESTART_EXIT_WAIT_S = 30.0
 #: Two found defects closer than this (m) are one defect seen in overlapping photos.
 SAME_DEFECT_M = 0.2
-#: The Foxglove live connection's usual port (Foxglove's "Open connection" default).
-FOXGLOVE_PORT = 8765
 
 
 def autopilot_choice(args: argparse.Namespace) -> tuple[str, str | None]:
@@ -71,16 +76,6 @@ def autopilot_choice(args: argparse.Namespace) -> tuple[str, str | None]:
             raise ValueError("--autopilot-flavour px4 with --backend pymavlink: PX4 is flown with --backend mavsdk")
         backend = "mavsdk"
     return flavour, backend
-
-
-def foxglove_address(host: str) -> str:
-    """``host:8765`` when that port is free, else ``host:0`` (the view binds any free port and says which)."""
-    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as s:
-        try:
-            s.bind((host, FOXGLOVE_PORT))
-        except OSError:
-            return f"{host}:0"
-    return f"{host}:{FOXGLOVE_PORT}"
 
 
 class LoopbackRun:
@@ -265,47 +260,13 @@ class LoopbackRun:
                                            f"agent uav{uid} ready", timeout=AGENT_READY_TIMEOUT_S * share)
                                for uid, toml in zip(ids, agent_tomls)))
         if getattr(args, "view", None):
-            await self._start_view(args.view)
+            self.view_url = await start_view(self, args.view)
         self.say("all agents up; commanding take-off")
         gcs = cfgs.gcs_mesh(gw_port, list(self.agent_eps.values()), self.gcs_direct)
         self.mesh = await self._stack.enter_async_context(Mesh.open(gcs))
         self._watchers = [asyncio.create_task(self._watch_status()), asyncio.create_task(self._watch_detections())]
         if self.view_url:
-            self._watchers.append(asyncio.create_task(self._screenshot_in_flight()))
-
-    async def _start_view(self, listen: str) -> None:
-        """``skynet view`` on ``listen`` (gcs role, a client of the gateway); its URLs said."""
-        cfgs = self.configs
-        gw = cfgs.endpoint(LOOPBACK_HOST, self.gw_port)
-        argv = ["view", "--site", self.site, "--mission", str(cfgs.mission_file), "--connect", gw,
-                "--listen", listen, "--foxglove", foxglove_address(listen.rpartition(":")[0] or LOOPBACK_HOST),
-                "--log-dir", str(self.out / "logs")]
-        zenoh_file = cfgs.zenoh("gcs", "client", [], [gw]).get("zenoh_config")
-        if zenoh_file:
-            argv += ["--zenoh-config", str(zenoh_file)]
-        child = await self._start("view", argv, "view ready")
-        ready = next(line for line in child.lines if line.startswith("view ready"))
-        url, _, fox = ready.removeprefix("view ready ").partition(" foxglove ")
-        self.say(f"view: {url}  (Foxglove: {fox})")
-        self.view_url = url
-
-    async def _screenshot_in_flight(self) -> None:
-        """The view's page once every drone flies in formation: ``RUN_DIR/view-screenshot.png``
-        (the report shows it); the summary's ``screenshot`` names it, or why there is none."""
-        st = self.statuses
-        while not (len(st) == len(self.ids) and all(m.phase is Phase.FORMATION for m in st.values())):
-            await asyncio.sleep(WAIT_TICK_S)
-        try:
-            shot = await asyncio.to_thread(capture, self.view_url, self.out / SCREENSHOT_NAME, len(self.ids))
-        except ScreenshotUnavailable as exc:
-            self.summary["screenshot"] = None
-            self.say(f"view: no screenshot: {exc}")
-        except Exception as exc:  # noqa: BLE001 - a failed picture must not stop the flight
-            self.summary["screenshot"] = None
-            self.say(f"view: screenshot failed: {type(exc).__name__}: {exc}")
-        else:
-            self.summary["screenshot"] = str(shot)
-            self.say(f"view: screenshot {shot}")
+            self._watchers.append(asyncio.create_task(screenshot_in_flight(self)))
 
     async def _watch_status(self) -> None:
         async with self.mesh.subscribe(keys.uav_status_all(self.site), QoS.CONTROL) as sub:

@@ -264,7 +264,8 @@ async def test_params_and_camera_refused_without_a_camera(spawn, free_port):
         assert await ap.set_param("FS_GCS_TIMEOUT", 7.5) == 7.5
         assert await ap._param.get_param_float("FS_GCS_TIMEOUT") == pytest.approx(7.5)
         await ap.set_param("FS_GCS_ENABLE", 1)
-        assert await ap._param.get_param_float("FS_GCS_ENABLE") == 1.0
+        # an INT8 on ArduCopter 4.6 (and our SITL): read back as the integer it is
+        assert await ap._param.get_param_int("FS_GCS_ENABLE") == 1
         with pytest.raises(CommandTimeout):  # never echoed: MAVSDK's retries run out
             await ap.set_param("NO_SUCH_PARAM", 1.0)
         # skynet sitl without a camera answers IMAGE_START_CAPTURE (sent via mavlink_direct) UNSUPPORTED

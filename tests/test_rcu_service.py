@@ -147,7 +147,8 @@ async def test_rcu_daemon_plan_intake_restart_detection(spawn, free_port, tmp_pa
         # one topic per drone's photos (the seq is in the message), namespaced by the RCU
         assert topics["/rcu/uav1/photo"] == 3
         assert topics["/rcu/uav1/photo/reply"] == 3
-        assert topics["/rcu/uav2/photo"] == 1
+        # uav2's key got the garbage payload (its head kept as skynet.Undecodable) and the refused photo
+        assert topics["/rcu/uav2/photo"] == 2
         assert topics["/log"] >= 2
         assert not any("/rcu/detection/" in t for t in topics)
         assert "/rcu/scene" in topics          # the plan's scene for Foxglove's 3D panel

@@ -241,7 +241,7 @@ def test_refusals_say_why_before_the_ack_and_version_is_4_6_2(spawn, free_port):
     assert texts and texts[-1].startswith("Arm: ")  # the command's own text, just before its ACK
     assert refused_with_text(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 10) == ["Takeoff failed: not armed"]
     assert refused_with_text(M.MAV_CMD_DO_SET_MODE, 1, 99) == ["No such mode 99"]
-    assert refused_with_text(M.MAV_CMD_DO_SET_MODE, 1, 14) == ["Mode change to FLIP failed: not simulated"]
+    assert refused_with_text(M.MAV_CMD_DO_SET_MODE, 1, 14) == ["Mode change to FLIP failed: not modelled"]
     assert refused_with_text(M.MAV_CMD_SET_MESSAGE_INTERVAL, 12345, 100_000) == ["Message 12345 cannot be streamed"]
     n = len(conn.texts)
     assert set_mode(conn, 99) == M.MAV_RESULT_FAILED and conn.texts[n:] == ["No such mode 99"]

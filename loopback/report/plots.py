@@ -22,8 +22,14 @@ from matplotlib.path import Path as MplPath  # noqa: E402
 
 from skynet.pinhole import pixel_rays, quat_xyzw_to_matrix  # noqa: E402
 
-from .metrics import (FORMATION_SOURCE, GRID_RATE_HZ, flight_metrics, pair_distances, uav_rcu_links,  # noqa: E402
-                      uav_uav_links)
+from .metrics import (  # noqa: E402
+    FORMATION_SOURCE,
+    GRID_RATE_HZ,
+    flight_metrics,
+    pair_distances,
+    uav_rcu_links,
+    uav_uav_links,
+)
 from .read import Run  # noqa: E402
 
 #: The thesis's link delays (Fig. 4.10, section 4.4.5): mean, std in ms.

@@ -124,8 +124,11 @@ class CommandHandler:
             return v.condition_yaw(p[0], p[1], int(p[2]), flag(p[3]))
         if c == M.MAV_CMD_DO_SET_MISSION_CURRENT:
             return MavResult.ACCEPTED if v.auto.set_current(v, int(p[0])) else MavResult.FAILED
-        if c == M.MAV_CMD_DO_PAUSE_CONTINUE:
-            return v.auto.pause_continue(v, flag(p[0]))
+        if c == M.MAV_CMD_DO_PAUSE_CONTINUE and v.mode == CopterMode.AUTO:  # GUIDED's pause is below
+            result = v.auto.pause_continue(v, flag(p[0]))
+            if result is MavResult.FAILED:
+                v.outbox.append(StatusText(Severity.INFO, "Failed to resume" if flag(p[0]) else "Failed to pause"))
+            return result
         if c == M.MAV_CMD_DO_CHANGE_SPEED:
             return v.change_speed(int(p[0]), float(p[1]))
         if c == M.MAV_CMD_SET_MESSAGE_INTERVAL:

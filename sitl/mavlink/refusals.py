@@ -12,14 +12,8 @@ import math
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from skynet.ardupilot import CopterMode
+from sitl.mode_rules import UNSIMULATED_MODES
 from sitl.vehicle import Vehicle
-
-#: ArduCopter 4.6's flight modes that this SITL does not fly (by number), for "not simulated"
-UNSIMULATED_MODES = {1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 7: "CIRCLE", 11: "DRIFT", 13: "SPORT", 14: "FLIP",
-                     15: "AUTOTUNE", 16: "POSHOLD", 18: "THROW", 19: "AVOID_ADSB", 20: "GUIDED_NOGPS",
-                     21: "SMART_RTL", 22: "FLOWHOLD", 23: "FOLLOW", 24: "ZIGZAG", 25: "SYSTEMID",
-                     26: "AUTOROTATE", 27: "AUTO_RTL", 28: "TURTLE"}
-
 
 def command_name(command: int) -> str:
     """MAV_CMD_NAV_TAKEOFF -> "NAV_TAKEOFF" (the number when unknown)."""
@@ -30,7 +24,7 @@ def command_name(command: int) -> str:
 def mode_refusal(mode: int) -> str:
     """Why a mode change to ``mode`` (an ArduCopter mode number) failed."""
     if mode in UNSIMULATED_MODES:
-        return f"Mode change to {UNSIMULATED_MODES[mode]} failed: not simulated"
+        return f"Mode change to {UNSIMULATED_MODES[mode]} failed: not modelled"
     try:
         return f"Mode change to {CopterMode(mode).name} failed"
     except ValueError:
