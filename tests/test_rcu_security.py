@@ -267,7 +267,8 @@ async def test_a_1_mib_plan_query_payload_leaves_a_bounded_log(spawn, free_port,
     on_key, longest = [], 0
     with (tmp_path / "store" / "rcu.mcap").open("rb") as fh:
         for _schema, channel, msg in make_reader(fh).iter_messages():
-            longest = max(longest, len(msg.data))
+            if not channel.topic.endswith("/scene"):  # the plan drawn for Foxglove's 3D panel: ~60 KB
+                longest = max(longest, len(msg.data))
             if channel.topic == mesh_topic(keys.plan(SITE, MISSION_ID), "rcu"):  # /rcu/plan/M
                 # a query that is no message is kept whole as skynet.Undecodable (base64)
                 on_key.append(base64.b64decode(json.loads(msg.data)["data"]))

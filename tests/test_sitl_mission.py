@@ -193,7 +193,9 @@ def test_auto_flies_takeoff_waypoints_speed_and_land_on_the_truth(sitl_factory, 
 def test_a_circle_fence_breach_says_so_and_returns_to_launch(sitl_factory, tmp_path):
     path = tmp_path / "truth.mcap"
     s = sitl_factory(*SPEED, "--truth-log", str(path), "--param", "FENCE_ENABLE=1", "--param", "FENCE_TYPE=2",
-                     "--param", "FENCE_RADIUS=30")
+                     "--param", "FENCE_RADIUS=30",
+                     # 5 m/s (ArduCopter's default is 10): the stopping distance below is at this speed
+                     "--param", "WPNAV_SPEED=500")
     conn = s.connect()
     wait_ekf(conn)
     assert set_mode(conn, M.COPTER_MODE_GUIDED) == M.MAV_RESULT_ACCEPTED
