@@ -156,6 +156,8 @@ class LoopbackRun:
         self._stack = contextlib.AsyncExitStack()
         self._watchers: list[asyncio.Task] = []
         self.view_url: str | None = None
+        #: SIGTERM received: the flight stops at the next wait tick
+        self.stopping = False
         self._last_say = 0.0
 
     # ---------------------------------------------------------------- plumbing
@@ -295,6 +297,8 @@ class LoopbackRun:
                                    action=messages.CommandAction.TAKEOFF, mission_id=self.mission.id)
             reply = None
             for _attempt in range(TAKEOFF_ATTEMPTS):
+                if self.stopping:
+                    raise asyncio.CancelledError("stopped by a signal")
                 try:
                     reply = messages.CommandReply.decode(await self.mesh.request(
                         keys.uav_cmd(self.site, uid), cmd.encode(), timeout=TAKEOFF_REPLY_TIMEOUT_S))
@@ -329,6 +333,8 @@ class LoopbackRun:
         ``watch_dead``) a child exits (False); progress every 2 s."""
         t0 = time.monotonic()
         while True:
+            if self.stopping:
+                raise asyncio.CancelledError("stopped by a signal")
             if pred(self.statuses):
                 return True
             now = time.monotonic()
@@ -383,7 +389,12 @@ async def fly(args: argparse.Namespace, out: pathlib.Path) -> dict[str, Any]:
     """Start, take off, wait for the mission, stop; the run's summary."""
     run = LoopbackRun(args, out)
     # SIGTERM (systemd, a CI runner, kill) stops the flight as Ctrl-C does: every child stopped, the summary kept
-    asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, asyncio.current_task().cancel)
+    task = asyncio.current_task()
+
+    def on_sigterm() -> None:
+        run.stopping = True   # wait() ends at its next tick should the cancel be absorbed while a link opens
+        task.cancel()
+    asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, on_sigterm)
     try:
         await run.start()
         await run.takeoff()
