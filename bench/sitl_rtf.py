@@ -12,7 +12,7 @@ Numbers are noisy on a shared machine: run it twice and compare ratios, not abso
 
     .venv/bin/python bench/sitl_rtf.py [--seconds 10] [--speedup 1] [--sizes 1,3,10]
 
-Target (issue 15): 10 vehicles in real time (RTF >= 0.98) under 60 % of one core together.
+Target: 10 vehicles in real time (RTF >= 0.98) under 60 % of one core together.
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ def cpu_s(pid: int) -> float:
 TARGET_RATE_HZ = 20.0
 #: The back-and-forth leg flown while measuring: m each way at m/s
 LEG_M, LEG_SPEED_MPS = 20.0, 3.0
-#: 10 vehicles in real time under this share of one core together (issue 15)
+#: the CPU budget of 10 vehicles in real time together: a fraction of one core
 TARGET_10_CPU = 0.60
 #: "real time": simulated seconds per wall second at least this (a starved pacer falls behind)
 REAL_TIME_RTF = 0.98

@@ -1,4 +1,4 @@
-"""`skynet sitl` answers a ground station as ArduCopter 4.6.2 does (issue 16, "never silent", rows 4-11):
+"""`skynet sitl` answers a ground station as ArduCopter 4.6.2 does:
 MAVFTP refused at once with a NAK, typed and clamped parameters, DO_PAUSE_CONTINUE / log list / motor
 test answered, SYS_STATUS health bits and battery as AP sets them, the GCS streams on request, a
 HEARTBEAT at once on a mode change, "Arm:" refusals and a STATUSTEXT before every FAILED ACK, and
