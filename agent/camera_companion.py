@@ -12,9 +12,11 @@ supervision policy, with the requests still queued.
 from __future__ import annotations
 
 import asyncio
+import importlib
 import logging
 import math
 import time
+import types
 from collections.abc import Awaitable, Callable, Sequence
 
 from skynet import frames, messages
@@ -38,6 +40,8 @@ MAX_PENDING = 256
 #: Simulated noise seeds: world seed * this + instance (uav id - 1), as the SITL camera's
 SEED_STRIDE = 1000
 NS_PER_S = 1e9
+#: The simulated source's module (see :func:`simulated`)
+SIMULATED_MODULE = "agent.camera_simulated"
 
 
 def mount_of(cfg: CameraConfig) -> Mount:
@@ -46,13 +50,19 @@ def mount_of(cfg: CameraConfig) -> Mount:
                  tuple(float(v) for v in cfg.mount_offset_m), cfg.stabilised)
 
 
+def simulated() -> types.ModuleType:
+    """agent.camera_simulated, loaded on first use: only an agent whose ``camera.source`` is
+    "simulated" pays for the world, the renderer, scipy and Pillow."""
+    return importlib.import_module(SIMULATED_MODULE)
+
+
 def library_problem(cfg: CameraConfig) -> str | None:
     """Why ``[camera]`` cannot work on this install (its source's library is absent), or None."""
     if cfg.backend is not CameraBackend.COMPANION:
         return None
     if cfg.source is CameraSource.V4L2 and sources.Device is None:
         return sources.missing_extra("v4l2", "linuxpy", "camera")
-    if cfg.source is CameraSource.SIMULATED and sources.Image is None:
+    if cfg.source is CameraSource.SIMULATED and simulated().Image is None:
         return sources.missing_extra("simulated", "PIL", "sim")
     return None
 
@@ -67,7 +77,7 @@ def make_source(cfg: CameraConfig, uav_id: int) -> tuple[FrameSource, CameraMode
         return sources.V4l2Source(cfg.device, cfg.width, cfg.height, cfg.timeout_s), lens
     if cfg.source is CameraSource.DIRECTORY:
         return sources.DirectorySource(cfg.directory, cfg.timeout_s), lens
-    return sources.SimulatedSource(cfg.mission_file, cfg.world_seed, lens,
+    return simulated().SimulatedSource(cfg.mission_file, cfg.world_seed, lens,
                                    noise_seed=cfg.world_seed * SEED_STRIDE + uav_id - 1,
                                    jpeg_quality=cfg.jpeg_quality), lens
 

@@ -5,8 +5,9 @@ sources.
   extra), streaming MJPEG; a trigger takes the first frame that arrives after it.
 * :class:`DirectorySource`: a camera that writes files (a GoPro over Wi-Fi, a USB mass-storage camera):
   the first complete JPEG that appears in the directory after the trigger is its frame.
-* :class:`SimulatedSource`: the synthetic site (skynet/world/) rendered from the frame's pose with the
-  renderer of the SITL's camera (skynet/render.py), JPEG-encoded with Pillow (the ``[sim]`` extra).
+* ``agent.camera_simulated.SimulatedSource``: the synthetic site rendered with the SITL camera's
+  renderer, in a module of its own so that an agent with a real camera never loads the world, the
+  renderer, scipy or Pillow (about 30 MB of a board's memory).
 
 All I/O of the companion camera is here; :mod:`agent.camera_geotag` is the pure math and
 :mod:`agent.camera_companion` the wiring. A source is an async context manager (open: the device, the
@@ -18,23 +19,14 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
-import io
 import logging
-import multiprocessing
 import os
 import pathlib
 import threading
 import time
-from concurrent.futures import ProcessPoolExecutor
-from concurrent.futures.process import BrokenProcessPool
 from typing import Protocol
 
-import numpy as np
 
-from skynet.camera_model import CameraModel
-from skynet.mission import load_mission
-from skynet.render import Renderer
-from skynet.world import World
 
 from .camera_geotag import CameraPose
 
@@ -42,10 +34,6 @@ try:  # the V4L2 source's library: the optional [camera] extra, absent from most
     from linuxpy.video.device import Device, VideoCapture
 except ImportError:
     Device = VideoCapture = None
-try:  # the simulated source encodes its JPEGs with Pillow (the [sim] extra)
-    from PIL import Image
-except ImportError:
-    Image = None
 
 log = logging.getLogger("agent.camera")
 
@@ -270,67 +258,3 @@ class V4l2Source:
                                f"trigger {req.index}")
         _, jpeg, w, h = got
         return Frame(jpeg, w, h, self.device_path)
-
-
-# ------------------------------------------------------------------------------------------- simulated
-#: The renderer of this worker process (built by :func:`_init_worker`; one per SimulatedSource's pool)
-_WORKER: Renderer | None = None
-
-
-def _init_worker(mission_file: str, world_seed: int, model: CameraModel) -> None:
-    global _WORKER
-    world = World.from_mission(load_mission(mission_file), seed=world_seed)
-    world.mip                          # the texture now, not at the first photo
-    _WORKER = Renderer(world, model)
-
-
-def _render_jpeg(cam_pos_enu_m: tuple[float, float, float], rot_cam_to_enu: np.ndarray, noise_seed: int, index: int,
-                 jpeg_quality: int) -> bytes:
-    rng = np.random.default_rng([noise_seed, int(index)])
-    img = _WORKER.render(np.asarray(cam_pos_enu_m, float), rot_cam_to_enu, rng)
-    buf = io.BytesIO()
-    Image.fromarray(img, "RGB").save(buf, "JPEG", quality=jpeg_quality)
-    return buf.getvalue()
-
-
-class SimulatedSource:
-    """The synthetic site of ``mission_file`` (defects of ``world_seed``, as the loopback's ground truth)
-    seen through ``model`` from each request's pose; per-frame noise seeded by ``noise_seed`` and the
-    index, as the SITL camera's. It renders in one worker process of its own (spawned, not forked: the
-    agent runs Zenoh's threads), so that ray casting never holds the agent's interpreter lock while
-    it flies."""
-
-    def __init__(self, mission_file: str | pathlib.Path, world_seed: int, model: CameraModel, *, noise_seed: int,
-                 jpeg_quality: int) -> None:
-        self.mission_file = str(mission_file)
-        self.world_seed = int(world_seed)
-        self.model = model
-        self.noise_seed = int(noise_seed)
-        self.jpeg_quality = int(jpeg_quality)
-        self._pool: ProcessPoolExecutor | None = None
-
-    async def __aenter__(self) -> SimulatedSource:
-        if Image is None:
-            raise CameraSourceError(missing_extra("simulated", "PIL", "sim"))
-        self._pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"), initializer=_init_worker,
-                                         initargs=(self.mission_file, self.world_seed, self.model))
-        await self._run(int)            # the worker up, its world built
-        return self
-
-    async def __aexit__(self, *exc: object) -> None:
-        if self._pool is not None:
-            self._pool.shutdown(wait=False, cancel_futures=True)
-            self._pool = None
-
-    async def _run(self, fn, *args):
-        try:
-            return await asyncio.get_running_loop().run_in_executor(self._pool, fn, *args)
-        except BrokenProcessPool as exc:
-            raise CameraSourceError(f"the simulated camera's renderer died: {exc}") from exc
-
-    async def grab(self, req: FrameRequest) -> Frame:
-        p = req.pose
-        jpeg = await self._run(_render_jpeg, p.cam_pos_enu_m, p.rot_cam_to_enu, self.noise_seed, req.index,
-                               self.jpeg_quality)
-        m = self.model
-        return Frame(jpeg, m.width_px, m.height_px, f"simulated frame {req.index}")

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import enum
+import importlib
 import logging
 
 import numpy as np
@@ -20,8 +21,6 @@ from skynet.px4 import Px4DataLinkLossAction, Px4OffboardLossAction
 from skynet.secrets import read_secret_file
 
 from .autopilot.base import AutopilotError, AutopilotKind, NotConnected, VehicleState
-from .autopilot.mavlink import MavlinkAutopilot
-from .autopilot.mavsdk_backend import MavsdkAutopilot
 from .config import AgentConfig, Backend, VehicleFailsafe
 from .steps import Target
 
@@ -60,6 +59,19 @@ PX4_LOSS_ACTIONS: dict[VehicleFailsafe, tuple[Px4DataLinkLossAction, Px4Offboard
 }
 
 
+#: Each backend's module and class, loaded when configured: a drone flying pymavlink never loads
+#: MAVSDK's library and server binding (and the other way round), about 10 MB of a board's memory
+BACKEND_CLASS: dict[Backend, tuple[str, str]] = {
+    Backend.PYMAVLINK: ("agent.autopilot.mavlink", "MavlinkAutopilot"),
+    Backend.MAVSDK: ("agent.autopilot.mavsdk_backend", "MavsdkAutopilot"),
+}
+
+
+def backend_class(backend: Backend) -> type:
+    module, name = BACKEND_CLASS[backend]
+    return getattr(importlib.import_module(module), name)
+
+
 def make_autopilot(cfg: AgentConfig):
     """The configured autopilot backend (not yet connected)."""
     a = cfg.autopilot
@@ -72,8 +84,8 @@ def make_autopilot(cfg: AgentConfig):
                               "use backend 'pymavlink' or remove the key")
         if a.peer is not None:
             raise ConfigError(None, "autopilot.peer", "backend 'mavsdk' cannot pin a UDP peer; use 'pymavlink'")
-        return MavsdkAutopilot(system_id=a.source_system)
-    return MavlinkAutopilot(source_system=a.source_system, target_system=None, signing_key=key, peer=a.peer)
+        return backend_class(Backend.MAVSDK)(system_id=a.source_system)
+    return backend_class(Backend.PYMAVLINK)(source_system=a.source_system, target_system=None, signing_key=key, peer=a.peer)
 
 
 async def set_start_params(ap, cfg: AgentConfig) -> None:
@@ -128,14 +140,14 @@ async def guided(ap) -> None:
 
 def enu_of(st: VehicleState, origin: frames.Origin) -> np.ndarray:
     """The vehicle's position in the site's ENU frame (m)."""
-    return frames.geodetic_to_enu(st.lat_deg, st.lon_deg, st.alt_amsl_m, origin)
+    return frames.geodetic_point_to_enu(st.lat_deg, st.lon_deg, st.alt_amsl_m, origin)
 
 
 async def send_target(ap, st: VehicleState | None, origin: frames.Origin, target: Target) -> None:
     """A GUIDED position (+ velocity, + yaw) target given in ENU; dropped without a home or a link."""
     if st is None or st.home is None:
         return
-    lat, lon, alt = frames.enu_to_geodetic(target.pos_enu_m, origin)
+    lat, lon, alt = frames.enu_point_to_geodetic(target.pos_enu_m, origin)
     rel_alt = float(alt - st.home[2])
     vel = target.vel_enu_mps
     vel_ned = None if vel is None else tuple(float(x) for x in frames.enu_to_ned(vel))

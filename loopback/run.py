@@ -291,23 +291,31 @@ class LoopbackRun:
                             self.defect_pos.append(p)
 
     async def takeoff(self) -> None:
-        """Command every UAV to take off (retried); RuntimeError if one refuses."""
-        for uid in self.ids:
-            cmd = messages.Command(sender="gcs", seq=uid, t_ns=time.time_ns(), uav_id=uid,
-                                   action=messages.CommandAction.TAKEOFF, mission_id=self.mission.id)
-            reply = None
-            for _attempt in range(TAKEOFF_ATTEMPTS):
-                if self.stopping:
-                    raise asyncio.CancelledError("stopped by a signal")
-                try:
-                    reply = messages.CommandReply.decode(await self.mesh.request(
-                        keys.uav_cmd(self.site, uid), cmd.encode(), timeout=TAKEOFF_REPLY_TIMEOUT_S))
-                    break
-                except Exception as exc:  # noqa: BLE001 - retried, then reported
-                    self.say(f"uav{uid}: takeoff command not acknowledged yet ({exc})")
-            if reply is None or not reply.accepted:
-                raise RuntimeError(f"uav{uid} refused takeoff: {reply.message if reply else 'no reply'}")
+        """Command every UAV to take off (retried), all at once; RuntimeError if one refuses.
+
+        The commands go out together: each agent answers only once its vehicle accepted the
+        take-off, and one after another at 10 UAVs that is minutes of the first ones hovering."""
+        replies = await asyncio.gather(*(self._takeoff_one(uid) for uid in self.ids))
+        refused = [f"uav{uid} refused takeoff: {reply.message if reply else 'no reply'}"
+                   for uid, reply in zip(self.ids, replies) if reply is None or not reply.accepted]
+        if refused:
+            raise RuntimeError("; ".join(refused))
+
+    async def _takeoff_one(self, uid: int) -> messages.CommandReply | None:
+        cmd = messages.Command(sender="gcs", seq=uid, t_ns=time.time_ns(), uav_id=uid,
+                               action=messages.CommandAction.TAKEOFF, mission_id=self.mission.id)
+        for _attempt in range(TAKEOFF_ATTEMPTS):
+            if self.stopping:
+                raise asyncio.CancelledError("stopped by a signal")
+            try:
+                reply = messages.CommandReply.decode(await self.mesh.request(
+                    keys.uav_cmd(self.site, uid), cmd.encode(), timeout=TAKEOFF_REPLY_TIMEOUT_S))
+            except Exception as exc:  # noqa: BLE001 - retried, then reported
+                self.say(f"uav{uid}: takeoff command not acknowledged yet ({exc})")
+                continue
             self.say(f"uav{uid}: {reply.message}")
+            return reply
+        return None
 
     def progress_line(self) -> str:
         counts: dict[str, int] = {}

@@ -28,7 +28,7 @@ import time
 
 from skynet.mcaplog import McapLog
 from skynet.mcaptopics import uav_frame, uav_ns, uav_topic
-from sitl.geodesy import EnuToGeodetic
+from skynet.geodesy import EnuToGeodetic
 from sitl.vehicle import Vehicle
 
 #: The topics of vehicle N's truth: uav_topic(N, *TOPIC_PARTS).

@@ -46,6 +46,7 @@ from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from skynet import secrets
 from skynet.fsio import atomic_write
+from skynet.tlsfiles import CA_KEY, CertError, check_node_files
 
 __all__ = ["CertError", "SiteCerts", "CertInfo", "roles", "create_site", "load_site", "common_name",
            "cert_info", "default_ca_dir", "parse_role_san", "renew", "bundle", "check_node_files",
@@ -58,20 +59,11 @@ LOOPBACK_SANS = ("localhost", "127.0.0.1", "::1")
 DEFAULT_DAYS = 825
 #: Validity of the site CA (days): ten years.
 CA_DAYS = 3650
-#: File name of the CA private key (only ever in the CA directory).
-CA_KEY = "ca.key"
 CA_CERT = "ca.pem"
 #: Certificates start this long before their creation, for clocks slightly behind.
 _BACKDATE = datetime.timedelta(minutes=5)
 _ROLE = re.compile(r"uav[1-9][0-9]*|" + "|".join(FIXED_ROLES))
-#: transport/link/tls keys naming a node's certificate or key file.
-_TLS_FILE_KEYS = ("root_ca_certificate", "listen_private_key", "listen_certificate",
-                  "connect_private_key", "connect_certificate")
 _KEY_MODE, _CERT_MODE, _DIR_MODE = 0o600, 0o644, 0o700
-
-
-class CertError(RuntimeError):
-    """Certificates cannot be created or loaded (exists already, bad input, CA key misplaced)."""
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -379,17 +371,3 @@ def bundle(directory: str | os.PathLike[str], role: str, out_dir: str | os.PathL
                atomic_write(out / cert_path.name, cert_path.read_bytes(), mode=_CERT_MODE),
                atomic_write(out / key_path.name, key_path.read_bytes(), mode=_KEY_MODE))
     return written
-
-
-def check_node_files(tls: Mapping[str, Any]) -> None:
-    """Raise :class:`CertError` if a ``ca.key`` sits in the directory of any
-    file named by the Zenoh ``transport/link/tls`` section ``tls`` (root CA
-    certificate, role key and certificate): a node holding the CA key can
-    mint any role's certificate, so it must live offline."""
-    dirs = dict.fromkeys(pathlib.Path(p).parent for k in _TLS_FILE_KEYS
-                         if isinstance(p := tls.get(k), str) and p)
-    for parent in dirs:
-        if (parent / CA_KEY).exists():
-            raise CertError(f"{parent / CA_KEY}: the site's CA private key sits among this node's TLS "
-                            f"files; move it to the offline CA directory (skynet certs init --ca-dir) "
-                            "and give the node only its bundle (skynet certs bundle)")

@@ -3,8 +3,11 @@
 The one place where frames are converted (ARCHITECTURE.md, "Frames and
 units"). Mission files and plans use local ENU in metres with the origin at
 a WGS84 point of the site; z up is height above the origin. MAVLink uses
-NED and WGS84. Geodetic conversion is pymap3d's (WGS84 ellipsoid), not
-hand-rolled trigonometry. Functions take scalars or numpy arrays.
+NED and WGS84. Geodetic conversion of arrays is pymap3d's (WGS84 ellipsoid);
+one point at a time, in a control loop, it is skynet.geodesy's scalar form of
+the same formulas (~50x cheaper than pymap3d's array path; the two agree to
+rounding, tests/test_frames.py). Functions take scalars or numpy arrays,
+except the ``*_point_*`` ones.
 
 Altitude datums: SkyNet's wire datum is height above mean sea level (AMSL,
 ``_amsl_m``), what MAVLink's GLOBAL_POSITION_INT gives; ``_rel_m`` is above
@@ -22,10 +25,13 @@ NED/compass heading from north, clockwise. ``yaw_enu = pi/2 - heading``.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
 import pymap3d
+
+from skynet import geodesy
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -54,6 +60,24 @@ def geodetic_to_enu(lat_deg, lon_deg, alt_amsl_m, origin: Origin) -> np.ndarray:
     e, n, u = pymap3d.geodetic2enu(lat_deg, lon_deg, alt_amsl_m, origin.lat_deg, origin.lon_deg,
                                 origin.alt_amsl_m)
     return np.stack([np.asarray(e, float), np.asarray(n, float), np.asarray(u, float)], axis=-1)
+
+
+@functools.lru_cache(maxsize=16)
+def _scalar(origin: Origin) -> tuple[geodesy.GeodeticToEnu, geodesy.EnuToGeodetic]:
+    return (geodesy.GeodeticToEnu(origin.lat_deg, origin.lon_deg, origin.alt_amsl_m),
+            geodesy.EnuToGeodetic(origin.lat_deg, origin.lon_deg, origin.alt_amsl_m))
+
+
+def geodetic_point_to_enu(lat_deg: float, lon_deg: float, alt_amsl_m: float, origin: Origin) -> np.ndarray:
+    """One WGS84 point -> ENU (3,), m: :func:`geodetic_to_enu` in scalar math (skynet.geodesy), for
+    the per-sample conversions of a control loop."""
+    return np.array(_scalar(origin)[0](float(lat_deg), float(lon_deg), float(alt_amsl_m)))
+
+
+def enu_point_to_geodetic(pos_enu_m, origin: Origin) -> tuple[float, float, float]:
+    """One ENU point (m) -> (lat deg, lon deg, alt AMSL m): :func:`enu_to_geodetic` in scalar math."""
+    e, n, u = pos_enu_m
+    return _scalar(origin)[1](float(e), float(n), float(u))
 
 
 def enu_to_geodetic(pos_enu_m, origin: Origin) -> np.ndarray:

@@ -31,7 +31,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from skynet import acl, certs, secrets
-from skynet.certs import check_node_files
+from skynet.tlsfiles import check_node_files
 from skynet.fsio import atomic_write
 from skynet.mesh.config import MAX_MESSAGE_BYTES
 

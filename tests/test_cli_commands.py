@@ -39,3 +39,21 @@ def test_an_unknown_command_still_lists_every_command():
     out = subprocess.run([sys.executable, "-m", "skynet", "fly"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 2
     assert all(name in out.stderr for name in COMMAND_MODULE), out.stderr
+
+
+def test_a_flying_agent_loads_only_its_own_backend_and_camera():
+    """An agent's memory on a small board: what it imports to fly with pymavlink and the autopilot's
+    camera leaves out MAVSDK, the simulated camera's world and renderer (scipy), and the certificate
+    library; each is loaded once configured."""
+    code = ("import sys\n"
+            "from agent import main, service, vehicle, camera_companion\n"
+            "from agent.config import Backend\n"
+            "heavy = ('scipy', 'cryptography', 'mavsdk', 'skynet.render', 'skynet.world', 'agent.camera_simulated')\n"
+            "print('flying:', *sorted(m for m in heavy if m in sys.modules))\n"
+            "vehicle.backend_class(Backend.MAVSDK); camera_companion.simulated()\n"
+            "print('configured:', *sorted(m for m in heavy if m in sys.modules))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    flying, configured = out.stdout.splitlines()[-2:]
+    assert flying == "flying:", out.stdout
+    assert {"mavsdk", "skynet.render", "agent.camera_simulated"} <= set(configured.split()[1:]), out.stdout

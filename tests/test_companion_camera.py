@@ -33,7 +33,8 @@ from agent import camera_sources
 from agent.autopilot.base import VehicleState
 from agent.camera_companion import CompanionCamera, library_problem, photo_from_frame
 from agent.camera_geotag import MAX_EXTRAPOLATION_S, Mount, geotag
-from agent.camera_sources import DirectorySource, Frame, FrameRequest, FrameTimeout, SimulatedSource, jpeg_size
+from agent.camera_simulated import SimulatedSource
+from agent.camera_sources import DirectorySource, Frame, FrameRequest, FrameTimeout, jpeg_size
 from agent.config import CameraBackend, CameraConfig, CameraSource
 from loopback.configs import RunConfigs, camera_choice, takeoff_positions
 from skynet import frames

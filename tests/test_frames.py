@@ -18,6 +18,18 @@ def test_enu_geodetic_round_trip(e, n, u):
     np.testing.assert_allclose(back, [e, n, u], atol=1e-6)
 
 
+@settings(max_examples=200)
+@given(coord, coord, st.floats(-50, 500), st.floats(-80, 80), st.floats(-179, 179))
+def test_the_scalar_point_conversions_agree_with_pymap3d(e, n, u, lat0, lon0):
+    """skynet.geodesy's scalar path (the agent's and the SITL's per-sample conversions) against
+    pymap3d's arrays, anywhere on the ellipsoid: to 1 mm and 1e-8 deg (~1 mm), both ways."""
+    o = frames.Origin(lat0, lon0, 100.0)
+    np.testing.assert_allclose(frames.enu_point_to_geodetic([e, n, u], o), frames.enu_to_geodetic([e, n, u], o),
+                               rtol=0, atol=1e-8)
+    g = frames.enu_to_geodetic([e, n, u], o)
+    np.testing.assert_allclose(frames.geodetic_point_to_enu(*g, o), frames.geodetic_to_enu(*g, o), rtol=0, atol=1e-3)
+
+
 def test_known_offsets():
     # 1 m north is ~1/111 km of latitude; east shrinks with cos(lat)
     g = frames.enu_to_geodetic([0.0, 111.0, 0.0], origin)

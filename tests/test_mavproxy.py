@@ -135,6 +135,8 @@ def test_mavproxy_flies_a_mission_downloads_parameters_and_sees_no_false_fence_b
         closest = np.min(np.linalg.norm(pos[in_auto] - wp, axis=1))
         # WPNAV_RADIUS (2 m) plus the RTK position error AUTO steers on (~2 cm)
         assert closest < 2.1, f"the vehicle passed {closest:.2f} m from waypoint {wp}"
+    print(f"MAVProxy: parameters in {param_download_s:.2f} s; closest pass per waypoint (m): "
+          f"{[round(float(np.min(np.linalg.norm(pos[in_auto] - wp, axis=1))), 2) for wp in WAYPOINTS_ENU_M]}")
     assert "fence breach" not in out.text(), "MAVProxy announced a fence breach on a vehicle with no fence"
     assert param_download_s < PARAM_DOWNLOAD_LIMIT_S, (
         f"MAVProxy's parameter download took {param_download_s:.1f} s:\n{out.text()}")

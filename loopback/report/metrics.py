@@ -119,6 +119,15 @@ def obstacle_clearance(pos_enu_m: np.ndarray, obstacles: Any, r_q_m: float) -> n
     return best - r_q_m
 
 
+def _phase_at(run: Run, uav_id: int, t_ns: int) -> str | None:
+    """The phase UAV ``uav_id``'s agent had logged entering by ``t_ns`` (UTC ns), None if unknown."""
+    a = run.agents.get(uav_id)
+    if a is None:
+        return None
+    entered = [new for t, _old, new, _why in a.phases if t <= t_ns]
+    return entered[-1] if entered else None
+
+
 def _is_uav(name: str) -> bool:
     return name.startswith("uav") and name[3:].isdigit()
 
@@ -173,8 +182,10 @@ def summarise(run_dir: str | pathlib.Path, run: Run | None = None) -> dict[str, 
     * ``min_separation_m``: smallest distance between two UAVs, from their
       tracks (:meth:`Run.tracks`: the SITL's truth, else their own
       UavStates) interpolated onto a 10 Hz grid; ``separation_ok`` is
-      min_separation >= 2 r_Q; ``separation_source`` names the tracks used
-      (also for the clearance);
+      min_separation >= 2 r_Q; ``min_separation_pair`` the two UAV ids and
+      ``min_separation_at_s`` when (s since the first sample of the tracks),
+      ``min_separation_phases`` the two agents' phases then;
+      ``separation_source`` names the tracks used (also for the clearance);
     * ``min_obstacle_clearance_m``: smallest hull-to-obstacle distance
       (states vs the mission's cylinders, minus r_Q); ``clearance_ok`` >= 0;
     * ``photos_captured`` (distinct photo ids of ``/agent/photo`` events),
@@ -204,9 +215,15 @@ def summarise(run_dir: str | pathlib.Path, run: Run | None = None) -> dict[str, 
     out["formation_source"] = FORMATION_SOURCE.get(run.track_source)
     out["formation_samples"] = fm.n_samples if fm is not None else 0
     out["keeper_rms_m"], out["keeper_max_m"] = _rms_max([k[1] for a in run.agents.values() for k in a.keeper])
-    _, dists = pair_distances(run)
-    mins = [float(np.nanmin(d)) for d in dists.values() if np.isfinite(d).any()]
-    out["min_separation_m"] = round(min(mins), 4) if mins else None
+    grid, dists = pair_distances(run)
+    mins = {pair: float(np.nanmin(d)) for pair, d in dists.items() if np.isfinite(d).any()}
+    out["min_separation_m"] = round(min(mins.values()), 4) if mins else None
+    closest = min(mins, key=mins.get) if mins else None
+    out["min_separation_pair"] = list(closest) if closest else None
+    out["min_separation_at_s"] = (round(float(grid[int(np.nanargmin(dists[closest]))] - grid[0]) / 1e9, 2)
+                                  if closest else None)
+    out["min_separation_phases"] = ([_phase_at(run, m, int(grid[int(np.nanargmin(dists[closest]))])) for m in closest]
+                                    if closest else None)
     r_q = run.r_q_m
     out["r_q_m"] = r_q
     out["separation_ok"] = (out["min_separation_m"] >= 2 * r_q

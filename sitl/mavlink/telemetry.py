@@ -20,7 +20,7 @@ from sitl.mavlink.motor_test import MotorTest
 from sitl.mavlink.sys_status import battery_remaining_pct, sensor_flags
 from sitl.mavlink.wire import (CA_PER_A, HJ_PER_WH, INT16_UNKNOWN, MV_PER_V, PERCENT, UINT16_MAX_VALID,
                                UINT16_UNKNOWN, US_PER_S, cm, deg_e7, heading_cdeg, heading_deg, mm)
-from sitl.geodesy import EnuToGeodetic
+from skynet.geodesy import EnuToGeodetic
 from sitl.sim import GpsGrade
 from sitl.mavlink.px4_dialect import PX4_CAPABILITIES, PX4_VERSION, px4_heartbeat
 from sitl.vehicle import Vehicle

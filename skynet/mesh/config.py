@@ -26,7 +26,7 @@ from typing import Any
 
 import zenoh
 
-from skynet.certs import CertError, check_node_files
+from skynet.tlsfiles import CertError, check_node_files
 from skynet.wire import PHOTO_LIMIT
 
 from .errors import InsecureEndpoint, MeshOpenError

@@ -1,10 +1,11 @@
-"""Home-relative ENU (m) -> WGS84 (lat deg, lon deg, height m) for one vehicle, in scalar math.
+"""ENU (m) about a fixed origin <-> WGS84 (lat deg, lon deg, height m) for one point, in scalar math.
 
-The same formulas as :func:`skynet.frames.enu_to_geodetic` (pymap3d: ENU -> ECEF about the origin,
-then ECEF -> geodetic by You (2000), without iterations), so both agree to rounding; but with the
-origin's ECEF position and rotation computed once, and plain floats instead of numpy arrays. The
-simulator converts its position for every GLOBAL_POSITION_INT, GPS_RAW_INT and truth sample (~40 a
-second per vehicle): pymap3d's array path costs ~0.3 ms each, this ~5 us.
+The same formulas as :func:`skynet.frames.enu_to_geodetic` and :func:`skynet.frames.geodetic_to_enu`
+(pymap3d: ENU <-> ECEF about the origin, ECEF -> geodetic by You (2000), without iterations), so they
+agree to rounding; but with the origin's ECEF position and rotation computed once, and plain floats
+instead of numpy arrays. The simulator converts its position for every GLOBAL_POSITION_INT,
+GPS_RAW_INT and truth sample (~40 a second per vehicle), the agent every telemetry sample and every
+target it sends: pymap3d's array path costs ~0.3 ms each, this ~5 us.
 
 As in skynet.frames, the origin's altitude is taken as its height over the ellipsoid (the ENU frame's
 datum); callers add their own datum offsets.
@@ -41,6 +42,36 @@ class EnuToGeodetic:
         x = self._x0 + self._clon * t - self._slon * e_m
         y = self._y0 + self._slon * t + self._clon * e_m
         return ecef_to_geodetic(x, y, z)
+
+
+class GeodeticToEnu:
+    """Converts WGS84 points (lat deg, lon deg, height m) to ENU (m) about a fixed origin."""
+
+    __slots__ = ("_x0", "_y0", "_z0", "_slat", "_clat", "_slon", "_clon")
+
+    def __init__(self, lat_deg: float, lon_deg: float, h_m: float) -> None:
+        self._x0, self._y0, self._z0 = geodetic_to_ecef(lat_deg, lon_deg, h_m)
+        lat, lon = math.radians(lat_deg), math.radians(lon_deg)
+        self._slat, self._clat = math.sin(lat), math.cos(lat)
+        self._slon, self._clon = math.sin(lon), math.cos(lon)
+
+    def __call__(self, lat_deg: float, lon_deg: float, h_m: float) -> tuple[float, float, float]:
+        """(east, north, up) m of the WGS84 point."""
+        x, y, z = geodetic_to_ecef(lat_deg, lon_deg, h_m)
+        dx, dy, dz = x - self._x0, y - self._y0, z - self._z0
+        t = self._clon * dx + self._slon * dy
+        return (-self._slon * dx + self._clon * dy,
+                -self._slat * t + self._clat * dz,
+                self._clat * t + self._slat * dz)
+
+
+def geodetic_to_ecef(lat_deg: float, lon_deg: float, h_m: float) -> tuple[float, float, float]:
+    """WGS84 (lat deg, lon deg, height m) -> ECEF (m)."""
+    a, b = WGS84_A_M, WGS84_B_M
+    lat, lon = math.radians(lat_deg), math.radians(lon_deg)
+    slat, clat = math.sin(lat), math.cos(lat)
+    n = a * a / math.hypot(a * clat, b * slat)
+    return ((n + h_m) * clat * math.cos(lon), (n + h_m) * clat * math.sin(lon), (n * (b / a) ** 2 + h_m) * slat)
 
 
 def ecef_to_geodetic(x: float, y: float, z: float) -> tuple[float, float, float]:
