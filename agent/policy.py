@@ -25,7 +25,7 @@ from skynet.ardupilot import CopterMode
 from skynet.messages import Phase
 from skynet.plan import Plan
 
-from . import failsafe, keeper
+from . import failsafe, guard, keeper
 from .config import AgentConfig
 from .phases import PhaseError, PhaseMachine, Transition
 from .steps import HoldCause, MemberView, OwnState, Picture, Step, Target
@@ -77,6 +77,7 @@ class FlightPolicy:
         self.dropped: set[int] = set()
         self.lost_since_s: dict[int, float] = {}
         self.failsafe_reasons: tuple[str, ...] = ()
+        self.guarding: int | None = None    # the neighbour the separation guard acts against
         self.s_hist: collections.deque[tuple[float, float]] = collections.deque(maxlen=S_HISTORY_TICKS)
 
     # ----------------------------------------------------------------- views
@@ -193,6 +194,12 @@ class FlightPolicy:
         """One control tick: the failsafe rules, then the current phase's step."""
         step = Step()
         self._failsafes(step, now_s, own, picture)
+        self._phase_tick(step, now_s, dt_s, own, picture)
+        if step.target is not None and self.phase in _WATCHED:
+            self._guard(step, own, picture)
+        return step
+
+    def _phase_tick(self, step: Step, now_s: float, dt_s: float, own: OwnState, picture: Picture) -> None:
         ph = self.phase
         if ph is Phase.TAKEOFF:
             if own.alt_rel_m >= self.takeoff_alt_rel_m - TAKEOFF_REACHED_TOL_M:
@@ -209,7 +216,7 @@ class FlightPolicy:
                 # stopping (a hold point here would stop each vehicle dead, and they
                 # would overshoot by metres in different places)
                 self._formation(step, now_s, dt_s, own, picture, braking=True)
-                return step
+                return
             if self.hold_point is None:
                 self.hold_point = own.pos_enu_m.copy()
             step.target = Target(self.hold_point, np.zeros(3), None)
@@ -217,7 +224,23 @@ class FlightPolicy:
             step.land = not self.landing_sent
             if not own.armed:
                 self._go(step, Phase.DONE, now_s, "landed and disarmed")
-        return step
+
+    def _guard(self, step: Step, own: OwnState, picture: Picture) -> None:
+        """The separation guard (agent/guard, eq. 6.1) on the step's target; an event when it starts
+        or stops acting, naming the neighbour and the distance."""
+        ts = self.cfg.flight.time_scale          # the states' age is wall time; the vehicles fly sim time
+        near = [(m, guard.predicted(v.pos_enu_m, v.vel_enu_mps, v.age_s * ts), v.vel_enu_mps, v.age_s * ts)
+                for m, v in picture.fresh.items()]
+        g = guard.guard(own.pos_enu_m, own.vel_enu_mps, step.target.pos_enu_m, step.target.vel_enu_mps, near,
+                        float(self.plan.uav_radius_m))
+        if g.closest_uav != self.guarding:
+            step.events.append(("guard", dict(uav=g.closest_uav, distance_m=None if g.closest_uav is None
+                                              else round(g.closest_m, 3), was=self.guarding)))
+            if g.closest_uav is not None:
+                log.warning("separation guard: uav%d %.2f m away, opening the gap", g.closest_uav, g.closest_m)
+            self.guarding = g.closest_uav
+        if g.closest_uav is not None:
+            step.target = Target(g.pos_enu_m, g.vel_enu_mps, step.target.yaw_enu_rad)
 
     def _failsafes(self, step: Step, now_s: float, own: OwnState, picture: Picture) -> None:
         ph = self.phase

@@ -36,6 +36,7 @@ class MemberView:
     phase: Phase | None       # None until a status was heard
     c_i: int = 0
     at_slot: bool = False
+    vel_enu_mps: np.ndarray | None = None   # its velocity then (the separation guard extrapolates)
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -58,6 +59,7 @@ class OwnState:
     armed: bool
     mode: str
     battery_pct: float
+    vel_enu_mps: np.ndarray | None = None   # its velocity (the separation guard's closing speed)
 
 
 @dataclasses.dataclass(frozen=True, slots=True)

@@ -50,7 +50,7 @@ class Telemetry:
         if st is None:
             return None
         return OwnState(pos_enu_m=self.pos_enu_m, t_meas_s=st.t_mono_ns / 1e9, alt_rel_m=st.alt_rel_m,
-                        armed=st.armed, mode=st.mode, battery_pct=st.battery_pct)
+                        armed=st.armed, mode=st.mode, battery_pct=st.battery_pct, vel_enu_mps=self.vel_enu_mps)
 
     def attitude(self) -> tuple[float, float, float]:
         return self.state.att_rpy_rad if self.state is not None else (0.0, 0.0, 0.0)

@@ -186,6 +186,9 @@ def summarise(run_dir: str | pathlib.Path, run: Run | None = None) -> dict[str, 
       ``min_separation_at_s`` when (s since the first sample of the tracks),
       ``min_separation_phases`` the two agents' phases then;
       ``separation_source`` names the tracks used (also for the clearance);
+    * ``guard_actions`` {count, closest_m, pairs}: the times an agent's separation
+      guard (agent/guard.py) started acting, the distance it measured then and
+      the pairs;
     * ``min_obstacle_clearance_m``: smallest hull-to-obstacle distance
       (states vs the mission's cylinders, minus r_Q); ``clearance_ok`` >= 0;
     * ``photos_captured`` (distinct photo ids of ``/agent/photo`` events),
@@ -238,6 +241,10 @@ def summarise(run_dir: str | pathlib.Path, run: Run | None = None) -> dict[str, 
     else:
         out["min_obstacle_clearance_m"] = None
         out["clearance_ok"] = None
+    acts = [(uid, g) for uid, a in run.agents.items() for g in a.guard]
+    out["guard_actions"] = {"count": len(acts),
+                            "closest_m": round(min(g[2] for _, g in acts), 3) if acts else None,
+                            "pairs": sorted({tuple(sorted((uid, g[1]))) for uid, g in acts})}
     out["photos_captured"] = len({p for a in run.agents.values() for p in a.photos})
     out["photos_received"] = run.photos_received
     sc = score_defects(run)

@@ -77,6 +77,7 @@ class AgentLog:
     keeper: list[tuple[int, float, float]] = dataclasses.field(default_factory=list)   # t, err_m, s
     phases: list[tuple[int, str, str, str]] = dataclasses.field(default_factory=list)  # t, old, new, reason
     photos: dict[str, int] = dataclasses.field(default_factory=dict)                   # photo_id -> t
+    guard: list[tuple[int, int, float]] = dataclasses.field(default_factory=list)      # t, neighbour, distance m
     acks: dict[str, float] = dataclasses.field(default_factory=dict)                   # photo_id -> latency s
     own_states: dict[tuple[int, int], tuple[int, tuple[float, float, float]]] = dataclasses.field(
         default_factory=dict)
@@ -247,6 +248,8 @@ def _read_agent(path: pathlib.Path, uid: int, a: AgentLog, site_hint: list[str])
                 a.phases.append((t, str(ev.get("old", "")), str(ev.get("new", "")), str(ev.get("reason", ""))))
             elif topic.endswith("/agent/stall"):
                 a.stalls.append(float(ev.get("late_s", math.nan)))
+            elif topic.endswith("/agent/guard") and ev.get("uav") is not None:
+                a.guard.append((t, int(ev["uav"]), float(ev.get("distance_m", math.nan))))
             elif topic.endswith("/agent/photo") and "photo_id" in ev:
                 a.photos.setdefault(str(ev["photo_id"]), t)
             elif topic.endswith("/agent/photo_ack") and "photo_id" in ev:
