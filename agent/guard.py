@@ -79,8 +79,9 @@ def guard(pos_enu_m, vel_enu_mps, target_pos_enu_m, target_vel_enu_mps,
           neighbours: Iterable[tuple[int, np.ndarray, np.ndarray | None, float]], r_q_m: float,
           margin_m: float = GUARD_MARGIN_M, push_gain_per_s: float = PUSH_GAIN_PER_S) -> Guarded:
     """The command (position target, velocity feed-forward or None) with the guard applied against
-    ``neighbours`` (uav id, predicted position, velocity or None, the state's age in s), from this
-    vehicle's measured position and velocity (None: taken as still)."""
+    ``neighbours`` (uav id, predicted position, velocity or None, the state's age in s: infinite for
+    a neighbour whose vehicle does not fly its agent's targets), from this vehicle's measured
+    position and velocity (None: taken as still)."""
     pos = np.asarray(pos_enu_m, float)
     own_vel = np.zeros(3) if vel_enu_mps is None else np.asarray(vel_enu_mps, float)
     tgt = np.asarray(target_pos_enu_m, float).copy()

@@ -167,7 +167,8 @@ class Neighbours:
                 pos_enu_m=n.state.pos_enu_m, progress_s=UNKNOWN_PROGRESS_S if silent else n.state.progress_s,
                 age_s=age_s,
                 phase=st.phase if st is not None else None, c_i=st.c_i if st is not None else 0,
-                at_slot=st.at_slot if st is not None else False, vel_enu_mps=n.state.vel_enu_mps)
+                at_slot=st.at_slot if st is not None else False, vel_enu_mps=n.state.vel_enu_mps,
+                mode=n.state.mode)
         return Picture(fresh=fresh,
                        last_seen_s={m: n.seen_s for m, n in self.table.items() if n.seen_s is not None},
                        alive={m: n.alive for m, n in self.table.items()})

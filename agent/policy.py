@@ -47,6 +47,8 @@ REJOIN_WAIT_ALL_S = 10.0
 S_HISTORY_TICKS = 40
 #: ArduCopter's mode after its companion-link failsafe (FS_GCS_ENABLE = 7) braked the vehicle
 BRAKE_MODE = CopterMode.BRAKE.name
+#: The modes in which the vehicle flies the targets we send: ArduPilot's GUIDED, PX4's OFFBOARD
+STEERED_MODES = frozenset({CopterMode.GUIDED.name, "OFFBOARD"})
 
 #: the phases the failsafe rules watch over
 _WATCHED = (Phase.INITIALISE, Phase.FORMATION, Phase.HOLD)
@@ -195,8 +197,13 @@ class FlightPolicy:
         step = Step()
         self._failsafes(step, now_s, own, picture)
         self._phase_tick(step, now_s, dt_s, own, picture)
-        if step.target is not None and self.phase in _WATCHED:
-            self._guard(step, own, picture)
+        if self.phase in _WATCHED:
+            if own.mode == BRAKE_MODE and self.hold_cause is not HoldCause.REJOIN:
+                # our own companion-link failsafe braked the vehicle while this agent was starved or
+                # stopped: it ignores our targets until it is back in GUIDED
+                step.guided = True
+            if step.target is not None:
+                self._guard(step, own, picture)
         return step
 
     def _phase_tick(self, step: Step, now_s: float, dt_s: float, own: OwnState, picture: Picture) -> None:
@@ -229,7 +236,9 @@ class FlightPolicy:
         """The separation guard (agent/guard, eq. 6.1) on the step's target; an event when it starts
         or stops acting, naming the neighbour and the distance."""
         ts = self.cfg.flight.time_scale          # the states' age is wall time; the vehicles fly sim time
-        near = [(m, guard.predicted(v.pos_enu_m, v.vel_enu_mps, v.age_s * ts), v.vel_enu_mps, v.age_s * ts)
+        # a neighbour brakes its share only while its agent is heard and its vehicle flies its targets
+        near = [(m, guard.predicted(v.pos_enu_m, v.vel_enu_mps, v.age_s * ts), v.vel_enu_mps,
+                 v.age_s * ts if v.mode in STEERED_MODES else float("inf"))
                 for m, v in picture.fresh.items()]
         g = guard.guard(own.pos_enu_m, own.vel_enu_mps, step.target.pos_enu_m, step.target.vel_enu_mps, near,
                         float(self.plan.uav_radius_m))
@@ -331,10 +340,12 @@ class FlightPolicy:
                   if hist else self.s)
         err_vec = np.asarray(self.plan.reference(self.id, s_meas)[0]) - own.pos_enu_m
         self.err_m = float(np.linalg.norm(err_vec))
-        # a member rejoining (progress unknown, < 0): brake the reference and wait for it
+        # a member rejoining (progress unknown, < 0): brake the reference and wait for it; and wait
+        # while our vehicle does not fly our targets (braked by its failsafe, taken over): a
+        # reference running on without it would lead the others into it
         rejoining = any(v.progress_s < 0.0 for v in fresh.values())
         self.s, self.rate = keeper.advance(self.s, others_s, self.err_m, dt_s * ts, self.plan.duration_s, kp,
-                                           self.rate, wait=rejoining or braking)
+                                           self.rate, wait=rejoining or braking or own.mode not in STEERED_MODES)
         hist.append((now_s, self.s))
         ref_pos, _ = self.plan.reference(self.id, self.s)
         _, ref_vel = self.plan.reference(self.id, self.s + kp.vel_lead_s * self.rate)

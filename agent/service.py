@@ -58,6 +58,12 @@ log = logging.getLogger("agent")
 
 STALL_REPORT_S = 0.25      # a control tick this late is logged as /agent/stall
 MAX_TICK_DT_S = 0.5        # a longer gap between ticks is advanced as this much (s)
+#: After a control tick this late (s) the agent was not running (starved, stopped): the telemetry and
+#: the members' states that queued meanwhile are old, though they arrive now...
+RESYNC_AFTER_S = 0.25
+#: ... so it decides again only on telemetry received this long after (s): the queues drain in
+#: milliseconds, and one telemetry period (40 ms at 25 Hz) later the position is the vehicle's own
+RESYNC_S = 0.1
 FIRST_FIX_TIMEOUT_S = 15.0
 FIRST_FIX_POLL_S = 0.1
 AIRBORNE_REL_ALT_M = 1.0   # an armed vehicle this high above home at start is flying: rejoin
@@ -354,6 +360,7 @@ class Agent:
     async def _control_loop(self) -> None:
         period = 1.0 / self.cfg.autopilot.target_rate_hz
         last = mono_s()
+        resync_from = 0.0      # decide only on telemetry received after this (monotonic s)
         while True:
             await asyncio.sleep(period)
             now = mono_s()
@@ -365,8 +372,12 @@ class Agent:
                 # vehicle flew on its last target meanwhile; logged so that a
                 # report's odd track can be traced
                 self.event("stall", late_s=round(dt - period, 3), phase=self.policy.phase.value)
+            if dt > period + RESYNC_AFTER_S:
+                # what waited in the sockets and queues while we did not run is history: no decision
+                # on it (a hold point taken from it would fly the vehicle back to where it was)
+                resync_from = now + RESYNC_S
             own = self.telemetry.own()
-            if own is None:
+            if own is None or own.t_meas_s < resync_from:
                 continue
             picture = self.neighbours.picture(now, self.cfg.failsafe.stale_s, self.progress_horizon_s)
             try:

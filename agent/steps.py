@@ -37,6 +37,7 @@ class MemberView:
     c_i: int = 0
     at_slot: bool = False
     vel_enu_mps: np.ndarray | None = None   # its velocity then (the separation guard extrapolates)
+    mode: str | None = None                 # its vehicle's mode then
 
 
 @dataclasses.dataclass(frozen=True, slots=True)

@@ -8,7 +8,8 @@ through the grid -> single file -> grid reconfiguration at the viaduct's passage
 passage's faces. Judged by the world:
 
 * the mission completed (every agent DONE with an empty photo queue);
-* the smallest distance between two vehicles, from the simulators' ground truth, is >= 2 r_Q;
+* the smallest distance between two vehicles, from the simulators' ground truth, is >= 2 r_Q
+  (the summary names the closest pair, when, and in which phases, and the separation guard's actions);
 * photos were captured, and every one reached the RCU's store across the two routers (the drones sit
   on one router, the RCU on the other: a photo that arrives crossed the federation).
 
@@ -20,7 +21,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
-import os
 import pathlib
 
 import pytest
@@ -29,12 +29,6 @@ from loopback.report import summarise
 from loopback.run import LoopbackRun
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-#: Opt-in (SKYNET_SCALE_TEST=1): of the two runs on this machine, one passed and one broke 2 r_Q on
-#: truth (0.07 m, formation RMS 0.50 m, 53 agent stalls, worst 0.69 s). That is an open flight-safety
-#: finding at 6 drones, not a flaky bound; until it is fixed this flight must not gate CI.
-SCALE_OPT_IN = pytest.mark.skipif(os.environ.get("SKYNET_SCALE_TEST") != "1",
-                                  reason="6-drone flight: open separation finding (0.07 m on truth); "
-                                         "SKYNET_SCALE_TEST=1 runs it")
 MISSION = ROOT / "deploy" / "missions" / "viaduct-10.toml"
 UAVS = 6
 #: Real time: 6 agents and 6 SITLs take most of this 2-core machine at speed-up 1 (bench/scale.py)
@@ -43,7 +37,7 @@ R_Q_M = 0.5
 #: The run's own deadline: ~40 s of start-up, ~40 s of transfers over six layers, ~35 s of formation
 #: flight and the landing, at speed-up 1; three times that on a loaded machine ends a hung run only
 RUN_TIMEOUT_S = 600.0
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(900), SCALE_OPT_IN]
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 
 
 def test_six_drones_complete_through_federated_routers(tmp_path):
@@ -64,7 +58,8 @@ def test_six_drones_complete_through_federated_routers(tmp_path):
     s = summarise(out)
     info = json.dumps({"facts": facts, "summary": {k: s.get(k) for k in (
         "completed", "min_separation_m", "separation_source", "photos_captured", "photos_received",
-        "formation_rms_m", "formation_max_m", "agent_stalls", "mesh_latency_ms")}}, default=str)
+        "formation_rms_m", "formation_max_m", "agent_stalls", "mesh_latency_ms", "min_separation_pair",
+        "min_separation_at_s", "min_separation_phases", "guard_actions")}}, default=str)
     print(info)
     # the topology asked for: two routers, six vehicles, six agents
     assert {"gateway", "cloud-router", "rcu"} <= set(facts["children"]), info
