@@ -37,12 +37,12 @@ events on schema ``skynet.Event``. Log times (``log_time``) are the given
 from __future__ import annotations
 
 import base64
+import collections
 import json
 import math
 import os
 import pathlib
 import struct
-import queue
 import threading
 import time
 from collections.abc import Iterator, Mapping, Sequence
@@ -91,7 +91,9 @@ def _finite(x: float) -> float | None:
 # --------------------------------------------------------------------------- the log
 
 
-_STOP = object()
+#: How often the writer thread takes what is queued (s): records reach the file's chunk this late at
+#: most, far inside chunk_seconds, and the producers never wake it
+POLL_S = 0.05
 #: Payload bytes the queue may hold by default: three full-size photos.
 DEFAULT_QUEUE_MAX_BYTES = 96 * 1024 * 1024
 
@@ -147,8 +149,12 @@ class McapLog:
         self._fh.flush()
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
-        self._q: queue.Queue[Any] = queue.Queue(maxsize=queue_max)
+        # (record, payload bytes); appended under _lock, taken whole by the writer every POLL_S: no
+        # wake-up per record (a Condition.notify per record was the agent's costliest log call)
+        self._q: collections.deque[tuple[Any, int]] = collections.deque()
+        self.queue_max = int(queue_max)
         self.queue_max_bytes = int(queue_max_bytes)
+        self._wake = threading.Event()           # set by close(): the writer drains and finishes
         self.queued_bytes = 0                     # payload bytes waiting in the queue
         self._closed = False
         self._lock = threading.Lock()
@@ -158,22 +164,16 @@ class McapLog:
 
     # ------------------------------------------------------------- producer API
     def _put(self, rec: tuple[Any, ...]) -> bool:
-        if self._closed:
-            return False
         size = _record_bytes(rec)
-        with self._lock:
-            if self.queued_bytes + size > self.queue_max_bytes:
+        with self._lock:                 # close() sets _closed under it: nothing lands after the drain
+            if self._closed:
+                return False
+            if self.queued_bytes + size > self.queue_max_bytes or len(self._q) >= self.queue_max:
                 self.dropped += 1
                 return False
             self.queued_bytes += size
-        try:
-            self._q.put_nowait(rec)
-        except queue.Full:
-            with self._lock:
-                self.queued_bytes -= size
-            self.dropped += 1
-            return False
-        self.enqueued += 1
+            self._q.append((rec, size))
+            self.enqueued += 1
         return True
 
     def raw(self, key: str, payload: bytes, t_ns: int, schema: str | None = None) -> bool:
@@ -254,13 +254,7 @@ class McapLog:
                 return
             self._closed = True
         deadline = time.monotonic() + timeout
-        while self._thread.is_alive():
-            try:
-                self._q.put(_STOP, timeout=0.1)  # the queue drains while the thread lives
-                break
-            except queue.Full:
-                if time.monotonic() > deadline:
-                    break
+        self._wake.set()                 # the writer drains what is queued, then finishes the file
         self._thread.join(max(0.0, deadline - time.monotonic()))
         if self._thread.is_alive():
             raise McapLogError(f"{self.path}: writer did not finish within {timeout} s")
@@ -279,18 +273,18 @@ class McapLog:
         unflushed = 0
         try:
             while True:
-                timeout = None
-                if chunk_start is not None:
-                    timeout = max(0.0, chunk_start + self.chunk_seconds - time.monotonic())
-                try:
-                    rec = self._q.get(timeout=timeout)
-                except queue.Empty:
-                    rec = None
-                if rec is _STOP:
-                    break
-                if rec is not None:
-                    with self._lock:
-                        self.queued_bytes -= _record_bytes(rec)
+                with self._lock:
+                    batch = list(self._q)
+                    self._q.clear()
+                    self.queued_bytes -= sum(size for _rec, size in batch)
+                if not batch:
+                    if self._closed and self._wake.is_set():
+                        break
+                    wait = POLL_S
+                    if chunk_start is not None:
+                        wait = min(wait, max(0.0, chunk_start + self.chunk_seconds - time.monotonic()))
+                    self._wake.wait(wait)
+                for rec, _size in batch:
                     pos = self._fh.tell()
                     try:
                         self._write(rec)

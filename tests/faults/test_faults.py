@@ -14,11 +14,13 @@ import pytest
 
 from agent.config import AutopilotConfig
 from agent.keeper import KeeperParams
+from sitl.control.position import PositionGains
 from sitl.copter_params import DEFAULT_PARAMS, PSC_JERK_XY_MPS3, wpnav_mps
+from skynet.mission import load_mission
 
 from agent.config import FailsafeConfig
 
-from .scenarios import CLOCK_STEP_S, ENOSPC_TEXT
+from .scenarios import CLOCK_STEP_S, ENOSPC_TEXT, MISSION
 from .unit import read_policy
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
@@ -100,7 +102,11 @@ async def test_agent_killed_and_restarted_by_unit_policy(fault, tmp_path):
     # (k_pos * err, at most max_pos_corr_m): the moving goal that the feed-forward advances
     kp = KeeperParams()
     lead_m = f["err_m_at_kill"] + min(kp.k_pos * f["err_m_at_kill"], kp.max_pos_corr_m)
-    bound_m = lead_m + v * GUID_TIMEOUT_S + stop_distance_m(v)
+    # while coasting the vehicle speeds up to the feed-forward (the plan's speed, if it was still
+    # accelerating at the kill) and closes that lead, its position loop (PSC_POSXY_P) adding up to
+    # P * lead: the stop starts from that speed, not from the speed at the kill
+    v_coast = max(v, load_mission(MISSION).leg.ground_speed_mps) + PositionGains().pos_p_xy * lead_m
+    bound_m = lead_m + v_coast * GUID_TIMEOUT_S + stop_distance_m(v_coast)
     assert f["drift_while_dead_m"] <= bound_m, (f["drift_while_dead_m"], bound_m, f)
     # dead long enough (sim time) for the feed-forward to time out and the stop to end: RestartSec
     # (2 s wall) is 4 s of sim time at speed-up 2, more than GUID_TIMEOUT + the stop (2.7 s at 3 m/s)
