@@ -208,7 +208,9 @@ def test_a_circle_fence_breach_says_so_and_returns_to_launch(sitl_factory, tmp_p
                                                 60.0, 0.0, -10.0, 0, 0, 0, 0, 0, 0, 0, 0)
     wait_text(conn, "Circle fence breached", timeout=60)
     wait_msg(conn, "HEARTBEAT", lambda m: m.custom_mode == M.COPTER_MODE_RTL, timeout=10)
-    wait_msg(conn, "GLOBAL_POSITION_INT", lambda m: math.hypot(m.lat / 1e7 - HOME[0], 0) * M_PER_DEG_LAT < 3.0,
+    # home, as the telemetry says (its GPS noise and 10 Hz lag are why the truth is judged 1 m wider)
+    wait_msg(conn, "GLOBAL_POSITION_INT", lambda m: math.hypot((m.lat / 1e7 - HOME[0]) * M_PER_DEG_LAT,
+                                                               (m.lon / 1e7 - HOME[1]) * M_PER_DEG_LON) < 2.0,
              timeout=90)
     assert s.close() == 0
     rows = truth(path)
