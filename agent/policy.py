@@ -24,6 +24,7 @@ import numpy as np
 from skynet.ardupilot import CopterMode
 from skynet.messages import Phase
 from skynet.plan import Plan
+from skynet.px4 import Px4Mode
 
 from . import failsafe, guard, keeper
 from .config import AgentConfig
@@ -48,7 +49,7 @@ S_HISTORY_TICKS = 40
 #: ArduCopter's mode after its companion-link failsafe (FS_GCS_ENABLE = 7) braked the vehicle
 BRAKE_MODE = CopterMode.BRAKE.name
 #: The modes in which the vehicle flies the targets we send: ArduPilot's GUIDED, PX4's OFFBOARD
-STEERED_MODES = frozenset({CopterMode.GUIDED.name, "OFFBOARD"})
+STEERED_MODES = frozenset({CopterMode.GUIDED.name, Px4Mode.OFFBOARD.label})
 
 #: the phases the failsafe rules watch over
 _WATCHED = (Phase.INITIALISE, Phase.FORMATION, Phase.HOLD)

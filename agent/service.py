@@ -58,10 +58,9 @@ log = logging.getLogger("agent")
 
 STALL_REPORT_S = 0.25      # a control tick this late is logged as /agent/stall
 MAX_TICK_DT_S = 0.5        # a longer gap between ticks is advanced as this much (s)
-#: After a control tick this late (s) the agent was not running (starved, stopped): the telemetry and
-#: the members' states that queued meanwhile are old, though they arrive now...
-RESYNC_AFTER_S = 0.25
-#: ... so it decides again only on telemetry received this long after (s): the queues drain in
+#: After a stall (a tick STALL_REPORT_S late: the agent was not running) the telemetry and the members'
+#: states that queued meanwhile are old, though they arrive now, so it decides again only on
+#: telemetry received this long after (s): the queues drain in
 #: milliseconds, and one telemetry period (40 ms at 25 Hz) later the position is the vehicle's own
 RESYNC_S = 0.1
 FIRST_FIX_TIMEOUT_S = 15.0
@@ -372,7 +371,6 @@ class Agent:
                 # vehicle flew on its last target meanwhile; logged so that a
                 # report's odd track can be traced
                 self.event("stall", late_s=round(dt - period, 3), phase=self.policy.phase.value)
-            if dt > period + RESYNC_AFTER_S:
                 # what waited in the sockets and queues while we did not run is history: no decision
                 # on it (a hold point taken from it would fly the vehicle back to where it was)
                 resync_from = now + RESYNC_S
