@@ -6,7 +6,9 @@
 
 Prints, per mission and algorithm: min / median / worst final cost, median
 initial cost, median iterations to converge (first iteration within 0.1 %
-of the final cost), median optimiser wall time, evaluations per run and how
+of the optimiser's final cost), median wall time of the optimiser plus the
+pattern search on its best path (refine.py, the same for every algorithm;
+J is the cost after it), evaluations per optimiser run and how
 many plans passed the independent feasibility check ("fb": how many fell
 back to a path that does not double back, pipeline.non_doubling); plus ratios against
 θ-PSO side by side, and against the best-known cost: the least cost any
@@ -15,7 +17,8 @@ particles and the iterations, ``--best-seeds`` seeds each; 0 skips these
 runs). ``--generated N`` adds N missions of skynet/missiongen.py (seeds 1..N,
 3 UAVs). "med/best" is median/best - 1, "spread" (worst - best)/best. Then
 times θ-PSO at 100 particles x 300 iterations x 10 waypoints, corridor
-enumeration and initial population included (target: < 1 s on one core).
+enumeration, initial population and the pattern search included (target:
+< 1 s on one core).
 Single-threaded BLAS. The machine is shared: wall times are noisy; the
 process's CPU time beside them is what one core spends.
 """
@@ -42,7 +45,7 @@ from skynet.mission import load_mission, parse_mission  # noqa: E402
 from skynet.missiongen import random_mission  # noqa: E402
 from rcu.planning.optimisers import optimise  # noqa: E402
 from rcu.planning.pipeline import build_cost, initial_population, plan_mission  # noqa: E402
-from rcu.planning import corridors, iwp as iwp_mod  # noqa: E402
+from rcu.planning import corridors, iwp as iwp_mod, refine  # noqa: E402
 
 ALGS = ("theta-pso", "pso", "ga", "tlbo", "de")
 MISSIONS = ("deploy/missions/bridge-ch5.toml", "deploy/missions/bridge-ch6.toml", "tests/data/viaduct.toml")
@@ -64,7 +67,7 @@ def run(m, algs, seeds: int):
         for seed in range(1, seeds + 1):
             plan = plan_mission(m, algorithm=alg, seed=seed)
             res.append((plan.costs["J"], plan.costs["initial"], plan.iterations_to_converge,
-                        plan.costs["optimiser_s"], plan.evaluations, plan.feasible,
+                        plan.costs["optimiser_s"] + plan.costs["refine_s"], plan.evaluations, plan.feasible,
                         "doubling_back_fallback" in plan.costs))
             hist.setdefault(alg, []).append(plan.history)
             print(f"  {m.id} {alg:9s} seed {seed:2d}: J = {plan.costs['J']:.3f} feasible={plan.feasible}",
@@ -114,14 +117,17 @@ def time_theta_pso(repeats: int = 7):
     m = load_mission(ROOT / "deploy" / "missions" / "bridge-ch5.toml")
     m = m.replace_planner(particles=100, iterations=300, waypoints=10)
     cm = build_cost(m, iwp_mod.find_iwps(m))
-    ts, tc, cpu = [], [], []
+    ts, tc, tr, cpu = [], [], [], []
     for seed in range(repeats):
         rng = np.random.default_rng(seed)
         t0, c0 = time.perf_counter(), time.process_time()
         cs = corridors.for_cost(cm)
         tc.append(time.perf_counter() - t0)
         x0 = initial_population(m, cm, 100, rng, corridors=cs)
-        optimise("theta-pso", cm, cm.lo_vec, cm.hi_vec, x0, 300, rng)
+        res = optimise("theta-pso", cm, cm.lo_vec, cm.hi_vec, x0, 300, rng)
+        t1 = time.perf_counter()
+        refine.refine(cm, res.x)
+        tr.append(time.perf_counter() - t1)
         ts.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
     t_eval = []
@@ -133,7 +139,8 @@ def time_theta_pso(repeats: int = 7):
     print(f"\nθ-PSO 100 particles x 300 iterations x 10 waypoints (bridge-ch5, {cm.segments_per_leg} segments/leg, "
           f"{len(m.obstacles)} obstacles): min {min(ts):.3f} s, median {np.median(ts):.3f} s over {repeats} runs "
           f"(target < 1 s; CPU time, single-threaded: min {min(cpu):.3f} s, median {np.median(cpu):.3f} s), "
-          f"of which corridor enumeration median {1e3 * np.median(tc):.0f} ms; "
+          f"of which corridor enumeration median {1e3 * np.median(tc):.0f} ms, pattern search median "
+          f"{1e3 * np.median(tr):.0f} ms; "
           f"one swarm cost call: median {1e3 * np.median(t_eval):.2f} ms")
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import pathlib
 
 import numpy as np
@@ -109,3 +110,28 @@ def test_ch5_seeds_that_doubled_back_now_find_the_best_corridor(seed):
     res = optimise("theta-pso", cm, cm.lo_vec, cm.hi_vec, x0, m.planner.iterations, rng)
     assert res.cost <= (1 + MEDIAN_WITHIN) * CH5_BEST_J
     assert not doubles_back(cm.full_path(res.x), m.start, m.target)
+
+
+def test_gathered_puts_the_spare_waypoints_at_the_iwp_the_corridor_passes(viaduct):
+    _, cm0 = viaduct
+    cs = corridors.for_cost(cm0)
+    assert all(corridors.gathered(cm0, c) is None for c in cs)           # no IWP: nothing to gather at
+    c = cs[0]
+    leg = c.xy[1] - c.xy[0]
+    side = np.array([-leg[1], leg[0]]) / np.linalg.norm(leg)
+    on = c.xy[0] + 0.5 * leg                                            # mid-way along the first leg
+    for off_m, passes in ((2.0, True), (20.0, False)):                  # the IWP's zone is 5 m
+        cm = dataclasses.replace(cm0, iwp_xy=(on + off_m * side)[None], iwp_zone_m=np.array([5.0]),
+                                 iwp_r_f=np.array([cm0.r_f]), iwp_axis=np.array([[1.0, 0.0]]),
+                                 iwp_half_gap=np.array([2.0]))
+        g = corridors.gathered(cm, c)
+        if not passes:
+            assert g is None
+            continue
+        assert g.shape == (cm.waypoints, 3)
+        at = np.linalg.norm(g[:, :2] - on, axis=1) < 1e-6               # at the IWP's foot on the corridor
+        assert at.sum() == cm.waypoints - (len(c.xy) - 2)              # every waypoint but the corners
+        for corner in c.xy[1:-1]:
+            assert np.min(np.linalg.norm(g[:, :2] - corner, axis=1)) < 1e-6
+        assert not doubles_back(cm.full_path(cm.encode(g)), cm.start, cm.target)
+        assert np.all(g >= cm.lo) and np.all(g <= cm.hi)

@@ -38,6 +38,7 @@ def test_ch5_plans_feasibly_with_shipped_settings(ch5):
     straight = float(np.linalg.norm(m.target - m.start))
     assert straight <= plan.costs["J1"] < 1.2 * straight
     assert plan.costs["J"] < plan.costs["initial"]
+    assert plan.costs["J"] <= plan.costs["optimiser_J"]     # the pattern search (refine.py) never costs more
     assert plan.iwps == ()                                  # chapter 5: rigid formation
     np.testing.assert_allclose(plan.waypoints[0], m.start)
     np.testing.assert_allclose(plan.waypoints[-1], m.target)

@@ -7,7 +7,9 @@ whichever gap its first good particle found and never leaves it, so runs
 end in different gaps with costs several per cent apart. We first
 enumerate the corridors, then seed particles in each (pipeline.py): the
 swarm still refines with the thesis's cost (5.6)-(5.15); only where the
-particles start changes.
+particles start changes. A corridor that passes an IWP seeds twice: with
+its waypoints spread along it, and with its spare waypoints gathered at the
+IWP (:func:`gathered`, for the reconfiguration term J_R, 6.5).
 
 The enumeration works on the horizontal plane. Each obstacle that the
 formation cannot overfly within the altitude band (its top plus the
@@ -265,7 +267,44 @@ def waypoints(cm, corridor: Corridor) -> np.ndarray:
     linear in arc length from the start's to the target's, clipped to the altitude
     band (J3, 5.15), to the view limits where a waypoint is in front of a surface
     to inspect (J_V, cost.view_limits) and to the search box."""
-    xy = resample(corridor.xy, cm.waypoints)
+    return _with_altitudes(cm, resample(corridor.xy, cm.waypoints))
+
+
+def gathered(cm, corridor: Corridor) -> np.ndarray | None:
+    """The corridor with its spare waypoints at the IWPs it passes, (v, 3), or None
+    when it passes none within the IWP's zone (``iwp_zone_m``) or has no spare
+    waypoint. The corners are kept; the other v - corners waypoints all sit on
+    the corridor where it comes closest to those IWPs, shared out evenly, in
+    order of arc length. Why: J_R (6.5) averages the distance to the IWPs over
+    the segment nodes, and every leg has ``segments_per_leg`` of them, so a
+    leg that starts and ends at the IWP puts that many nodes on it; the
+    optimisers reach such paths only slowly from evenly spaced waypoints.
+    Altitudes as :func:`waypoints`."""
+    xy = np.asarray(corridor.xy, float)
+    legs = np.diff(xy, axis=0)
+    s = np.r_[0.0, np.cumsum(np.hypot(legs[:, 0], legs[:, 1]))]
+    spots = []
+    for q, zone in zip(np.asarray(cm.iwp_xy, float).reshape(-1, 2), cm.iwp_zone_m):
+        t = np.clip(np.einsum("ij,ij->i", q - xy[:-1], legs) / np.maximum(np.einsum("ij,ij->i", legs, legs), 1e-12),
+                    0.0, 1.0)
+        foot = xy[:-1] + t[:, None] * legs                               # nearest point of each leg
+        dist = np.hypot(*(foot - q).T)
+        i = int(np.argmin(dist))
+        if dist[i] <= zone:
+            spots.append((float(s[i] + t[i] * (s[i + 1] - s[i])), foot[i]))
+    corners = [(float(s[i]), xy[i]) for i in range(1, len(xy) - 1)]
+    spare = cm.waypoints - len(corners)
+    if not spots or spare <= 0:
+        return None
+    share = [spare // len(spots) + (j < spare % len(spots)) for j in range(len(spots))]
+    pts = sorted(corners + [sp for sp, k in zip(spots, share) for _ in range(k)], key=lambda a: a[0])
+    return _with_altitudes(cm, np.array([p for _, p in pts]))
+
+
+def _with_altitudes(cm, xy: np.ndarray) -> np.ndarray:
+    """Free waypoints (v, 3) at horizontal positions ``xy`` (v, 2): altitude linear in arc
+    length from the start's to the target's, clipped to the altitude band (J3, 5.15), to
+    the view limits (J_V) and to the search box."""
     full = np.vstack([cm.start[:2], xy, cm.target[:2]])
     s = np.r_[0.0, np.cumsum(np.hypot(*np.diff(full, axis=0).T))]
     z = cm.start[2] + (cm.target[2] - cm.start[2]) * s[1:-1] / max(s[-1], 1e-12)

@@ -3,7 +3,9 @@
 1. candidate IWPs (6.1-6.3), 2. the swarm cost J = J_F + J_R (5.6-5.15,
 6.4-6.5) plus the view altitude J_V (cost.py), 3. candidate corridors (corridors.py, not in the thesis) and the
 initial population, half of it in the corridors, 4. the optimiser (θ-PSO
-by default); a best path that doubles back or overshoots the target is
+by default), then a short pattern search on J from its best path
+(refine.py, not in the thesis; the same for every optimiser, so they compare
+fairly); a best path that doubles back or overshoots the target is
 replaced by the cheapest one that does not (:func:`non_doubling`), 5. the
 centroid reference and per-UAV trajectories with reconfiguration phases
 (6.6-6.9), 6. slot assignment and transfer paths, 7. camera triggers
@@ -23,7 +25,7 @@ from skynet import formation as fm
 from skynet.mission import Mission
 from skynet.plan import Plan, Reconfiguration, UavPlan
 
-from . import assessment, corridors as corridors_mod, feasibility, init_assign, iwp as iwp_mod, trajectory
+from . import assessment, corridors as corridors_mod, feasibility, init_assign, iwp as iwp_mod, refine, trajectory
 from .cost import CostModel
 from .optimisers import Progress, optimise
 
@@ -70,8 +72,11 @@ def build_cost(m: Mission, iwps: list[iwp_mod.Iwp]) -> CostModel:
 def initial_population(m: Mission, cm: CostModel, n: int, rng: np.random.Generator,
                        iwps: list[iwp_mod.Iwp] = (), corridors: list | None = None) -> np.ndarray:
     """(n, 3v) particles. ``CORRIDOR_FRAC`` of them start in the candidate corridors
-    (``corridors``, by default :func:`corridors.for_cost`; ``()`` for none), an equal
-    share each, the first exactly on it, the others within ``CORRIDOR_NOISE_M``.
+    (``corridors``, by default :func:`corridors.for_cost`; ``()`` for none): on each
+    corridor's evenly spread waypoints (:func:`corridors.waypoints`) and, for a
+    corridor that passes an IWP, on its waypoints gathered there
+    (:func:`corridors.gathered`), an equal share each, the first exactly on it,
+    the others within ``CORRIDOR_NOISE_M``.
     The rest as the thesis does (section 5.2.4, step 4): waypoints spread evenly
     (by arc length) along a guide line plus Gaussian noise of ``init_spread``
     times the site size per axis, clipped to the box. The guide is the straight
@@ -79,11 +84,14 @@ def initial_population(m: Mission, cm: CostModel, n: int, rng: np.random.Generat
     target instead (the IWPs are known before the optimisation, section 6.2.4)."""
     if corridors is None:
         corridors = corridors_mod.for_cost(cm)
-    n_c = int(round(CORRIDOR_FRAC * n)) if len(corridors) else 0
-    ks = np.arange(n_c) * len(corridors) // max(n_c, 1)              # corridor of each seed
-    exact = np.r_[True, ks[1:] != ks[:-1]][:n_c]
     shape = (cm.waypoints, 3)
-    seeds = np.array([corridors_mod.waypoints(cm, corridors[k]) for k in ks]).reshape((n_c,) + shape)
+    gathered = [corridors_mod.gathered(cm, c) for c in corridors]
+    templates = ([corridors_mod.waypoints(cm, c) for c in corridors]
+                 + [g for g in gathered if g is not None])
+    n_c = int(round(CORRIDOR_FRAC * n)) if len(templates) else 0
+    ks = np.arange(n_c) * len(templates) // max(n_c, 1)              # template of each seed
+    exact = np.r_[True, ks[1:] != ks[:-1]][:n_c]
+    seeds = np.array([templates[k] for k in ks]).reshape((n_c,) + shape)
     seeds += rng.normal(0.0, CORRIDOR_NOISE_M, seeds.shape) * ~exact[:, None, None]
     seeds = np.clip(seeds, cm.lo, cm.hi)
     v = cm.waypoints
@@ -133,9 +141,12 @@ def plan_mission(mission: Mission, *, algorithm: str | None = None, seed: int | 
     x0 = initial_population(m, cm, p.particles, rng, candidates, corridors)
     res = optimise(p.algorithm, cm, cm.lo_vec, cm.hi_vec, x0, p.iterations, rng, progress=progress,
                    inertia=p.inertia, c1=p.c1, c2=p.c2)
-    best_x, fallback = res.x, None
+    t_ref = time.perf_counter()
+    refined = refine.refine(cm, res.x)            # the same for every optimiser (refine.py)
+    refine_s = time.perf_counter() - t_ref
+    best_x, fallback = refined.x, None
     if feasibility.doubles_back(cm.full_path(best_x), m.start, m.target):
-        best_x, fallback = non_doubling(cm, res.x, x0, corridors)
+        best_x, fallback = non_doubling(cm, refined.x, x0, corridors)
     terms = {k: float(v[0]) for k, v in cm.terms(best_x[None]).items()}
     path = cm.full_path(best_x)
 
@@ -199,7 +210,8 @@ def plan_mission(mission: Mission, *, algorithm: str | None = None, seed: int | 
             feasibility.obstacle_margin(m, u.transfer[:, 1:4]) for u in uavs)
     costs = {"J": terms["J"], "J1": terms["J1"], "J2": terms["J2"], "J3": terms["J3"], "JR": terms["JR"],
              "JV": terms["JV"], "initial": res.initial_cost, "beta": list(p.beta), "beta_r": p.beta_r,
-             "optimiser_s": res.elapsed_s, "candidate_iwps": len(candidates), "corridors": len(corridors)}
+             "optimiser_s": res.elapsed_s, "optimiser_J": res.cost, "refine_s": refine_s,
+             "refine_evaluations": refined.evaluations, "candidate_iwps": len(candidates), "corridors": len(corridors)}
     if fallback is not None:
         costs["doubling_back_fallback"] = fallback
     return Plan(m.id, m.site.name, tuple(float(x) for x in m.site.origin), m.leg.ground_speed_mps, p.algorithm,
