@@ -134,9 +134,6 @@ class Uav1:
                 await t
 
 
-@pytest.mark.skip(reason="open finding: in 2 of 8 recent runs the agent wrote nothing to its MCAP and answered no "
-                         "take-off within 60 s after printing 'ready' (a hang at start, cause not found); "
-                         "the hold and after-hold behaviour is flown by tests/faults and test_silent_member_flight")
 @pytest.mark.parametrize("after_hold,then", [("continue", messages.Phase.FORMATION),
                                             ("land", messages.Phase.LAND)])
 async def test_silent_neighbour_with_live_token_holds_then_after_hold(after_hold, then, spawn, free_ports,

@@ -14,6 +14,7 @@ import pytest
 
 from conftest import PROCS
 from skynet import config, keys
+from skynet.mesh.session import NO_SERVER_RETRY_S
 from skynet.mesh import (Mesh, MeshClosed, MeshConfig, Mode, Policy, QoS, QueryTimeout,
                          RemoteError)
 
@@ -222,6 +223,24 @@ async def test_query_across_processes_large_payload_and_error(spawn, free_port) 
             await mesh.request("t/q/fail", b"x", timeout=10)
         with pytest.raises(QueryTimeout):
             await mesh.request("t/q/nobody", b"x", timeout=1)
+    server.stop()
+
+
+async def test_a_request_sent_before_its_server_is_up_is_answered_once_the_server_is(spawn, free_port) -> None:
+    """A command sent just after a node started, before its queryable reached us: the
+    query is sent again until the server answers, within the one timeout. Nobody
+    serving at all still ends in QueryTimeout, after the timeout, not at once."""
+    async with Mesh.open(local_cfg(free_port)) as mesh:
+        asked = asyncio.create_task(mesh.request("t/q/echo", b"early", timeout=60))
+        await asyncio.sleep(0.5)
+        assert not asked.done()  # no server yet: waiting, not failed
+        server = spawn(PEER, "serve", "--connect", ep(free_port))
+        assert await asked == b"5 " + hashlib.sha256(b"early").hexdigest().encode()
+        t0 = time.monotonic()
+        with pytest.raises(QueryTimeout):
+            await mesh.request("t/q/nobody", b"x", timeout=1.0)
+        # the whole timeout was waited (Zenoh itself finishes such a query at once)
+        assert time.monotonic() - t0 >= 1.0 - NO_SERVER_RETRY_S
     server.stop()
 
 

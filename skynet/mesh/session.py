@@ -36,6 +36,8 @@ PUBLISHER_CACHE_KEYS = 256
 
 #: Extra wait (s) past a query's own timeout for Zenoh to report it finished.
 _FINISH_GRACE_S = 5.0
+#: how often a small query nobody serves yet is sent again, until its timeout (s)
+NO_SERVER_RETRY_S = 0.05
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -301,8 +303,32 @@ class Mesh:
     async def query(self, key: str, payload: bytes | None = None, *, timeout: float = 5.0,
                     qos: QoS = QoS.CONTROL, all_targets: bool = False) -> list[Reply]:
         """Send a query and collect its replies until all repliers finished
-        or ``timeout`` s passed. Raises QueryTimeout when there is no reply."""
+        or ``timeout`` s passed. Raises QueryTimeout when there is no reply.
+
+        A small query that Zenoh finishes at once with no reply found no
+        queryable on the key: its node may be up while its declaration is
+        still on the way (a command sent just after the node said it was
+        ready, a link being set up). It is sent again, every
+        ``NO_SERVER_RETRY_S`` s, until the timeout. Not sent again after any
+        reply, nor when a queryable was reached (every SkyNet queryable
+        answers, ok or error), nor above ``LARGE_PAYLOAD_BYTES``: a photo
+        is not re-sent through a router, the forwarder has its own backoff."""
         self._check()
+        loop = self._loop
+        deadline = loop.time() + timeout
+        retry = payload is None or len(payload) <= LARGE_PAYLOAD_BYTES
+        while True:
+            remaining = max(deadline - loop.time(), 0.001)
+            replies, finished = await self._query_once(key, payload, remaining, qos, all_targets)
+            if replies:
+                return replies
+            if not (retry and finished and deadline - loop.time() > NO_SERVER_RETRY_S):
+                raise QueryTimeout(key, timeout)
+            await asyncio.sleep(NO_SERVER_RETRY_S)
+
+    async def _query_once(self, key: str, payload: bytes | None, timeout: float, qos: QoS,
+                          all_targets: bool) -> tuple[list[Reply], bool]:
+        """One Zenoh get: its replies, and whether Zenoh finished it before ``timeout``."""
         z = ZENOH_QOS[qos]
         done: asyncio.Future[None] = self._loop.create_future()
         replies: list[Reply] = []
@@ -331,6 +357,7 @@ class Mesh:
         if payload is not None:
             kwargs["payload"] = payload
         handler = zenoh.handlers.Callback(on_reply, on_done)
+        t0 = loop.time()
         if payload is not None and len(payload) > LARGE_PAYLOAD_BYTES:
             await asyncio.to_thread(self._s.get, key, handler, **kwargs)
         else:
@@ -340,9 +367,8 @@ class Mesh:
         except TimeoutError:
             pass  # Zenoh failed to finalise: report what arrived
         await asyncio.sleep(0)
-        if not replies:
-            raise QueryTimeout(key, timeout)
-        return list(replies)
+        # finished early: Zenoh's own timeout was not what ended the query
+        return list(replies), done.done() and loop.time() - t0 < 0.5 * timeout
 
     async def request(self, key: str, payload: bytes | None = None, *, timeout: float = 5.0,
                       qos: QoS = QoS.CONTROL) -> bytes:
