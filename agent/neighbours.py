@@ -179,7 +179,8 @@ class Neighbours:
         docstring); every accepted one is logged raw."""
         # plausible(): garbage is refused on Zenoh's thread, so that a flood on a
         # member's key cannot displace its real state pending there (newest only)
-        async with mesh.subscribe(key, qos, prefilter=cls.plausible) as sub:
+        # remote_only: our own puts on these keys never reach the callback (no GIL, no decode)
+        async with mesh.subscribe(key, qos, prefilter=cls.plausible, remote_only=True) as sub:
             self._subs.append(sub)
             async for s in sub:
                 try:

@@ -64,6 +64,9 @@ sys.path.insert(0, str(HERE.parent / "_procs"))
 
 import benchlib as B  # noqa: E402
 
+sys.path.insert(0, str(B.ROOT))
+from agent.autopilot.mavlink import DEFAULT_RATES_HZ  # noqa: E402
+
 #: takeoff commands per agent before the run gives up (the machine is shared and often starved)
 TAKEOFF_ATTEMPTS = 3
 
@@ -175,7 +178,8 @@ async def run(a: argparse.Namespace) -> dict:
                                   "--sitl", f"tcp:127.0.0.1:{base_sitl}", "--site", site,
                                   "--listen", f"tcp/127.0.0.1:{base_port}",
                                   *[x for p in agent_ports + [obs_port] for x in ("--connect", f"tcp/127.0.0.1:{p}")],
-                                  "--state-hz", str(a.hz), "--telemetry-hz", str(a.telemetry_hz or 25.0)])
+                                  "--state-hz", str(a.hz), "--telemetry-hz", str(a.telemetry_hz or 25.0),
+                                  *[x for m, hz in DEFAULT_RATES_HZ.items() for x in ("--rate", f"{m}={hz:g}")]])
         base.wait_line("baseline ready", 120)
         pids = {u: p.popen.pid for u, p in agents.items()}
         pids[0] = base.popen.pid   # row 0: the baseline

@@ -25,18 +25,15 @@ import time
 import zenoh
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-#: the agent's stream requests (agent/autopilot/mavlink/telemetry.py DEFAULT_RATES_HZ), position and
-#: attitude overridden by --telemetry-hz as bench/_procs/agent_rates.py does for the agents
+#: the streams asked for when no --rate is given (bench/agent_load.py passes the agent's own,
+#: agent/autopilot/mavlink/telemetry.py DEFAULT_RATES_HZ); position and attitude at --telemetry-hz
 RATES_HZ = {
-    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 20.0,
+    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 25.0,
     mavlink.MAVLINK_MSG_ID_ATTITUDE: 20.0,
-    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 10.0,
     mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 2.0,
     mavlink.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
-    mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
     mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 2.0,
     mavlink.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
-    mavlink.MAVLINK_MSG_ID_VFR_HUD: 2.0,
 }
 STATE_BYTES = 330    # an encoded UavState
 STATUS_BYTES = 300   # an encoded UavStatus
@@ -53,6 +50,8 @@ def main() -> int:
     ap.add_argument("--telemetry-hz", type=float, default=25.0)
     ap.add_argument("--target-hz", type=float, default=20.0)
     ap.add_argument("--status-hz", type=float, default=2.0)
+    ap.add_argument("--rate", action="append", default=[], metavar="MSG_ID=HZ",
+                    help="a stream to ask for (repeatable; default RATES_HZ)")
     a = ap.parse_args()
 
     conf = zenoh.Config()
@@ -86,7 +85,7 @@ def main() -> int:
         with lock:
             sock.sendall(msg.pack(mav))
 
-    rates = dict(RATES_HZ)
+    rates = {int(k): float(v) for k, v in (r.split("=") for r in a.rate)} if a.rate else dict(RATES_HZ)
     rates[mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT] = rates[mavlink.MAVLINK_MSG_ID_ATTITUDE] = a.telemetry_hz
     send(mav.request_data_stream_encode(1, 1, mavlink.MAV_DATA_STREAM_ALL, 10, 1))
     for msg_id, hz in rates.items():
