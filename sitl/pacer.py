@@ -1,17 +1,21 @@
 """The simulation pacer: advances a vehicle in simulated time at ``speedup`` times the wall clock.
 
-It runs the physics steps that are due in slices of at most ``SLICE_STEPS`` steps and calls
-``on_slice`` after each slice, then sleeps until the next slice is due, or until the simulated time
-``on_slice`` returned (the next telemetry message, camera capture or truth sample it has due), if
-that comes first. So a vehicle wakes 50 times a second of simulated time (SLICE_STEPS at 400 Hz) plus
-once per message due between two slices, not at a fixed fine tick: each wake costs an event-loop
-turn, a timer and the slice's bookkeeping, which at 200 wakes a second was a fifth of a vehicle's CPU.
-Messages still go out at their due times (to the wake), stamped with the state they carry.
+It wakes when ``on_slice`` has something due (it returns the simulated time of the next telemetry
+message, camera capture or truth sample), and at least every ``SLICE_STEPS`` physics steps; at a wake
+it runs the physics steps due (each 400 Hz step on its own, the control loops at their rates) and then
+``on_slice``. The streams and the truth log are due on grids of simulated time (a 25 Hz message at
+multiples of 40 ms, a 20 Hz one at multiples of 50 ms), so their due times coincide and a flying vehicle
+wakes ~40 times a second, not once per message: each wake costs an event-loop turn, a timer and the
+slice's bookkeeping, and the steps after a sleep run slower than in a tight loop (cold caches).
+
+A burst of steps (catching up after a moment starved of CPU) is cut at each due time, so every message
+and truth sample in it is still stamped with the state of its own moment.
 """
 
 from __future__ import annotations
 
 import asyncio
+import math
 import time
 from collections.abc import Callable
 
@@ -21,8 +25,16 @@ from sitl.vehicle import Vehicle
 TICK_WALL_S = 0.05
 #: Shortest sleep, s of wall clock (a wake due now still yields to the links' I/O)
 MIN_SLEEP_WALL_S = 0.0005
-#: Physics steps per slice between two ``on_slice`` calls (8 steps = 20 ms at 400 Hz)
-SLICE_STEPS = 8
+#: Most physics steps between two ``on_slice`` calls (20 steps = 50 ms at 400 Hz): what ``on_slice``
+#: drains without a due time (STATUSTEXT, mission-protocol timeouts) waits at most this long
+SLICE_STEPS = 20
+#: Steps past the next due time still run before its ``on_slice`` (a wake is up to a millisecond late:
+#: the event loop's timers are whole milliseconds), rather than a second ``on_slice`` for them
+LATE_STEPS = 2
+#: A wake up to this much wall time (s) before the time it was set for runs the steps up to that time: the
+#: timers of uvloop (libuv) are whole milliseconds and fire up to one early, and a wake one step short
+#: of its due time would take a second wake a step later
+TIMER_SLACK_WALL_S = 0.001
 #: Starved of CPU for up to this much wall time (s), the simulation catches up (a burst of steps, ~50 us
 #: each): the world does not pause for one vehicle while the others' go on, which in a loopback run would
 #: show up as formation error and lost separation no flight has. Beyond it (a machine that cannot keep up
@@ -62,6 +74,8 @@ class Pacer:
         self._wall0_s = time.monotonic()
         self._sim0_s = v.t_s
         max_backlog_sim_s = MAX_BACKLOG_WALL_S * self.speedup
+        slack_sim_s = TIMER_SLACK_WALL_S * self.speedup
+        wake_sim: float | None = None
         while not stop.is_set():
             target = self._sim0_s + (time.monotonic() - self._wall0_s) * self.speedup
             if target - v.t_s > max_backlog_sim_s:
@@ -69,18 +83,28 @@ class Pacer:
                 self._sim0_s = v.t_s + max_backlog_sim_s
                 self._wall0_s = time.monotonic()
                 target = self._sim0_s
+            elif wake_sim is not None and target < wake_sim <= target + slack_sim_s:
+                target = wake_sim
             # +1e-6: a wake timed for a step boundary runs that step despite float rounding
             n = int((target - v.t_s) / dt + 1e-6)
             while n > 0:
-                k = min(n, SLICE_STEPS)
+                k = min(n, self._steps_to(self._wanted_s, dt))
+                if n - k <= LATE_STEPS:
+                    k = n
                 v.advance(k * dt)
                 self.steps_run += k
                 n -= k
                 self._wanted_s = self.on_slice()
-            wake_sim = v.t_s + SLICE_STEPS * dt
-            wanted = self._wanted_s
-            if wanted is not None and v.t_s < wanted < wake_sim:
-                wake_sim = wanted
+            wake_sim = v.t_s + self._steps_to(self._wanted_s, dt) * dt
             wake_wall = self._wall0_s + (wake_sim - self._sim0_s) / self.speedup
             delay = wake_wall - time.monotonic()
             await asyncio.sleep(min(max(delay, MIN_SLEEP_WALL_S), TICK_WALL_S))
+
+    def _steps_to(self, wanted_s: float | None, dt: float) -> int:
+        """Physics steps (1..SLICE_STEPS) from now to the step at or after ``wanted_s``; SLICE_STEPS when
+        nothing is due ahead (None, or a time ``on_slice`` has passed without acting on it, such as a
+        capture pending on a vehicle without a camera)."""
+        if wanted_s is None or wanted_s <= self.v.t_s:
+            return SLICE_STEPS
+        # -1e-6: a due time on a step boundary is reached at that step despite float rounding
+        return max(1, min(SLICE_STEPS, math.ceil((wanted_s - self.v.t_s) / dt - 1e-6)))

@@ -13,7 +13,8 @@ instead, on topic ``/uavN/sitl/truth`` (schema ``skynet.Event``, JSON; N the veh
 where ``alt_amsl_m`` is the altitude above mean sea level (home AMSL + height, the datum of MAVLink's
 GLOBAL_POSITION_INT.alt), and ``alt_m`` is the same AMSL value under the field name older readers use
 
-at ``rate_hz`` of simulated time, each stamped with the wall clock
+at ``rate_hz`` of simulated time (at the multiples of its period since boot, where the 20 Hz
+telemetry streams fall due too: the pacer wakes once for both), each stamped with the wall clock
 (time.time_ns, the clock every process of a loopback run shares) at which
 the pacer meant that simulated moment to happen: after a moment starved
 of CPU the simulation catches up in a burst, and its states keep their
@@ -23,6 +24,7 @@ Older logs have the same channels as ``/sitl/truth`` and ``/sitl/fix``.
 
 from __future__ import annotations
 
+import math
 import pathlib
 import time
 
@@ -58,9 +60,11 @@ class TruthLog:
     def sample(self, v: Vehicle, t_ns: int | None = None) -> None:
         """Log the vehicle's state if a period of sim time has passed since the
         last one, stamped ``t_ns`` (UTC ns; default now)."""
-        if v.t_s < self._next_s:
+        # 1e-9 s: a sample due on the step it is taken at despite float rounding of the time
+        if v.t_s + 1e-9 < self._next_s:
             return
-        self._next_s = v.t_s + self.period_s
+        # the next multiple of the period
+        self._next_s = (math.floor(v.t_s / self.period_s + 1e-9) + 1) * self.period_s
         sim = v.sim
         pos = sim.pos_enu_m
         if self._to_geodetic is None:

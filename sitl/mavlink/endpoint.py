@@ -29,6 +29,11 @@ from sitl.truth import TruthLog
 from sitl.vehicle import Event, StatusText, Vehicle
 from sitl.vehicle_config import Dialect
 
+try:  # skynet[fast]: an event loop that costs less CPU per wake-up (a vehicle wakes ~60 times a second)
+    import uvloop
+except ImportError:
+    uvloop = None
+
 #: A client that does not read loses telemetry, not the vehicle: writes stop above this backlog, bytes
 WRITE_BUFFER_LIMIT = 1 << 20
 #: TCP read size, bytes
@@ -93,7 +98,7 @@ class Endpoint:
                 writer.write(b)
 
         link = Link(f"tcp:{writer.get_extra_info('peername')}", send, self.v.cfg.sysid, self.v.t_s,
-                    self.signing, self._new_link_id(), self.rates)
+                    self.signing, self._new_link_id(), self.rates, stream=True)
         self.links.append(link)
         try:
             while not self.stop_event.is_set():
@@ -246,8 +251,9 @@ class Endpoint:
 
 def serve(vehicle: Vehicle, port: int | None, instance: int = 0, speedup: float = 1.0, outs: list[str] | None = None,
           signing_key: bytes | None = None, truth: TruthLog | None = None, udp_local_port: int = 0) -> int:
-    """Run the endpoint until SIGTERM/SIGINT; prints the ready line (the TCP port, or without one the
-    UDP outputs). Returns the exit code. ``truth`` is sampled as the simulation runs and closed at the end."""
+    """Run the endpoint until SIGTERM/SIGINT, on uvloop when it is installed (else asyncio's own loop);
+    prints the ready line (the TCP port, or without one the UDP outputs). Returns the exit code.
+    ``truth`` is sampled as the simulation runs and closed at the end."""
 
     async def main() -> None:
         ep = Endpoint(vehicle, port, instance, speedup, outs, signing_key=signing_key, truth=truth,
@@ -261,7 +267,10 @@ def serve(vehicle: Vehicle, port: int | None, instance: int = 0, speedup: float 
         await ep.run(ready)
 
     try:
-        asyncio.run(main())
+        if uvloop is not None:
+            uvloop.run(main())
+        else:
+            asyncio.run(main())
     finally:
         if truth is not None:
             truth.close()

@@ -18,12 +18,15 @@ class Link:
     """One client: its own parser, sequence numbers and message rates (reset per connection).
 
     ``send(bytes)`` writes a packet; ``now_s`` is the simulated time the link opens at; with
-    ``signing``, outgoing packets are signed with ``link_id``."""
+    ``signing``, outgoing packets are signed with ``link_id``. On a ``stream`` link (TCP) several packets
+    may go in one write; otherwise (UDP) each packet is its own datagram."""
 
     def __init__(self, name: str, send: Callable[[bytes], object], sysid: int, now_s: float,
-                 signing: Signing | None = None, link_id: int = 0, default_rates_hz: dict[int, float] | None = None):
+                 signing: Signing | None = None, link_id: int = 0, default_rates_hz: dict[int, float] | None = None,
+                 stream: bool = False):
         self.name = name
         self._send = send
+        self.stream = stream
         self.link_id = link_id
         self.enc = M.MAVLink(None, srcSystem=sysid, srcComponent=AUTOPILOT_COMPONENT)
         if signing is not None:
@@ -42,6 +45,20 @@ class Link:
             return
         try:
             self._send(msg.pack(self.enc))
+        except (OSError, RuntimeError):
+            self.closed = True
+
+    def send_all(self, msgs) -> None:
+        """Pack and write ``msgs`` in order (None is skipped): on a stream link in one write, one
+        system call for all the messages of a wake."""
+        if not self.stream:
+            for msg in msgs:
+                self.send(msg)
+            return
+        if self.closed:
+            return
+        try:
+            self._send(b"".join([msg.pack(self.enc) for msg in msgs if msg is not None]))
         except (OSError, RuntimeError):
             self.closed = True
 

@@ -1,11 +1,14 @@
 """Telemetry streams: REQUEST_DATA_STREAM groups, MAV_CMD_SET_MESSAGE_INTERVAL, and sending what is due.
 
 Rates are per link (:class:`sitl.mavlink.link.Link`) and reset on reconnect; all times are simulated
-seconds, so a speedup changes nothing but the wall clock.
+seconds, so a speedup changes nothing but the wall clock. A stream starts at once and then is due at
+the multiples of its interval in simulated time since boot: streams of different rates fall due
+together (25 Hz and 20 Hz share every 200 ms, 2 Hz lands on both), and the pacer wakes once for them.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 
 from pymavlink.dialects.v20 import ardupilotmega as M
@@ -68,20 +71,27 @@ def set_message_interval(link: Link, msgid: int, interval_us: float, now_s: floa
     return MavResult.ACCEPTED
 
 
+def next_due_s(interval_s: float, now_s: float) -> float:
+    """The first multiple of ``interval_s`` after ``now_s`` (s of simulated time): the phase stays on the
+    grid, and slots missed (a starved moment) are skipped instead of sent in a burst."""
+    return (math.floor((now_s + DUE_EPSILON_S) / interval_s) + 1) * interval_s
+
+
 def send_due(links: Iterable[Link], tel: Telemetry, now_s: float) -> None:
     """Send every link what :meth:`Telemetry.poll` has now and the streamed messages due at ``now_s``
-    (each message built once for all links)."""
+    (each message built once for all links, and each link's written at once)."""
     cache: dict = {}
     links = list(links)
-    for msg in tel.poll():
-        for link in links:
-            link.send(msg)
+    events = tel.poll()
     for link in links:
-        for mid, interval in list(link.interval_s.items()):
-            due = link.due_s.get(mid, now_s)
+        out = list(events)
+        due_s = link.due_s
+        for mid, interval in link.interval_s.items():
+            due = due_s.get(mid, now_s)
             if now_s + DUE_EPSILON_S >= due:
                 if mid not in cache:
                     cache[mid] = tel.build(mid)
-                link.send(cache[mid])
-                # keep the phase; skip missed slots instead of bursting
-                link.due_s[mid] = due + interval if due + interval > now_s else now_s + interval
+                out.append(cache[mid])
+                due_s[mid] = next_due_s(interval, now_s)
+        if out:
+            link.send_all(out)
