@@ -9,6 +9,10 @@ The camera is a :class:`sitl.camera_api.TriggeredCamera`; without one on the veh
 from __future__ import annotations
 
 import asyncio
+import concurrent.futures
+import contextlib
+import os
+import threading
 from collections.abc import Callable
 
 import numpy as np
@@ -28,6 +32,33 @@ IDENTITY_QUAT_WXYZ = (1.0, 0.0, 0.0, 0.0)
 DIGICAM_SHOOT_PARAM = 4
 NS_PER_S = 1e9
 NS_PER_US = 1000
+#: Niceness of the threads that render the frames: the agents' own (0). The loopback runs the SITL
+#: above the agents' priority so that the simulated world keeps real time; a frame's rendering is
+#: the camera's work (another chip on a real drone) and must not take the CPU from the agents first:
+#: at the SITL's priority, ten vehicles rendering at once starved every agent of a 2-core machine
+#: for up to 0.8 s. Not lower than the agents' either: a frame rendered after its flight ended
+#: never reaches the agent.
+RENDER_NICE = 0
+#: Frames one vehicle renders at once (triggers come seconds apart; a burst waits its turn)
+RENDER_THREADS = 2
+
+_render_pool: concurrent.futures.ThreadPoolExecutor | None = None
+
+
+def _render_thread_priority() -> None:
+    # Linux: PRIO_PROCESS with a thread id sets that thread's niceness alone (raising it needs no privilege)
+    with contextlib.suppress(OSError, AttributeError):
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), RENDER_NICE)
+
+
+def render_pool() -> concurrent.futures.ThreadPoolExecutor:
+    """The process's camera threads, at RENDER_NICE (created on the first capture)."""
+    global _render_pool
+    if _render_pool is None:
+        _render_pool = concurrent.futures.ThreadPoolExecutor(
+            max_workers=RENDER_THREADS, thread_name_prefix="camera", initializer=_render_thread_priority)
+    return _render_pool
+
 
 __all__ = ["CameraTrigger", "CaptureResult", "TriggeredCamera"]
 
@@ -100,5 +131,5 @@ class CameraTrigger:
                 tb, t_ns // NS_PER_US, CAMERA_ID, deg_e7(lat), deg_e7(lon), mm(alt_amsl_m), mm(pos[2]),
                 [float(x) for x in q], index, ok, url.encode()[:FILE_URL_LEN]))
 
-        fut = loop.run_in_executor(None, v.camera.capture, index, t_ns, pos, att, lat, lon, alt_amsl_m)
+        fut = loop.run_in_executor(render_pool(), v.camera.capture, index, t_ns, pos, att, lat, lon, alt_amsl_m)
         fut.add_done_callback(done)
