@@ -71,7 +71,7 @@ async def until(run: LoopbackRun, pred, timeout: float, what: str) -> None:
 
 @pytest.mark.xfail(strict=False, reason=(
     "open safety finding (closing note, session 6): on a loaded 2-core machine the member behind the frozen "
-    "head came within 0.065-0.79 m of another on the truth in 4 of 11 runs (one in the full suite), with today's SITL "
+    "head came within 0.065-0.79 m of another on the truth in 5 of 18 runs (one in the full suite), with today's SITL "
     "pacer or planner reverted too; unloaded it passes (1.6-2.5 m). Kept running so that each run reports it"))
 def test_frozen_head_of_file_is_not_closed_on(tmp_path):
     out = tmp_path / "run"
