@@ -23,7 +23,7 @@ import math
 import pathlib
 import time
 
-from skynet import frames, keys, mcaplogging
+from skynet import eventloop, frames, keys, mcaplogging
 from skynet.lifecycle import Lifecycle, install_shutdown
 from skynet.linkmon import LinkMonitor
 from skynet.mcaplog import LogLevel, McapLog
@@ -49,11 +49,6 @@ from .status import STARTING, health_text, uav_status
 from .telemetry import Telemetry
 from .vehicle import GUIDED_MODE, enu_of, guided, make_autopilot, send_target, set_start_params
 
-try:  # skynet[fast]: a cheaper event loop for small boards
-    import uvloop
-except ImportError:
-    uvloop = None
-
 log = logging.getLogger("agent")
 
 STALL_REPORT_S = 0.25      # a control tick this late is logged as /agent/stall
@@ -77,11 +72,8 @@ def mono_s() -> float:
 
 
 def run_agent(agent: Agent) -> int:
-    """Run ``agent`` to its end on uvloop when it is installed (skynet[fast]: its loop
-    costs less CPU per wake-up), else on asyncio's own loop."""
-    if uvloop is not None:
-        return uvloop.run(agent.run())
-    return asyncio.run(agent.run())
+    """Run ``agent`` to its end (skynet.eventloop: on uvloop when it is installed)."""
+    return eventloop.run(agent.run())
 
 
 def plan_answers_authenticated(mesh: MeshConfig) -> bool:

@@ -43,6 +43,17 @@ MAX_BACKLOG_WALL_S = 1.0
 NS_PER_S = 1e9
 
 
+#: Slack on "is this time on the grid yet", s of simulated time (float rounding of the step sums)
+GRID_EPSILON_S = 1e-9
+
+
+def next_on_grid(period_s: float, now_s: float) -> float:
+    """The first multiple of ``period_s`` after ``now_s`` (s of simulated time since boot): the streams
+    and the truth log fall due on these grids, so that their due times coincide and one wake serves
+    them; slots missed (a starved moment) are skipped instead of sent in a burst."""
+    return (math.floor((now_s + GRID_EPSILON_S) / period_s) + 1) * period_s
+
+
 class Pacer:
     """Runs ``vehicle`` against the wall clock until ``stop`` is set. ``on_slice()`` may return the
     simulated time (s) of the next thing it has due, or None."""

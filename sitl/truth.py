@@ -24,13 +24,13 @@ Older logs have the same channels as ``/sitl/truth`` and ``/sitl/fix``.
 
 from __future__ import annotations
 
-import math
 import pathlib
 import time
 
 from skynet.mcaplog import McapLog
 from skynet.mcaptopics import uav_frame, uav_ns, uav_topic
 from skynet.geodesy import EnuToGeodetic
+from sitl.pacer import GRID_EPSILON_S, next_on_grid
 from sitl.vehicle import Vehicle
 
 #: The topics of vehicle N's truth: uav_topic(N, *TOPIC_PARTS).
@@ -60,11 +60,10 @@ class TruthLog:
     def sample(self, v: Vehicle, t_ns: int | None = None) -> None:
         """Log the vehicle's state if a period of sim time has passed since the
         last one, stamped ``t_ns`` (UTC ns; default now)."""
-        # 1e-9 s: a sample due on the step it is taken at despite float rounding of the time
-        if v.t_s + 1e-9 < self._next_s:
+        # a sample due on the step it is taken at despite float rounding of the time
+        if v.t_s + GRID_EPSILON_S < self._next_s:
             return
-        # the next multiple of the period
-        self._next_s = (math.floor(v.t_s / self.period_s + 1e-9) + 1) * self.period_s
+        self._next_s = next_on_grid(self.period_s, v.t_s)
         sim = v.sim
         pos = sim.pos_enu_m
         if self._to_geodetic is None:

@@ -11,6 +11,7 @@ from collections.abc import Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as M
 
+from skynet import eventloop
 from skynet.lifecycle import install_shutdown
 from sitl.mavlink import ftp, logs, params
 from sitl.mavlink.camera_trigger import CameraTrigger
@@ -28,11 +29,6 @@ from sitl.auto import MissionProgress
 from sitl.truth import TruthLog
 from sitl.vehicle import Event, StatusText, Vehicle
 from sitl.vehicle_config import Dialect
-
-try:  # skynet[fast]: an event loop that costs less CPU per wake-up (a vehicle wakes ~60 times a second)
-    import uvloop
-except ImportError:
-    uvloop = None
 
 #: A client that does not read loses telemetry, not the vehicle: writes stop above this backlog, bytes
 WRITE_BUFFER_LIMIT = 1 << 20
@@ -267,10 +263,7 @@ def serve(vehicle: Vehicle, port: int | None, instance: int = 0, speedup: float 
         await ep.run(ready)
 
     try:
-        if uvloop is not None:
-            uvloop.run(main())
-        else:
-            asyncio.run(main())
+        eventloop.run(main())
     finally:
         if truth is not None:
             truth.close()

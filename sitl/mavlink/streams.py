@@ -8,7 +8,6 @@ together (25 Hz and 20 Hz share every 200 ms, 2 Hz lands on both), and the pacer
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable
 
 from pymavlink.dialects.v20 import ardupilotmega as M
@@ -18,6 +17,7 @@ from sitl.mavlink.gcs_telemetry import GCS_MESSAGES
 from sitl.mavlink.link import DEFAULT_RATES_HZ, Link
 from sitl.mavlink.telemetry import Telemetry
 from sitl.mavlink.wire import US_PER_S
+from sitl.pacer import next_on_grid
 from sitl.vehicle_config import Dialect
 
 #: REQUEST_DATA_STREAM groups (ArduCopter's GCS_Mavlink.cpp stream membership, reduced to what we send)
@@ -71,12 +71,6 @@ def set_message_interval(link: Link, msgid: int, interval_us: float, now_s: floa
     return MavResult.ACCEPTED
 
 
-def next_due_s(interval_s: float, now_s: float) -> float:
-    """The first multiple of ``interval_s`` after ``now_s`` (s of simulated time): the phase stays on the
-    grid, and slots missed (a starved moment) are skipped instead of sent in a burst."""
-    return (math.floor((now_s + DUE_EPSILON_S) / interval_s) + 1) * interval_s
-
-
 def send_due(links: Iterable[Link], tel: Telemetry, now_s: float) -> None:
     """Send every link what :meth:`Telemetry.poll` has now and the streamed messages due at ``now_s``
     (each message built once for all links, and each link's written at once)."""
@@ -92,6 +86,6 @@ def send_due(links: Iterable[Link], tel: Telemetry, now_s: float) -> None:
                 if mid not in cache:
                     cache[mid] = tel.build(mid)
                 out.append(cache[mid])
-                due_s[mid] = next_due_s(interval, now_s)
+                due_s[mid] = next_on_grid(interval, now_s)
         if out:
             link.send_all(out)
