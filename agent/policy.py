@@ -237,10 +237,14 @@ class FlightPolicy:
         """The separation guard (agent/guard, eq. 6.1) on the step's target; an event when it starts
         or stops acting, naming the neighbour and the distance."""
         ts = self.cfg.flight.time_scale          # the states' age is wall time; the vehicles fly sim time
-        # a neighbour brakes its share only while its agent is heard and its vehicle flies its targets
-        near = [(m, guard.predicted(v.pos_enu_m, v.vel_enu_mps, v.age_s * ts), v.vel_enu_mps,
+        # a neighbour brakes its share only while its agent is heard and its vehicle flies its targets;
+        # a silent one (not heard within stale_s) is still in the air, braking to where its stop takes it,
+        # until it is given up for good (then the failsafe has decided to fly on without it)
+        near = [(m, *guard.predicted_state(v.pos_enu_m, v.vel_enu_mps, v.age_s * ts),
                  v.age_s * ts if v.mode in STEERED_MODES else float("inf"))
                 for m, v in picture.fresh.items()]
+        near += [(m, *guard.predicted_state(v.pos_enu_m, v.vel_enu_mps, v.age_s * ts), float("inf"))
+                 for m, v in picture.silent.items() if m not in self.dropped]
         g = guard.guard(own.pos_enu_m, own.vel_enu_mps, step.target.pos_enu_m, step.target.vel_enu_mps, near,
                         float(self.plan.uav_radius_m))
         if g.closest_uav != self.guarding:
@@ -339,18 +343,25 @@ class FlightPolicy:
         hist = self.s_hist
         s_meas = (float(np.interp(own.t_meas_s, [h[0] for h in hist], [h[1] for h in hist]))
                   if hist else self.s)
-        err_vec = np.asarray(self.plan.reference(self.id, s_meas)[0]) - own.pos_enu_m
+        ref_meas, path_vel = self.plan.reference(self.id, s_meas)
+        err_vec = np.asarray(ref_meas) - own.pos_enu_m
         self.err_m = float(np.linalg.norm(err_vec))
         # a member rejoining (progress unknown, < 0): brake the reference and wait for it; and wait
         # while our vehicle does not fly our targets (braked by its failsafe, taken over): a
         # reference running on without it would lead the others into it
         rejoining = any(v.progress_s < 0.0 for v in fresh.values())
-        self.s, self.rate = keeper.advance(self.s, others_s, self.err_m, dt_s * ts, self.plan.duration_s, kp,
-                                           self.rate, wait=rejoining or braking or own.mode not in STEERED_MODES)
+        s_before = self.s
+        self.s, self.rate = keeper.advance(self.s, others_s, keeper.lag_m(err_vec, path_vel), dt_s * ts,
+                                           self.plan.duration_s, kp, self.rate,
+                                           wait=rejoining or braking or own.mode not in STEERED_MODES)
         hist.append((now_s, self.s))
+        # the reference's own speed: the rate, or less while the consensus cap holds s back (a rate
+        # fed forward over a reference that does not move drives the vehicle ahead of it)
+        moved = (self.s - s_before) / (dt_s * ts) if dt_s > 0 else self.rate
+        ff_rate = min(self.rate, max(moved, 0.0))
         ref_pos, _ = self.plan.reference(self.id, self.s)
         _, ref_vel = self.plan.reference(self.id, self.s + kp.vel_lead_s * self.rate)
-        cmd = keeper.correct(ref_pos, ref_vel, np.asarray(ref_pos) - err_vec, self.rate, kp)
+        cmd = keeper.correct(ref_pos, ref_vel, np.asarray(ref_pos) - err_vec, ff_rate, kp)
         step.target = Target(cmd.pos_enu_m, cmd.vel_enu_mps, self.yaw_at(self.s))
         step.events.append(("keeper", dict(
             s=self.s, rate=self.rate, err_m=self.err_m, err_enu_m=[float(x) for x in cmd.err_enu_m],

@@ -12,6 +12,14 @@ On the old code the others presumed the silent member's progress for the failsaf
 wall clock = 2 s of plan time at this speed-up, twice the vehicle's coast), then braked: the second
 in the file ran into the first. Now a silent member's progress is presumed only for the horizon of
 agent/neighbours.progress_horizon_s; past it the others brake and wait.
+
+After SIGCONT the head's vehicle is metres ahead of its frozen reference and every member adopts the
+slowest progress (the head's); under load the mesh link between the head and another member may
+also stay down after the freeze (Zenoh's transport split on mutual dialling). What keeps them apart
+then: a vehicle ahead of its reference waits for it instead of flying back along the path
+(agent/keeper.correct), the velocity fed forward is the reference's own speed, not a rate the
+consensus cap holds back (agent/policy), and the guard keeps a silent member where its vehicle
+stopped (agent/guard.predicted_state, Picture.silent).
 """
 
 from __future__ import annotations
@@ -69,10 +77,6 @@ async def until(run: LoopbackRun, pred, timeout: float, what: str) -> None:
     assert await run.wait(pred, timeout, what), f"{what} not within {timeout:.0f} s"
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "open safety finding (closing note, session 6): on a loaded 2-core machine the member behind the frozen "
-    "head came within 0.065-0.79 m of another on the truth in 5 of 18 runs (one in the full suite), with today's SITL "
-    "pacer or planner reverted too; unloaded it passes (1.6-2.5 m). Kept running so that each run reports it"))
 def test_frozen_head_of_file_is_not_closed_on(tmp_path):
     out = tmp_path / "run"
     # the others hold (not "continue") for the silent member while it is frozen
