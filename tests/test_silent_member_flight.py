@@ -14,9 +14,11 @@ in the file ran into the first. Now a silent member's progress is presumed only 
 agent/neighbours.progress_horizon_s; past it the others brake and wait.
 
 After SIGCONT the head's vehicle is metres ahead of its frozen reference and every member adopts the
-slowest progress (the head's); under load the mesh link between the head and another member may
-also stay down after the freeze (Zenoh's transport split on mutual dialling). What keeps them apart
-then: a vehicle ahead of its reference waits for it instead of flying back along the path
+slowest progress (the head's). The mesh must come back at once: the others gave the frozen peer up
+after the 1 s lease, and with both sides of a pair dialling each other Zenoh could merge the
+reconnect into the stale transport and leave the pair deaf to each other for good
+(eclipse-zenoh/zenoh#2806: 2 of 6 loaded runs); the loopback dials each pair from one side, and
+the members' longest silences are checked. What keeps the vehicles apart meanwhile: a vehicle ahead of its reference waits for it instead of flying back along the path
 (agent/keeper.correct), the velocity fed forward is the reference's own speed, not a rate the
 consensus cap holds back (agent/policy), and the guard keeps a silent member where its vehicle
 stopped (agent/guard.predicted_state, Picture.silent).
@@ -35,6 +37,7 @@ import numpy as np
 import pytest
 
 from loopback.report import summarise
+from loopback.report.read import iter_mcap
 from loopback.run import LoopbackRun
 from skynet.messages import Phase
 from skynet.plan import Plan
@@ -54,6 +57,36 @@ START_DEADLINE_S = 240.0
 FILE_DEADLINE_S = 240.0
 DONE_DEADLINE_S = 300.0
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
+
+
+#: After the freeze every member hears every other again within the lease: the others gave the
+#: frozen one up after lease_ms (1 s) and its dialler re-opens the transport at once; a longer
+#: silence between two members is a mesh link that did not come back (eclipse-zenoh/zenoh#2806 on
+#: mutual dialling: 3.2-5.3 s when it healed, for good when it did not)
+LINK_BACK_S = FREEZE_S + 1.0
+
+
+def longest_silences(run_dir: pathlib.Path) -> dict[str, float]:
+    """Per "uavA<-uavB": the longest time (s) uavA's agent logged no state of uavB, while both were
+    still publishing (from the agents' MCAPs: what each one really received)."""
+    arrivals: dict[str, dict[str, list[int]]] = {}
+    own_end: dict[str, int] = {}
+    for f in sorted((run_dir / "logs").glob("agent-uav*-*.mcap")):
+        me = f.name.split("-")[1]
+        heard = arrivals.setdefault(me, {})
+        for topic, _schema, t, _data in iter_mcap(f):
+            parts = topic.split("/")
+            if len(parts) > 4 and parts[2] == "neighbours" and parts[4] == "state":
+                heard.setdefault(parts[3], []).append(t)
+            elif topic == f"/{me}/state":
+                own_end[me] = t
+    out = {}
+    for me, heard in arrivals.items():
+        for who, ts in heard.items():
+            end = min(own_end.get(me, ts[-1]), own_end.get(who, ts[-1]))
+            gaps = [b - a for a, b in zip(ts, ts[1:])] + [max(end - ts[-1], 0)]
+            out[f"{me}<-{who}"] = round(max(gaps) / 1e9, 2)
+    return out
 
 
 def args_for(out: pathlib.Path) -> argparse.Namespace:
@@ -108,11 +141,15 @@ def test_frozen_head_of_file_is_not_closed_on(tmp_path):
 
     facts = asyncio.run(flight())
     summary = summarise(out)
+    facts["longest_silence_s"] = silences = longest_silences(out)
     info = json.dumps({"facts": facts, "summary": {k: summary.get(k) for k in (
         "min_separation_m", "separation_source", "completed", "formation_max_m")}}, default=str)
     print(info)
     # the freeze was real: the head's status (2 Hz) stopped for about the whole freeze
     assert facts["head_status_gap_s"] >= FREEZE_S - 0.5, info
     assert summary.get("separation_source") == "simulation truth", info
+    # every member heard every other one, before the freeze, through it (the frozen one is silent
+    # for the freeze) and after it: no link stayed down
+    assert len(silences) == 6 and max(silences.values()) <= LINK_BACK_S, info
     # thesis eq. 6.1, on the vehicles' true positions
     assert summary["min_separation_m"] is not None and summary["min_separation_m"] >= 2 * R_Q_M, info

@@ -10,8 +10,13 @@ Modes (first argument):
 * ``token --role R --id N``: declare ``alive/R/N``, print ``READY``, wait.
 * ``serve``: queryables ``t/q/echo`` (reply: ``len sha256``), ``t/q/fail``
   (raises); print ``READY``, wait.
+* ``stream --id N``: publish UavState at 25 Hz (STATE, as an agent does) and
+  subscribe to every other one; print ``READY`` once every peer of
+  ``--peers`` was heard, then ``AGES {json}`` every 0.1 s: per other peer, the
+  seconds since its newest state arrived (monotonic, this process's clock).
 
-Common: ``--listen EP`` and ``--connect EP`` (repeatable), ``--site S``.
+Common: ``--listen EP`` and ``--connect EP`` (repeatable), ``--site S``,
+``--mode-zenoh peer|router|client``.
 """
 
 from __future__ import annotations
@@ -24,7 +29,7 @@ import sys
 import time
 
 from skynet import keys
-from skynet.mesh import Mesh, MeshConfig, Policy, QoS
+from skynet.mesh import Mesh, MeshConfig, Mode, Policy, QoS
 from skynet.messages import UavState
 
 
@@ -102,9 +107,48 @@ async def serve(mesh: Mesh, a: argparse.Namespace) -> None:
     await stdin_closed()
 
 
+#: ``stream``: the state rate of an agent (flight.state_rate_hz) and how often the ages are printed (s)
+STREAM_PERIOD_S = 1 / 25
+AGES_PERIOD_S = 0.1
+
+
+async def stream(mesh: Mesh, a: argparse.Namespace) -> None:
+    others = {p for p in (int(x) for x in a.peers.split(",")) if p != a.id}
+    heard: dict[int, float] = {}
+
+    async def rx() -> None:
+        async with mesh.subscribe(keys.uav_state_all(a.site), QoS.STATE, remote_only=True) as sub:
+            async for smp in sub:
+                heard[UavState.decode(smp.payload).uav_id] = time.monotonic()
+
+    async def tx() -> None:
+        pub = mesh.publisher(keys.uav_state(a.site, a.id), QoS.STATE)
+        seq = 0
+        while True:
+            pub.put(state(a.id, seq).encode())
+            seq += 1
+            await asyncio.sleep(STREAM_PERIOD_S)
+
+    async def report() -> None:
+        while not others <= set(heard):
+            await asyncio.sleep(AGES_PERIOD_S)
+        print("READY", flush=True)
+        while True:
+            now = time.monotonic()
+            print("AGES " + json.dumps({str(p): round(now - heard[p], 3) for p in sorted(others)}), flush=True)
+            await asyncio.sleep(AGES_PERIOD_S)
+
+    tasks = [asyncio.ensure_future(c) for c in (rx(), tx(), report())]
+    try:
+        await stdin_closed()
+    finally:
+        for t in tasks:
+            t.cancel()
+
+
 async def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("mode", choices=["exchange", "token", "serve"])
+    ap.add_argument("mode", choices=["exchange", "token", "serve", "stream"])
     ap.add_argument("--listen", action="append", default=[])
     ap.add_argument("--connect", action="append", default=[])
     ap.add_argument("--site", default="t")
@@ -112,10 +156,11 @@ async def main() -> None:
     ap.add_argument("--role", default="uav")
     ap.add_argument("--peers", default="1")
     ap.add_argument("--count", type=int, default=100)
+    ap.add_argument("--mode-zenoh", choices=[m.value for m in Mode], default=Mode.PEER.value)
     a = ap.parse_args()
-    cfg = MeshConfig(listen=tuple(a.listen), connect=tuple(a.connect))
+    cfg = MeshConfig(mode=Mode(a.mode_zenoh), listen=tuple(a.listen), connect=tuple(a.connect))
     async with Mesh.open(cfg) as mesh:
-        await {"exchange": exchange, "token": token, "serve": serve}[a.mode](mesh, a)
+        await {"exchange": exchange, "token": token, "serve": serve, "stream": stream}[a.mode](mesh, a)
 
 
 if __name__ == "__main__":
