@@ -350,18 +350,13 @@ class FlightPolicy:
         # while our vehicle does not fly our targets (braked by its failsafe, taken over): a
         # reference running on without it would lead the others into it
         rejoining = any(v.progress_s < 0.0 for v in fresh.values())
-        s_before = self.s
         self.s, self.rate = keeper.advance(self.s, others_s, keeper.lag_m(err_vec, path_vel), dt_s * ts,
                                            self.plan.duration_s, kp, self.rate,
                                            wait=rejoining or braking or own.mode not in STEERED_MODES)
         hist.append((now_s, self.s))
-        # the reference's own speed: the rate, or less while the consensus cap holds s back (a rate
-        # fed forward over a reference that does not move drives the vehicle ahead of it)
-        moved = (self.s - s_before) / (dt_s * ts) if dt_s > 0 else self.rate
-        ff_rate = min(self.rate, max(moved, 0.0))
         ref_pos, _ = self.plan.reference(self.id, self.s)
         _, ref_vel = self.plan.reference(self.id, self.s + kp.vel_lead_s * self.rate)
-        cmd = keeper.correct(ref_pos, ref_vel, np.asarray(ref_pos) - err_vec, ff_rate, kp)
+        cmd = keeper.correct(ref_pos, ref_vel, np.asarray(ref_pos) - err_vec, self.rate, kp)
         step.target = Target(cmd.pos_enu_m, cmd.vel_enu_mps, self.yaw_at(self.s))
         step.events.append(("keeper", dict(
             s=self.s, rate=self.rate, err_m=self.err_m, err_enu_m=[float(x) for x in cmd.err_enu_m],

@@ -191,7 +191,7 @@ class RunConfigs:
         expired on one side only (an agent frozen longer than lease_ms) can
         have the other's reconnect merged into its stale transport, and the
         two then never hear each other again (eclipse-zenoh/zenoh#2806; seen
-        here in 2 of 6 loaded freezes). Dialled from one side, every freeze
+        here in 4 of 10 loaded freezes). Dialled from one side, every freeze
         and partition came back within the lease (tests/test_mesh_recovery.py,
         the fault suite's partition)."""
         uid = self.ids[k]

@@ -10,8 +10,8 @@ everyone (its links are all its own). When both sides of a pair dial each other 
 reconnect can be merged into the stale transport of the frozen side and the pair never hears
 each other again (eclipse-zenoh/zenoh#2806), which is why the loopback and deploy/README.md dial
 from one side only. This small mesh came back on mutual dialling too (8 of 8 freezes, one core
-kept busy); the split showed in the loaded bridge-ch6 flight, in 2 of 6 (and its healthy
-recoveries took 3.2-5.3 s, against 2.2-2.3 s on one-sided dialling): that flight checks it
+kept busy); the split showed in the loaded bridge-ch6 flight, in 4 of 10 (two of them
+healed after 3.3 and 12.7 s, two never did; one-sided: 2.2-2.3 s, the freeze itself, in 6 of 6): that flight checks it
 (tests/test_silent_member_flight.py, the members' silences). Here: the shipped wiring recovers.
 """
 

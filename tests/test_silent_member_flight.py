@@ -17,11 +17,11 @@ After SIGCONT the head's vehicle is metres ahead of its frozen reference and eve
 slowest progress (the head's). The mesh must come back at once: the others gave the frozen peer up
 after the 1 s lease, and with both sides of a pair dialling each other Zenoh could merge the
 reconnect into the stale transport and leave the pair deaf to each other for good
-(eclipse-zenoh/zenoh#2806: 2 of 6 loaded runs); the loopback dials each pair from one side, and
-the members' longest silences are checked. What keeps the vehicles apart meanwhile: a vehicle ahead of its reference waits for it instead of flying back along the path
-(agent/keeper.correct), the velocity fed forward is the reference's own speed, not a rate the
-consensus cap holds back (agent/policy), and the guard keeps a silent member where its vehicle
-stopped (agent/guard.predicted_state, Picture.silent).
+(eclipse-zenoh/zenoh#2806: 4 of 10 loaded runs); the loopback dials each pair from one side, and
+the members' longest silences are checked. What keeps the vehicles apart meanwhile: a
+vehicle ahead of its reference waits for it instead of flying back along the path, the velocity it
+is fed along the path fading out while it is ahead (agent/keeper.correct), and the guard keeps a
+silent member where its vehicle stopped (agent/guard.predicted_state, Picture.silent).
 """
 
 from __future__ import annotations
@@ -62,7 +62,7 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 #: After the freeze every member hears every other again within the lease: the others gave the
 #: frozen one up after lease_ms (1 s) and its dialler re-opens the transport at once; a longer
 #: silence between two members is a mesh link that did not come back (eclipse-zenoh/zenoh#2806 on
-#: mutual dialling: 3.2-5.3 s when it healed, for good when it did not)
+#: mutual dialling: 3.3 and 12.7 s when it healed, for good when it did not)
 LINK_BACK_S = FREEZE_S + 1.0
 
 
