@@ -56,14 +56,6 @@ import numpy as np
 from skynet import formation
 
 
-#: Below this plan speed (m/s) the path has no direction to be ahead along (hover, start, end)
-MIN_PATH_SPEED_MPS = 0.05
-#: The velocity fed forward along the path is gone once the vehicle is this far (m) ahead of its
-#: reference: one state period at 3 m/s (0.12 m) and the GNSS noise between two fixes (~0.1 m),
-#: with room for the overshoot of a vehicle braking behind its reference
-AHEAD_FADE_M = 0.5
-
-
 @dataclasses.dataclass(frozen=True, slots=True)
 class KeeperParams:
     """Tuning of formation keeping (see module docstring)."""
@@ -144,50 +136,15 @@ def _clip_norm(v: np.ndarray, max_len: float) -> np.ndarray:
     return v if n <= max_len or n == 0.0 else v * (max_len / n)
 
 
-def ahead_m(err_enu_m, path_vel_enu_mps) -> float:
-    """How far (m) the vehicle is ahead of its reference along the path: the error e_n = P_n,d - P_n
-    (5.16) against the direction the reference moves (the plan's velocity there); 0 when behind, or
-    where the plan stands still."""
-    v = np.asarray(path_vel_enu_mps, float)
-    speed = float(np.linalg.norm(v))
-    if speed < MIN_PATH_SPEED_MPS:
-        return 0.0
-    return max(-float(np.asarray(err_enu_m, float) @ v) / speed, 0.0)
-
-
-def lag_m(err_enu_m, path_vel_enu_mps) -> float:
-    """The tracking error that slows the progress (:func:`progress_rate`): e_n without the part by
-    which the vehicle is ahead of its reference along the path (being ahead is not lagging)."""
-    err = np.asarray(err_enu_m, float)
-    a = ahead_m(err, path_vel_enu_mps)
-    if a == 0.0:
-        return float(np.linalg.norm(err))
-    v = np.asarray(path_vel_enu_mps, float)
-    return float(np.linalg.norm(err + a * v / float(np.linalg.norm(v))))
-
-
 def correct(ref_pos_enu_m, ref_vel_enu_mps, pos_enu_m, rate: float, p: KeeperParams) -> VelocityCommand:
     """Bounded correction of the inertial error e_n = P_n,d - P_n (5.16).
 
     The reference velocity is scaled by the progress ``rate`` (the reference
-    moves at that fraction of plan speed).
-
-    A vehicle ahead of its reference along the path (it flew on while its agent was stopped, or
-    the shared progress was set back to a slower member's) is not sent back along the path, where
-    the members behind it in a single file are: the target's along-path part stays where the
-    vehicle is, and the velocity fed forward along the path fades out over AHEAD_FADE_M, so the
-    vehicle waits until its reference comes up to it. The cross-track correction is unchanged."""
+    moves at that fraction of plan speed)."""
     ref = np.asarray(ref_pos_enu_m, float)
-    v = np.asarray(ref_vel_enu_mps, float)
     err = formation.error_inertial(ref, np.asarray(pos_enu_m, float))
-    a = ahead_m(err, v)
-    tgt, e, ff = ref, err, rate * v
-    if a > 0.0:
-        u = v / float(np.linalg.norm(v))
-        tgt, e = ref + a * u, err + a * u            # the reference moved up to the vehicle; e cross-track
-        ff = ff * max(1.0 - a / AHEAD_FADE_M, 0.0)
-    pos_cmd = tgt + _clip_norm(p.k_pos * e, p.max_pos_corr_m)
-    vel_cmd = ff + _clip_norm(p.k_vel * e, p.max_vel_corr_mps)
+    pos_cmd = ref + _clip_norm(p.k_pos * err, p.max_pos_corr_m)
+    vel_cmd = rate * np.asarray(ref_vel_enu_mps, float) + _clip_norm(p.k_vel * err, p.max_vel_corr_mps)
     return VelocityCommand(pos_cmd, vel_cmd, err, rate)
 
 

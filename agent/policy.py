@@ -343,16 +343,14 @@ class FlightPolicy:
         hist = self.s_hist
         s_meas = (float(np.interp(own.t_meas_s, [h[0] for h in hist], [h[1] for h in hist]))
                   if hist else self.s)
-        ref_meas, path_vel = self.plan.reference(self.id, s_meas)
-        err_vec = np.asarray(ref_meas) - own.pos_enu_m
+        err_vec = np.asarray(self.plan.reference(self.id, s_meas)[0]) - own.pos_enu_m
         self.err_m = float(np.linalg.norm(err_vec))
         # a member rejoining (progress unknown, < 0): brake the reference and wait for it; and wait
         # while our vehicle does not fly our targets (braked by its failsafe, taken over): a
         # reference running on without it would lead the others into it
         rejoining = any(v.progress_s < 0.0 for v in fresh.values())
-        self.s, self.rate = keeper.advance(self.s, others_s, keeper.lag_m(err_vec, path_vel), dt_s * ts,
-                                           self.plan.duration_s, kp, self.rate,
-                                           wait=rejoining or braking or own.mode not in STEERED_MODES)
+        self.s, self.rate = keeper.advance(self.s, others_s, self.err_m, dt_s * ts, self.plan.duration_s, kp,
+                                           self.rate, wait=rejoining or braking or own.mode not in STEERED_MODES)
         hist.append((now_s, self.s))
         ref_pos, _ = self.plan.reference(self.id, self.s)
         _, ref_vel = self.plan.reference(self.id, self.s + kp.vel_lead_s * self.rate)

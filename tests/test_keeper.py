@@ -60,41 +60,11 @@ def test_progress_bounded(s, others, err, prev):
 @given(st.lists(st.floats(-50, 50), min_size=3, max_size=3), st.lists(st.floats(-50, 50), min_size=3, max_size=3),
        st.floats(0, 1))
 def test_correction_bounded(ref, pos, rate):
-    u = np.array([1.0, 0.0, 0.0])            # the path runs east
-    cmd = keeper.correct(ref, u, pos, rate, P)
+    cmd = keeper.correct(ref, [1.0, 0.0, 0.0], pos, rate, P)
+    corr = cmd.pos_enu_m - np.asarray(ref)
+    assert np.linalg.norm(corr) <= P.max_pos_corr_m + 1e-9
+    assert np.linalg.norm(cmd.vel_enu_mps - rate * np.array([1.0, 0, 0])) <= P.max_vel_corr_mps + 1e-9
     np.testing.assert_allclose(cmd.err_enu_m, np.asarray(ref) - np.asarray(pos))  # (5.16)
-    ahead = float(np.asarray(pos) @ u - np.asarray(ref) @ u)
-    if ahead <= 0:
-        # behind (or level with) its reference: the reference plus a bounded correction
-        assert np.linalg.norm(cmd.pos_enu_m - np.asarray(ref)) <= P.max_pos_corr_m + 1e-9
-        assert np.linalg.norm(cmd.vel_enu_mps - rate * u) <= P.max_vel_corr_mps + 1e-9
-    else:
-        # ahead of it: never a target behind the vehicle along the path, a bounded cross-track
-        # correction, and no more than the plan's velocity fed forward along the path
-        assert abs(float((cmd.pos_enu_m - np.asarray(pos)) @ u)) <= 1e-9
-        cross = cmd.pos_enu_m - (np.asarray(ref) + ahead * u)
-        assert np.linalg.norm(cross) <= P.max_pos_corr_m + 1e-9
-        assert 0.0 <= float(cmd.vel_enu_mps @ u) <= rate + 1e-12
-
-
-def test_a_vehicle_ahead_of_its_reference_waits_for_it_rather_than_flying_back():
-    # a head of a single file whose agent froze: its vehicle flew on 3 m past its reference, with
-    # the member behind it 3 m back. Sent back to the reference it would fly into that member.
-    ref, path_vel, pos = [0.0, 0.0, 10.0], [0.0, 3.0, 0.0], [0.2, 3.0, 10.0]   # path north at 3 m/s
-    cmd = keeper.correct(ref, path_vel, pos, 1.0, P)
-    assert cmd.pos_enu_m[1] == pytest.approx(3.0)          # the target's along-path part: where it is
-    assert cmd.pos_enu_m[0] < 0.2                           # the cross-track error still corrected
-    assert cmd.vel_enu_mps[1] == pytest.approx(0.0)         # nothing fed forward: it waits
-    # being ahead does not count as lagging: the reference is not slowed by it
-    assert keeper.lag_m(cmd.err_enu_m, path_vel) == pytest.approx(0.2)
-    assert keeper.progress_rate(keeper.lag_m(cmd.err_enu_m, path_vel), P) == 1.0
-    # behind its reference by the same 3 m: unchanged, it is pulled on (and that lag slows s)
-    behind = keeper.correct(ref, path_vel, [0.0, -3.0, 10.0], 1.0, P)
-    assert behind.pos_enu_m[1] > 0.0 and behind.vel_enu_mps[1] == pytest.approx(3.0)
-    assert keeper.lag_m(behind.err_enu_m, path_vel) == pytest.approx(3.0)
-    # halfway through the fade the feed-forward along the path is halved
-    half = keeper.correct(ref, path_vel, [0.0, keeper.AHEAD_FADE_M / 2, 10.0], 1.0, P)
-    assert half.vel_enu_mps[1] == pytest.approx(1.5)
 
 
 def test_correction_points_at_the_reference():
