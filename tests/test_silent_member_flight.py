@@ -18,10 +18,8 @@ slowest progress (the head's). The mesh must come back at once: the others gave 
 after the 1 s lease, and with both sides of a pair dialling each other Zenoh could merge the
 reconnect into the stale transport and leave the pair deaf to each other for good
 (eclipse-zenoh/zenoh#2806: 4 of 10 loaded runs); the loopback dials each pair from one side, and
-the members' longest silences are checked. What keeps the vehicles apart meanwhile: a
-vehicle ahead of its reference waits for it instead of flying back along the path, the velocity it
-is fed along the path fading out while it is ahead (agent/keeper.correct), and the guard keeps a
-silent member where its vehicle stopped (agent/guard.predicted_state, Picture.silent).
+the members' longest silences are checked. While a member is silent the guard keeps it where
+its vehicle stopped (agent/guard.predicted_state, Picture.silent).
 """
 
 from __future__ import annotations
