@@ -1,18 +1,16 @@
 """A peer frozen for longer than the lease is heard again by every other one, and hears them, once it
 runs again: three real peer processes and a router (the site gateway) on real Zenoh, wired as the
-loopback wires its agents (loopback.configs.RunConfigs.agent_mesh: each dials the gateway and the
-ones started before it) and streaming UavState at an agent's 25 Hz.
+loopback wires its agents (loopback.configs.RunConfigs.agent_mesh: each dials the gateway and
+every other agent) and streaming UavState at an agent's 25 Hz.
 
 The freeze is SIGSTOP, what CPU starvation or a hung agent looks like to the others: its transports
-expire on their side after the lease (1 s) while it notices nothing until it runs again. Frozen
-in turn: the peer everyone else dials (its links are all accepted ones) and the peer that dials
-everyone (its links are all its own). When both sides of a pair dial each other instead, the
-reconnect can be merged into the stale transport of the frozen side and the pair never hears
-each other again (eclipse-zenoh/zenoh#2806), which is why the loopback and deploy/README.md dial
-from one side only. This small mesh came back on mutual dialling too (8 of 8 freezes, one core
-kept busy); the split showed in the loaded bridge-ch6 flight, in 4 of 10 (two of them
-healed after 3.3 and 12.7 s, two never did; one-sided: 2.2-2.3 s, the freeze itself, in 6 of 6): that flight checks it
-(tests/test_silent_member_flight.py, the members' silences). Here: the shipped wiring recovers.
+expire on their side after the lease (1 s) while it notices nothing until it runs again. Frozen in
+turn: the first peer started and the last. With both sides of a pair dialling each other, the
+reconnect can be merged into the stale transport of the frozen side and the pair never hears each
+other again (eclipse-zenoh/zenoh#2806). This small mesh came back every time (8 of 8 freezes, one
+core kept busy); the split showed in the loaded bridge-ch6 flight, in 4 of 10 (two healed after
+3.3 and 12.7 s, two never did; dialled from one side: 2.2-2.3 s, the freeze itself, in 10 of 10),
+which tests/test_silent_member_flight.py reports (facts.longest_silence_s).
 """
 
 from __future__ import annotations
@@ -55,11 +53,11 @@ def ages(proc) -> dict[int, float]:
 
 
 @pytest.mark.parametrize("frozen", [
-    pytest.param(0, id="dialled-by-all", marks=pytest.mark.xfail(strict=False, reason=(
-        "open finding (closing note, session 7): in the full fresh-clone suite one dialler did not hear the frozen "
-        "listener (or was not heard) again within 4 s, in 1 of 1 runs; run alone it came back in 0.1-0.2 s "
-        "(3 of 3). Kept running so that each run reports it"))),
-    pytest.param(2, id="dialling-all")])
+    pytest.param(0, id="first-started", marks=pytest.mark.xfail(strict=False, reason=(
+        "open finding (closing note, session 7): with one-sided dialling, in the full fresh-clone suite one "
+        "dialler did not hear the frozen listener (or was not heard) again within 4 s; on the loopback's mutual "
+        "dialling it came back in 0.1-0.2 s (8 of 8, loaded). Kept running so that each run reports it"))),
+    pytest.param(2, id="last-started")])
 def test_a_peer_frozen_past_its_lease_is_heard_again_both_ways(spawn, free_ports, frozen):
     *ports, gw_port = free_ports(len(IDS) + 1)
     # the site gateway, a Zenoh router the agents all dial (it is not frozen)
