@@ -45,9 +45,8 @@ REACTION_S = 0.4
 BRAKE_MPS2 = 2.5
 #: The push away per metre of intrusion into the band (m/s per m)
 PUSH_GAIN_PER_S = 1.0
-#: A neighbour's vehicle flies on at its last velocity this long (s) after its agent's last target:
-#: the GUID_TIMEOUT the agents set (agent/config guided_timeout_s); then it brakes at BRAKE_MPS2 and
-#: stops, so a silent neighbour is placed where that stop takes it, however long its silence
+#: A neighbour's position is extrapolated by its velocity for at most this long (s): longer and its
+#: vehicle has braked (GUID_TIMEOUT), so its last velocity says nothing any more
 MAX_EXTRAPOLATION_S = 1.0
 
 
@@ -62,26 +61,11 @@ class Guarded:
 
 
 def predicted(pos_enu_m, vel_enu_mps, age_s: float) -> np.ndarray:
-    """A neighbour's position now, from a state ``age_s`` old (see :func:`predicted_state`)."""
-    return predicted_state(pos_enu_m, vel_enu_mps, age_s)[0]
-
-
-def predicted_state(pos_enu_m, vel_enu_mps, age_s: float) -> tuple[np.ndarray, np.ndarray | None]:
-    """A neighbour's position and velocity now, from a state ``age_s`` old: on at its velocity v for
-    up to MAX_EXTRAPOLATION_S, then braking at BRAKE_MPS2 to a stop (v·τ - a·τ²/2 for τ < v/a, then
-    v²/2a further): a vehicle whose agent went silent stops there and nowhere else."""
+    """A neighbour's position now, from a state ``age_s`` old (its velocity, for at most MAX_EXTRAPOLATION_S)."""
     p = np.asarray(pos_enu_m, float)
     if vel_enu_mps is None:
-        return p, None
-    v = np.asarray(vel_enu_mps, float)
-    age = max(age_s, 0.0)
-    out = p + v * min(age, MAX_EXTRAPOLATION_S)
-    speed = float(np.linalg.norm(v))
-    tau = age - MAX_EXTRAPOLATION_S
-    if tau <= 0.0 or speed == 0.0:
-        return out, v
-    tau = min(tau, speed / BRAKE_MPS2)
-    return out + v * (tau - BRAKE_MPS2 * tau * tau / (2.0 * speed)), v * (1.0 - BRAKE_MPS2 * tau / speed)
+        return p
+    return p + np.asarray(vel_enu_mps, float) * min(max(age_s, 0.0), MAX_EXTRAPOLATION_S)
 
 
 def band_m(r_q_m: float, closing_mps: float, braking_mps2: float, margin_m: float = GUARD_MARGIN_M) -> float:

@@ -153,27 +153,25 @@ class Neighbours:
         return self.bad_input + self.forged + self.implausible + sum(sub.rejected for sub in self._subs)
 
     def picture(self, now_s: float, stale_s: float, progress_horizon_s: float | None = None) -> Picture:
-        """The members heard within ``stale_s`` (s) (``fresh``), those heard before but not since
-        (``silent``), and every member's last-seen time and liveliness. A member whose state is older
-        than ``progress_horizon_s`` (wall s; None: no bound) is in it with its progress unknown
-        (UNKNOWN_PROGRESS_S): see the module docstring."""
-        fresh, silent = {}, {}
+        """The members heard within ``stale_s`` (s), with every member's last-seen time and liveliness.
+        A member whose state is older than ``progress_horizon_s`` (wall s; None: no bound) is in it
+        with its progress unknown (UNKNOWN_PROGRESS_S): see the module docstring."""
+        fresh = {}
         for m, n in self.table.items():
-            if n.state is None:
+            if n.state is None or is_stale(n.seen_s, now_s, stale_s):
                 continue
             st = n.status
             age_s = now_s - n.seen_s
-            stale = is_stale(n.seen_s, now_s, stale_s)
-            unknown = stale or (progress_horizon_s is not None and age_s > progress_horizon_s)
-            (silent if stale else fresh)[m] = MemberView(
-                pos_enu_m=n.state.pos_enu_m, progress_s=UNKNOWN_PROGRESS_S if unknown else n.state.progress_s,
+            silent = progress_horizon_s is not None and age_s > progress_horizon_s
+            fresh[m] = MemberView(
+                pos_enu_m=n.state.pos_enu_m, progress_s=UNKNOWN_PROGRESS_S if silent else n.state.progress_s,
                 age_s=age_s,
                 phase=st.phase if st is not None else None, c_i=st.c_i if st is not None else 0,
                 at_slot=st.at_slot if st is not None else False, vel_enu_mps=n.state.vel_enu_mps,
                 mode=n.state.mode)
         return Picture(fresh=fresh,
                        last_seen_s={m: n.seen_s for m, n in self.table.items() if n.seen_s is not None},
-                       alive={m: n.alive for m, n in self.table.items()}, silent=silent)
+                       alive={m: n.alive for m, n in self.table.items()})
 
     # ------------------------------------------------------------------ mesh
     async def _member_msgs(self, mesh: Mesh, key: str, qos: QoS, cls) -> AsyncIterator:

@@ -237,14 +237,10 @@ class FlightPolicy:
         """The separation guard (agent/guard, eq. 6.1) on the step's target; an event when it starts
         or stops acting, naming the neighbour and the distance."""
         ts = self.cfg.flight.time_scale          # the states' age is wall time; the vehicles fly sim time
-        # a neighbour brakes its share only while its agent is heard and its vehicle flies its targets;
-        # a silent one (not heard within stale_s) is still in the air, braking to where its stop takes it,
-        # until it is given up for good (then the failsafe has decided to fly on without it)
-        near = [(m, *guard.predicted_state(v.pos_enu_m, v.vel_enu_mps, v.age_s * ts),
+        # a neighbour brakes its share only while its agent is heard and its vehicle flies its targets
+        near = [(m, guard.predicted(v.pos_enu_m, v.vel_enu_mps, v.age_s * ts), v.vel_enu_mps,
                  v.age_s * ts if v.mode in STEERED_MODES else float("inf"))
                 for m, v in picture.fresh.items()]
-        near += [(m, *guard.predicted_state(v.pos_enu_m, v.vel_enu_mps, v.age_s * ts), float("inf"))
-                 for m, v in picture.silent.items() if m not in self.dropped]
         g = guard.guard(own.pos_enu_m, own.vel_enu_mps, step.target.pos_enu_m, step.target.vel_enu_mps, near,
                         float(self.plan.uav_radius_m))
         if g.closest_uav != self.guarding:

@@ -42,15 +42,12 @@ class MemberView:
 
 @dataclasses.dataclass(frozen=True, slots=True)
 class Picture:
-    """The other members: ``fresh`` ones (state within the failsafe's stale_s), ``silent`` ones
-    (a state once, none within stale_s: their vehicles are still in the air somewhere, which the
-    separation guard must keep allowing for), and for the failsafe rules every member's last-seen
-    time and liveliness."""
+    """The other members: ``fresh`` ones (state within the failsafe's stale_s),
+    and for the failsafe rules every member's last-seen time and liveliness."""
 
     fresh: dict[int, MemberView]
     last_seen_s: dict[int, float]
     alive: dict[int, bool]
-    silent: dict[int, MemberView] = dataclasses.field(default_factory=dict)
 
 
 @dataclasses.dataclass(frozen=True, slots=True)

@@ -70,12 +70,7 @@ def test_past_the_horizon_a_member_is_fresh_with_its_progress_unknown():
     past = nb.picture(100.4, stale_s=1.0, progress_horizon_s=0.3)
     assert past.fresh[2].progress_s == UNKNOWN_PROGRESS_S      # the policy brakes and waits for it
     assert past.fresh[2].pos_enu_m == (1.0, 2.0, 3.0)          # still placed for the failsafe and checks
-    lost = nb.picture(101.1, stale_s=1.0, progress_horizon_s=0.3)
-    assert 2 not in lost.fresh                                 # stale: lost for the failsafe and the keeper
-    # ... but its vehicle is still in the air: the separation guard keeps it, last seen 1.1 s ago
-    assert lost.silent[2].pos_enu_m == (1.0, 2.0, 3.0) and lost.silent[2].age_s == pytest.approx(1.1)
-    assert lost.silent[2].progress_s == UNKNOWN_PROGRESS_S
+    assert 2 not in nb.picture(101.1, stale_s=1.0, progress_horizon_s=0.3).fresh   # stale: lost
     # heard again: counted again
     assert nb.on_state(state(2, 2, 13.0), now_s=100.5)
-    again = nb.picture(100.6, stale_s=1.0, progress_horizon_s=0.3)
-    assert again.fresh[2].progress_s == 13.0 and again.silent == {}
+    assert nb.picture(100.6, stale_s=1.0, progress_horizon_s=0.3).fresh[2].progress_s == 13.0

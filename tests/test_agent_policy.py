@@ -211,24 +211,3 @@ def test_staleness_has_one_rule():
     since = failsafe.update_lost_since({}, now_s=5.0, members=IDS, self_id=1, last_seen_s={2: 4.5, 3: 4.5},
                                        alive={2: False, 3: True}, stale_s=1.0)
     assert since == {2: 5.0}
-
-
-def test_a_silent_member_is_still_guarded_against_until_it_is_given_up():
-    # uav2's agent stopped 3 s ago (stale: out of the fresh picture and of the failsafe's count); its
-    # vehicle, last seen still 1 m ahead of ours on our path, is still in the air there
-    pol = make_policy()
-    to_formation(pol)
-    pol.s = 8.0
-    now = 10.0
-    here = np.asarray(pol.plan.reference(1, 8.0)[0])
-    silent = member(here + [1.0, 0.0, 0.0], s=8.0, age=3.0)
-    pic = Picture(fresh={3: member(pol.plan.reference(3, 8.0)[0], s=8.0)}, last_seen_s={2: now - 3.0, 3: now},
-                  alive={2: False, 3: True}, silent={2: silent})
-    step = pol.tick(now, 0.05, own(here), pic)
-    assert pol.guarding == 2
-    assert float((step.target.pos_enu_m - here) @ [1.0, 0.0, 0.0]) <= 0.0   # nothing toward it
-    assert ("guard", {"uav": 2, "distance_m": 1.0, "was": None}) in step.events
-    # given up for good (the failsafe flies on without it): no longer in the guard's picture
-    pol.dropped.add(2)
-    step = pol.tick(now + 0.05, 0.05, own(here), pic)
-    assert pol.guarding is None

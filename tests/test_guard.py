@@ -130,18 +130,3 @@ def test_whether_it_acts_does_not_depend_on_the_frame_the_pair_flies_in(pos, oth
     a = guard.guard(pos, v_own, pos, v_own, [(2, other, v_other, 0.1)], R_Q_M)
     b = guard.guard(pos, v_own + drift, pos, v_own + drift, [(2, other, v_other + drift, 0.1)], R_Q_M)
     assert a.closest_uav == b.closest_uav
-
-
-def test_a_silent_neighbour_is_placed_where_its_vehicle_stops():
-    # last heard at 3 m/s east: it flies on for GUID_TIMEOUT (MAX_EXTRAPOLATION_S), then brakes at
-    # BRAKE_MPS2 over v^2/2a = 1.8 m, and stays there however long the silence lasts
-    v = np.array([3.0, 0.0, 0.0])
-    coast = 3.0 * guard.MAX_EXTRAPOLATION_S
-    stop = 3.0 ** 2 / (2 * guard.BRAKE_MPS2)
-    for age, x, speed in ((0.5, 1.5, 3.0), (guard.MAX_EXTRAPOLATION_S, coast, 3.0),
-                          (guard.MAX_EXTRAPOLATION_S + 0.6, coast + 3.0 * 0.6 - guard.BRAKE_MPS2 * 0.36 / 2, 1.5),
-                          (60.0, coast + stop, 0.0)):
-        p, vel = guard.predicted_state([0.0, 0.0, 10.0], v, age)
-        np.testing.assert_allclose(p, [x, 0.0, 10.0], atol=1e-9)
-        np.testing.assert_allclose(vel, [speed, 0.0, 0.0], atol=1e-9)
-    assert guard.predicted_state([1.0, 2.0, 3.0], None, 5.0)[1] is None

@@ -14,8 +14,7 @@ in the file ran into the first. Now a silent member's progress is presumed only 
 agent/neighbours.progress_horizon_s; past it the others brake and wait.
 
 After SIGCONT the head's vehicle is metres ahead of its frozen reference and every member adopts the
-slowest progress (the head's). While a member is silent the guard keeps it where its vehicle
-stopped (agent/guard.predicted_state, Picture.silent). The members' longest silences are printed:
+slowest progress (the head's). The members' longest silences are printed:
 with both sides of a pair dialling each other (the loopback's wiring), Zenoh can merge the
 reconnect into the frozen side's stale transport and leave the pair deaf to each other for good
 (eclipse-zenoh/zenoh#2806), which is what failed this test (4 of 10 loaded runs split, 0 of 10 with
