@@ -56,8 +56,6 @@ DONE_DEADLINE_S = 300.0
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 
 
-
-
 def longest_silences(run_dir: pathlib.Path) -> dict[str, float]:
     """Per "uavA<-uavB": the longest time (s) uavA's agent logged no state of uavB, while both were
     still publishing (from the agents' MCAPs: what each one really received)."""
