@@ -15,6 +15,10 @@ message dataclasses' fields, units and ranges. JSON has no 64-bit integers
 this JSON or from the msgpack of older logs. A payload that is not a
 message is logged whole as ``skynet.Undecodable`` (its bytes in base64):
 bad input is kept, never dropped.
+
+The JSON is orjson's where orjson writes what ``json.dumps`` would (the
+same values: only the spelling of floats and non-ASCII text may differ),
+and ``json.dumps``'s otherwise: see :func:`dumps` and :func:`mesh_json`.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ import typing
 from typing import Any
 
 import msgpack
+import orjson
 
 from skynet import messages, wire
 
@@ -43,8 +48,8 @@ def schema_name(cls: type) -> str:
     return f"skynet.{cls.__name__}"
 
 
-def _is_time(name: str) -> bool:
-    return name.endswith("_ns")
+def _is_time(name: Any) -> bool:
+    return isinstance(name, str) and name.endswith("_ns")
 
 
 _TIME_SCHEMA = {"type": "object", "title": "time",
@@ -133,18 +138,115 @@ def _to_json(v: Any, name: str = "") -> Any:
     return v
 
 
+#: orjson options that make it refuse (TypeError) what it would write differently from json.dumps:
+#: subclasses of str, int, dict and list, datetimes and dataclasses (json.dumps refuses the last two)
+_AS_JSON_DUMPS = (orjson.OPT_PASSTHROUGH_SUBCLASS | orjson.OPT_PASSTHROUGH_DATETIME
+                  | orjson.OPT_PASSTHROUGH_DATACLASS)
+
+
+def dumps(obj: Any) -> bytes:
+    """``json.dumps(obj, separators=(",", ":"), allow_nan=False)`` as UTF-8, the same JSON
+    values (raises ValueError on NaN or infinity, TypeError on what JSON lacks), about 10x
+    faster: orjson's when it wrote no ``null`` (orjson writes NaN as null, so a null anywhere,
+    even in a string, takes json.dumps's path) and did not refuse the value."""
+    try:
+        data = orjson.dumps(obj, option=_AS_JSON_DUMPS)
+    except TypeError:  # orjson.JSONEncodeError is one
+        data = b"null"
+    if b"null" in data:
+        return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
+    return data
+
+
+#: mesh_json's orjson: also refuses integers beyond 2^53, which _to_json would write as strings
+_MESH_OPTS = _AS_JSON_DUMPS | orjson.OPT_STRICT_INTEGER
+#: a JSON object's key ending in ``_ns`` (inside a string a quote is escaped: only keys match)
+_TIME_KEY = b'_ns":'
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class _Kind:
+    """What mesh_json needs of one message kind: its schema, and the top-level fields
+    that _to_json may change in a valid message of it: ``times`` (``*_ns``) and ``wide``
+    (integers that may pass 2^53, bytes)."""
+
+    name: str
+    schema: dict[str, Any]
+    times: tuple[str, ...]
+    wide: tuple[str, ...]
+
+
+_KINDS: dict[str, _Kind] = {}
+
+
+def _may_pass_2_53(md: Any) -> bool:
+    lo, hi = md.get("lo"), md.get("hi")
+    return lo is None or hi is None or lo < -JS_SAFE_INT or hi > JS_SAFE_INT
+
+
+def _kind(kind: str) -> _Kind:
+    """The _Kind of message kind ``kind``; KeyError if it is none."""
+    k = _KINDS.get(kind)
+    if k is None:
+        cls = _BY_KIND[kind]
+        hints = typing.get_type_hints(cls)
+        fields = dataclasses.fields(cls)
+        times = tuple(f.name for f in fields if _is_time(f.name))
+        wide = tuple(f.name for f in fields if not _is_time(f.name)
+                     and (hints[f.name] is bytes or hints[f.name] is int and _may_pass_2_53(f.metadata)))
+        k = _KINDS[kind] = _Kind(schema_name(cls), message_schema(cls), times, wide)
+    return k
+
+
+def _fast_json(obj: dict[str, Any], kind: _Kind) -> bytes | None:
+    """``obj`` (a decoded mesh message, converted in place) as the JSON of
+    ``json.dumps(_to_json(obj))``, or None where this cannot tell it is: a
+    value _to_json would change outside ``kind``'s times and wide fields (a big
+    integer or bytes elsewhere, a ``*_ns`` key elsewhere), a null (a NaN, or
+    None), a type orjson refuses."""
+    n_times = 0
+    for name in kind.times:
+        v = obj.get(name)
+        if v is not None:
+            n_times += 1
+            obj[name] = ({"sec": v // NS_PER_S, "nsec": v % NS_PER_S} if type(v) is int and v >= 0
+                         else _to_json(v, name))
+    for name in kind.wide:
+        v = obj.get(name)
+        if v is not None and not (type(v) is int and -JS_SAFE_INT <= v <= JS_SAFE_INT):
+            obj[name] = _to_json(v, name)
+    try:
+        data = orjson.dumps(obj, option=_MESH_OPTS)
+    except TypeError:  # orjson.JSONEncodeError is one
+        return None
+    if b"null" in data or data.count(_TIME_KEY) != n_times:
+        return None
+    return data
+
+
+def _undecodable(payload: bytes, expected: str) -> bytes:
+    return json.dumps({"bytes": len(payload), "data": base64.b64encode(payload).decode("ascii"),
+                       "expected": expected}, separators=(",", ":")).encode()
+
+
 def mesh_json(payload: bytes, expected: str = "") -> tuple[str, dict[str, Any], bytes]:
     """(schema name, JSON schema, JSON bytes) of a msgpack mesh ``payload``;
-    ``expected`` names the schema the key implies, for an undecodable payload."""
+    ``expected`` names the schema the key implies, for an undecodable payload.
+
+    Any map with a known kind ``k`` is written as that kind, whatever its other
+    fields: _to_json's conversion of every value, encoded by ``json.dumps``
+    (so a NaN raises ValueError). :func:`_fast_json` writes the same JSON
+    values for a message of the usual shape; anything else takes that path."""
     try:
         obj = msgpack.unpackb(payload, raw=False, strict_map_key=False)
-        cls = _BY_KIND[obj["k"]]
+        kind = _kind(obj["k"])
     except Exception:  # not msgpack, not a map, unknown kind: kept whole
-        return UNDECODABLE, UNDECODABLE_SCHEMA, json.dumps(
-            {"bytes": len(payload), "data": base64.b64encode(payload).decode("ascii"),
-             "expected": expected}, separators=(",", ":")).encode()
-    data = json.dumps(_to_json(obj), separators=(",", ":"), allow_nan=False).encode()
-    return schema_name(cls), message_schema(cls), data
+        return UNDECODABLE, UNDECODABLE_SCHEMA, _undecodable(payload, expected)
+    data = _fast_json(obj, kind)
+    if data is None:
+        obj = msgpack.unpackb(payload, raw=False, strict_map_key=False)
+        data = json.dumps(_to_json(obj), separators=(",", ":"), allow_nan=False).encode()
+    return kind.name, kind.schema, data
 
 
 def _from_json(tp: Any, v: Any, name: str) -> Any:

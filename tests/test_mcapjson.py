@@ -1,5 +1,7 @@
 """skynet.mcapjson: every mesh message logged as JSON matches its JSON schema and reads back
-to the same message; times are {sec, nsec}; big integers are strings; bad payloads are kept."""
+to the same message; times are {sec, nsec}; big integers are strings; bad payloads are kept;
+the JSON is the same (as parsed, number types included) as json.dumps's of the reference
+conversion, for valid messages and odd maps alike."""
 
 from __future__ import annotations
 
@@ -7,9 +9,13 @@ import base64
 import json
 
 import jsonschema
+import msgpack
+import orjson
 import pytest
+from hypothesis import given, settings, strategies as st
+from test_messages import STRATEGIES
 
-from skynet import messages
+from skynet import mcapjson, messages
 from skynet.mcapjson import JS_SAFE_INT, UNDECODABLE, decode_logged, mesh_json
 
 T = 1_800_000_000_123_456_789
@@ -73,3 +79,173 @@ def test_decode_logged_names_what_is_wrong() -> None:
         decode_logged(messages.UavState, b'{"v": 2, "k": "uav_state", "uav_id": "x"}')
     with pytest.raises(messages.WireError):
         decode_logged(messages.UavState, b"{not json")
+
+
+# --------------------------------------------------------------------------- the fast path writes the same JSON
+# The reference: the JSON mesh_json wrote before it took orjson's fast path (every value through
+# _ref_to_json, then json.dumps), kept here as it was.
+
+def _ref_to_json(v, name=""):
+    if isinstance(v, dict):
+        return {k: _ref_to_json(x, k) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_ref_to_json(x) for x in v]
+    if isinstance(v, bool):
+        return v
+    if isinstance(v, int):
+        if name.endswith("_ns") and v >= 0:
+            return {"sec": v // 10**9, "nsec": v % 10**9}
+        return str(v) if abs(v) > JS_SAFE_INT else v
+    if isinstance(v, (bytes, bytearray)):
+        return base64.b64encode(v).decode("ascii")
+    return v
+
+
+def _ref_mesh_json(payload, expected=""):
+    """(schema name, parsed JSON) as mesh_json wrote them before; raises where it raised."""
+    try:
+        obj = msgpack.unpackb(payload, raw=False, strict_map_key=False)
+        cls = messages.MESSAGE_TYPES[obj["k"]]
+    except Exception:
+        return UNDECODABLE, {"bytes": len(payload), "data": base64.b64encode(payload).decode("ascii"),
+                             "expected": expected}
+    return f"skynet.{cls.__name__}", json.loads(json.dumps(_ref_to_json(obj), separators=(",", ":"),
+                                                           allow_nan=False))
+
+
+def _typed(v):
+    """``v`` with every number tagged by its type: 1 and 1.0 compare equal in Python, not here."""
+    if isinstance(v, dict):
+        return {k: _typed(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_typed(x) for x in v]
+    return (type(v).__name__, v)
+
+
+def _same_as_before(payload: bytes, expected: str = "") -> None:
+    try:
+        ref = _ref_mesh_json(payload, expected)
+    except Exception as exc:
+        with pytest.raises(type(exc)):
+            mesh_json(payload, expected)
+        return
+    name, schema, data = mesh_json(payload, expected)
+    assert (name, _typed(json.loads(data))) == (ref[0], _typed(ref[1]))
+    assert schema["title"] == name
+
+
+@pytest.mark.parametrize("msg", SAMPLES, ids=lambda m: type(m).__name__)
+def test_every_kind_takes_the_fast_path_with_the_same_json(msg: messages.Message) -> None:
+    kind = mcapjson._kind(msg.KIND)
+    assert mcapjson._fast_json(msgpack.unpackb(msg.encode()), kind) is not None
+    _same_as_before(msg.encode())
+
+
+@pytest.mark.parametrize("cls", list(STRATEGIES), ids=lambda c: c.KIND)
+@settings(max_examples=60, deadline=None)
+@given(data=st.data())
+def test_any_message_is_logged_as_before_and_reads_back(cls, data) -> None:
+    msg = data.draw(STRATEGIES[cls])
+    _same_as_before(msg.encode())
+    assert decode_logged(cls, mesh_json(msg.encode())[2]) == msg
+
+
+def _state(**over) -> dict:
+    d = SAMPLES[0].to_dict()
+    d.update(over)
+    return d
+
+
+#: maps of a known kind that are not valid messages of it: each logged as its kind, as before
+ODD = {
+    "nan": _state(lat_deg=float("nan")),                 # json.dumps refuses it: ValueError, counted bad
+    "infinity": _state(pos_enu_m=[1.0, float("inf"), 0.0]),
+    "none": _state(mode=None),
+    "null_in_text": _state(mode="null"),
+    "time_key_in_text": _state(mode='x_ns":'),
+    "negative_time": _state(t_ns=-5),
+    "negative_big_time": _state(mono_ns=-(2**60)),
+    "bool_time": _state(mono_ns=True),
+    "float_time": _state(t_ns=1.5),
+    "list_time": _state(t_ns=[2**60, 3]),
+    "dict_time": _state(t_ns={"a_ns": 5, "b": 2**60}),
+    "missing_time": {k: v for k, v in _state().items() if k != "t_ns"},
+    "extra_time": _state(extra_ns=7),
+    "nested_time": _state(pos_enu_m=[{"inner_ns": 9}, 2.0, 3.0]),
+    "big_int_elsewhere": _state(uav_id=2**60),
+    "big_int_in_list": _state(vel_enu_mps=[2**60, 0.0, 0.0]),
+    "int_at_2_53": _state(uav_id=2**53, seq=2**53),
+    "int_past_2_53": _state(uav_id=-(2**53) - 1, seq=2**53 + 1),
+    "u64": _state(seq=2**64 - 1, battery_v=2**64 - 1),
+    "bytes_elsewhere": _state(mode=b"\x00\x01"),
+    "bytes_in_list": _state(pos_enu_m=[b"ab", 0.0, 0.0]),
+    "wrong_version": _state(v=1),
+    "unknown_field": _state(future={"x": [1, "two", 3.0]}),
+    "int_for_float": _state(lat_deg=-33, battery_pct=2**40),
+    "unicode": _state(mode="géométrie ✈ \u2028"),
+    "ext_type": _state(mode=msgpack.ExtType(5, b"x")),
+    "empty_seq": _state(seq=[]),
+}
+
+
+@pytest.mark.parametrize("name", list(ODD))
+def test_odd_maps_of_a_kind_are_logged_as_before(name: str) -> None:
+    _same_as_before(msgpack.packb(ODD[name], use_bin_type=True), "skynet.UavState")
+
+
+@pytest.mark.parametrize("payload", [b"\x93garbage", b"", b"\xc1", msgpack.packb([1, 2]), msgpack.packb("k"),
+                                     msgpack.packb({"k": "no_such_kind"}), msgpack.packb({"k": [1]}),
+                                     msgpack.packb({"v": 2}), msgpack.packb({"k": "uav_state"}) + b"\x00"],
+                         ids=repr)
+def test_undecodable_payloads_are_kept_as_before(payload: bytes) -> None:
+    _same_as_before(payload, "skynet.UavState")
+
+
+_keys = st.sampled_from(["v", "k", "t_ns", "seq", "x_ns", "mode", "pos_enu_m", "pad", "lat_deg", "null"])
+_leaves = (st.none() | st.booleans() | st.integers(-(2**63), 2**64 - 1)
+           | st.sampled_from([0, 2**53, -(2**53), 2**53 + 1, -(2**53) - 1])
+           | st.floats() | st.text(max_size=8) | st.binary(max_size=8))
+_values = st.recursive(_leaves, lambda inner: st.lists(inner, max_size=3) | st.dictionaries(_keys, inner, max_size=3),
+                       max_leaves=8)
+
+
+@settings(max_examples=400, deadline=None)
+@given(kind=st.sampled_from(list(messages.MESSAGE_TYPES)), body=st.dictionaries(_keys, _values, max_size=8))
+def test_any_map_of_a_kind_is_logged_as_before(kind: str, body: dict) -> None:
+    _same_as_before(msgpack.packb({**body, "k": kind}, use_bin_type=True), "skynet.Photo")
+
+
+def test_a_map_with_a_non_text_key_is_logged() -> None:
+    """Before, an integer value under an integer key crashed the writer thread (AttributeError)."""
+    name, _schema, data = mesh_json(msgpack.packb({"v": 2, "k": "uav_state", 1: 5, 2: "x"}), "")
+    assert name == "skynet.UavState" and json.loads(data) == {"v": 2, "k": "uav_state", "1": 5, "2": "x"}
+
+
+_json_leaves = (st.none() | st.booleans() | st.integers(-(2**70), 2**70) | st.floats() | st.text(max_size=8)
+                | st.binary(max_size=4))
+_json_values = st.recursive(_json_leaves, lambda inner: st.lists(inner, max_size=3) | st.lists(inner, max_size=3).map(tuple)
+                            | st.dictionaries(st.text(max_size=4) | st.integers(0, 3), inner, max_size=3),
+                            max_leaves=10)
+
+
+@settings(max_examples=400, deadline=None)
+@given(obj=_json_values)
+def test_dumps_writes_what_json_dumps_writes(obj) -> None:
+    try:
+        ref = json.dumps(obj, separators=(",", ":"), allow_nan=False)
+    except Exception as exc:
+        with pytest.raises(type(exc)):
+            mcapjson.dumps(obj)
+        return
+    assert _typed(json.loads(mcapjson.dumps(obj))) == _typed(json.loads(ref))
+
+
+def test_dumps_of_foxglove_messages_is_orjson_and_the_same() -> None:
+    from skynet import foxglove_msgs as fx
+    for schema, msg in (fx.frame_transform(T, "site", "uav1", (1.0, 2.5, -3.25), (0.0, 0.1, 0.2, 0.97)),
+                        fx.poses_in_frame(T, "site", [((1.0, 2.0, 3.0), fx.IDENTITY)] * 3),
+                        fx.scene_update([fx.entity(T, "uav1", "uav1", cubes=[fx.cube((0, 0, 0), (1, 1, 1),
+                                                                                   fx.color(0.1, 0.2, 0.3))])])):
+        data = mcapjson.dumps(msg)
+        assert data == orjson.dumps(msg), schema
+        assert _typed(json.loads(data)) == _typed(json.loads(json.dumps(msg))), schema
