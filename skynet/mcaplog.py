@@ -13,7 +13,7 @@ Usage::
 Every method only enqueues and returns at once: it never blocks the event
 loop. When the queue is full the record is dropped and counted in
 ``dropped`` (a slow disk must not stall flight control). The writer thread
-owns the ``mcap.writer.Writer``.
+owns the ``mcap.writer.Writer`` (skynet.mcapwriter's, which writes the same bytes for less).
 
 Crash safety: a chunk is closed and flushed to the OS when it holds
 ``chunk_bytes`` (default 1 MiB) or when its first message is
@@ -51,11 +51,12 @@ from typing import Any
 from mcap.exceptions import McapError
 from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType
 
 from skynet import keys, mcaptopics
 from skynet.foxglove import FOXGLOVE_SCHEMAS, LogLevel
-from skynet.mcapjson import mesh_json
+from skynet.mcapjson import dumps, mesh_json
+from skynet.mcapwriter import Writer
 
 __all__ = ["McapLog", "LogLevel", "McapLogError", "FOXGLOVE_SCHEMAS"]
 
@@ -96,6 +97,27 @@ def _finite(x: float) -> float | None:
 POLL_S = 0.05
 #: Payload bytes the queue may hold by default: three full-size photos.
 DEFAULT_QUEUE_MAX_BYTES = 96 * 1024 * 1024
+
+
+class _CountingFile:
+    """The log file as the mcap Writer sees it: its position is what was written,
+    counted here, so the writer thread sees a chunk closed without asking the OS."""
+
+    __slots__ = ("fh", "pos")
+
+    def __init__(self, fh: Any) -> None:
+        self.fh = fh
+        self.pos = fh.tell()
+
+    def write(self, data: bytes) -> int:
+        self.pos += len(data)
+        return self.fh.write(data)
+
+    def tell(self) -> int:
+        return self.pos
+
+    def flush(self) -> None:
+        self.fh.flush()
 
 
 def _record_bytes(rec: tuple[Any, ...]) -> int:
@@ -144,11 +166,12 @@ class McapLog:
             self._fh = open(self.path, "wb")  # noqa: SIM115 (owned by the thread)
         except OSError as exc:
             raise McapLogError(f"{self.path}: cannot open for writing: {exc}") from None
-        self._writer = Writer(self._fh, chunk_size=chunk_bytes, compression=comp)
+        self._out = _CountingFile(self._fh)
+        self._writer = Writer(self._out, chunk_size=chunk_bytes, compression=comp)
         self._writer.start(profile=profile, library="skynet.mcaplog")
         self._fh.flush()
         self._schemas: dict[str, int] = {}
-        self._channels: dict[str, int] = {}
+        self._channels: dict[tuple[str, str], int] = {}   # (topic, schema name) -> channel id
         # (record, payload bytes); appended under _lock, taken whole by the writer every POLL_S: no
         # wake-up per record (a Condition.notify per record was the agent's costliest log call)
         self._q: collections.deque[tuple[Any, int]] = collections.deque()
@@ -284,8 +307,9 @@ class McapLog:
                     if chunk_start is not None:
                         wait = min(wait, max(0.0, chunk_start + self.chunk_seconds - time.monotonic()))
                     self._wake.wait(wait)
+                out = self._out
                 for rec, _size in batch:
-                    pos = self._fh.tell()
+                    pos = out.pos
                     try:
                         self._write(rec)
                     except (ValueError, TypeError, KeyError):  # a bad record, not a bad log
@@ -295,7 +319,7 @@ class McapLog:
                     unflushed += 1
                     if chunk_start is None:
                         chunk_start = time.monotonic()
-                    if self._fh.tell() != pos:
+                    if out.pos != pos:
                         # the writer only writes to the file when it closes a chunk: it
                         # closed a full one (size bound), this record in it
                         self._fh.flush()
@@ -324,13 +348,13 @@ class McapLog:
             sid = self._schemas[name] = self._writer.register_schema(name, encoding, data)
         return sid
 
-    def _channel(self, topic: str, schema: str, enc: str, schema_doc: dict | None = None) -> int:
-        ck = f"{topic}\0{schema}\0{enc}"
-        cid = self._channels.get(ck)
+    def _channel(self, topic: str, schema: str, schema_doc: dict | None = None) -> int:
+        """The channel of ``topic`` with ``schema`` (message encoding json), registered on first use."""
+        cid = self._channels.get((topic, schema))
         if cid is None:
             doc = FOXGLOVE_SCHEMAS[schema] if schema_doc is None else schema_doc
             sid = self._schema(schema, "jsonschema", json.dumps(doc).encode())
-            cid = self._channels[ck] = self._writer.register_channel(topic, enc, sid)
+            cid = self._channels[(topic, schema)] = self._writer.register_channel(topic, "json", sid)
         return cid
 
     def _write(self, rec: tuple[Any, ...]) -> None:
@@ -338,17 +362,16 @@ class McapLog:
         if kind == "mesh":
             _, topic, expected, payload, t_ns = rec
             schema, doc, data = mesh_json(payload, expected)
-            cid = self._channel(topic, schema, "json", doc)
+            cid = self._channels.get((topic, schema)) or self._channel(topic, schema, doc)
         elif kind == "json":
             _, topic, schema, msg, t_ns = rec
-            cid = self._channel(topic, schema, "json")
-            data = json.dumps(msg, separators=(",", ":"), allow_nan=False).encode()
+            cid = self._channels.get((topic, schema)) or self._channel(topic, schema)
+            data = dumps(msg)
         else:  # image
             _, topic, jpeg, frame_id, fmt, t_ns = rec
-            cid = self._channel(topic, "foxglove.CompressedImage", "json")
-            data = json.dumps({"timestamp": _stamp(t_ns), "frame_id": frame_id,
-                               "data": base64.b64encode(jpeg).decode("ascii"),
-                               "format": fmt}, separators=(",", ":")).encode()
+            cid = self._channel(topic, "foxglove.CompressedImage")
+            data = dumps({"timestamp": _stamp(t_ns), "frame_id": frame_id,
+                          "data": base64.b64encode(jpeg).decode("ascii"), "format": fmt})
         self._writer.add_message(channel_id=cid, log_time=t_ns, data=data, publish_time=t_ns)
 
 
