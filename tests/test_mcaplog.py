@@ -10,6 +10,7 @@ import signal
 import struct
 import time
 
+import msgpack
 import pytest
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
@@ -138,6 +139,21 @@ def test_bad_record_is_counted_not_fatal(tmp_path: pathlib.Path) -> None:
         log.event("/e", {"ok": True}, T0 + 1)
     assert log.bad == 1 and log.written == 1
     assert [m[0] for m in read_all(tmp_path / "c.mcap")] == ["/e"]
+
+
+def test_odd_mesh_payloads_are_logged_and_the_writer_goes_on(tmp_path: pathlib.Path) -> None:
+    """A map of a known kind with a NaN is counted bad (JSON has no NaN); one with a non-text key
+    (it used to end the writer thread) is logged; the records after them are written."""
+    key = "skynet/s/uav/2/state"
+    with McapLog(tmp_path / "o.mcap") as log:
+        log.raw(key, msgpack.packb({"v": 2, "k": "uav_state", "lat_deg": float("nan")}), T0)
+        log.raw(key, msgpack.packb({"v": 2, "k": "uav_state", 7: 1}), T0 + 1)
+        log.raw(key, msgpack.packb({"v": 2, "k": "uav_state", "t_ns": T0}), T0 + 2)
+    assert log.error is None and log.bad == 1 and log.written == 2
+    got = [(m[1], json.loads(m[4])) for m in read_all(tmp_path / "o.mcap")]
+    assert got == [("skynet.UavState", {"v": 2, "k": "uav_state", "7": 1}),
+                   ("skynet.UavState", {"v": 2, "k": "uav_state",
+                                        "t_ns": {"sec": T0 // 10**9, "nsec": T0 % 10**9}})]
 
 
 def test_queue_full_drops_instead_of_blocking(tmp_path: pathlib.Path) -> None:
