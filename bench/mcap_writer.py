@@ -127,6 +127,9 @@ def main() -> int:
     if a.worker is not None:
         print(json.dumps(worker(a.members, a.seconds, a.repeat, a.worker)))
         return 0
+    if subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--verify", "--quiet", f"{a.before}^{{commit}}"],
+                      capture_output=True).returncode:
+        raise SystemExit(f"mcap_writer: no git revision {a.before!r} to compare against (--before REV)")
     with tempfile.TemporaryDirectory(prefix="mcap-writer-bench-") as tmp:
         tmp_p = pathlib.Path(tmp)
         before_tree = tmp_p / "before"
