@@ -184,23 +184,22 @@ def _may_pass_2_53(md: Any) -> bool:
     return lo is None or hi is None or lo < -JS_SAFE_INT or hi > JS_SAFE_INT
 
 
-def _kind(kind: str) -> _Kind:
-    """The _Kind of message kind ``kind``; KeyError if it is none."""
-    k = _KINDS.get(kind)
+def _kind(cls: type[wire.Message]) -> _Kind:
+    """The _Kind of message ``cls``, made on first use."""
+    k = _KINDS.get(cls.KIND)
     if k is None:
-        cls = _BY_KIND[kind]
         hints = typing.get_type_hints(cls)
         fields = dataclasses.fields(cls)
         times = tuple(f.name for f in fields if _is_time(f.name))
         wide = tuple(f.name for f in fields if not _is_time(f.name)
                      and (hints[f.name] is bytes or hints[f.name] is int and _may_pass_2_53(f.metadata)))
-        k = _KINDS[kind] = _Kind(schema_name(cls), message_schema(cls), times, wide)
+        k = _KINDS[cls.KIND] = _Kind(schema_name(cls), message_schema(cls), times, wide)
     return k
 
 
 def _fast_json(obj: dict[str, Any], kind: _Kind) -> bytes | None:
-    """``obj`` (a decoded mesh message, converted in place) as the JSON of
-    ``json.dumps(_to_json(obj))``, or None where this cannot tell it is: a
+    """``obj`` (a decoded mesh message, converted in place) as JSON of the same
+    values as ``json.dumps(_to_json(obj))``'s, or None where this cannot tell: a
     value _to_json would change outside ``kind``'s times and wide fields (a big
     integer or bytes elsewhere, a ``*_ns`` key elsewhere), a null (a NaN, or
     None), a type orjson refuses."""
@@ -239,9 +238,12 @@ def mesh_json(payload: bytes, expected: str = "") -> tuple[str, dict[str, Any], 
     values for a message of the usual shape; anything else takes that path."""
     try:
         obj = msgpack.unpackb(payload, raw=False, strict_map_key=False)
-        kind = _kind(obj["k"])
+        kind = _KINDS.get(obj["k"])
+        cls = _BY_KIND[obj["k"]] if kind is None else None
     except Exception:  # not msgpack, not a map, unknown kind: kept whole
         return UNDECODABLE, UNDECODABLE_SCHEMA, _undecodable(payload, expected)
+    if kind is None:
+        kind = _kind(cls)
     data = _fast_json(obj, kind)
     if data is None:
         obj = msgpack.unpackb(payload, raw=False, strict_map_key=False)

@@ -136,7 +136,7 @@ def _same_as_before(payload: bytes, expected: str = "") -> None:
 
 @pytest.mark.parametrize("msg", SAMPLES, ids=lambda m: type(m).__name__)
 def test_every_kind_takes_the_fast_path_with_the_same_json(msg: messages.Message) -> None:
-    kind = mcapjson._kind(msg.KIND)
+    kind = mcapjson._kind(type(msg))
     assert mcapjson._fast_json(msgpack.unpackb(msg.encode()), kind) is not None
     _same_as_before(msg.encode())
 
