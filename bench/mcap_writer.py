@@ -8,9 +8,10 @@ UavState and each other member's (``--members`` in all, 25 Hz each) through
 and its DroneLog's Foxglove messages at every own state (``/uavN/fix``
 foxglove.LocationFix and ``/uavN/tf`` foxglove.FrameTransform; trail and
 scene at their own rates), a Log line and an event every second. The
-records are queued first and written by McapLog's own thread, to a zstd
-file in a temporary folder; the writer's CPU is its thread's
-``time.thread_time`` from start to the finished file, best of ``--repeat``.
+records are queued first, then written by McapLog's own thread (which
+waits for them all, so that it does not share the GIL with the feed) to a
+zstd file in a temporary folder; the writer's CPU is its thread's
+``time.thread_time`` from then to the finished file, best of ``--repeat``.
 
 The ``before`` side is revision ``--before`` (``git archive`` into a
 temporary folder), run in a subprocess of this same invocation with the
@@ -29,6 +30,7 @@ import pathlib
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -82,7 +84,14 @@ def worker(members: int, seconds: int, repeat: int, out_dir: pathlib.Path) -> di
     from skynet.mcaplog import McapLog
 
     class Timed(McapLog):
+        """Its thread waits for ``go``: it writes every record queued, without sharing the GIL with the feed."""
+
+        def __init__(self, *args, **kwargs) -> None:
+            self.go = threading.Event()
+            super().__init__(*args, **kwargs)
+
         def _run(self) -> None:
+            self.go.wait()
             t0 = time.thread_time()
             try:
                 super()._run()
@@ -95,6 +104,7 @@ def worker(members: int, seconds: int, repeat: int, out_dir: pathlib.Path) -> di
     for _ in range(repeat):
         log = Timed(path, recorder="uav1", queue_max=10**7, queue_max_bytes=1 << 34)
         n = feed(log, members, seconds)
+        log.go.set()
         log.close()
         assert log.written == n and log.bad == 0 and log.dropped == 0, (log.written, n, log.bad)
         best = min(best, log.cpu_s)
