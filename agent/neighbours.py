@@ -180,11 +180,15 @@ class Neighbours:
         # plausible(): garbage is refused on Zenoh's thread, so that a flood on a
         # member's key cannot displace its real state pending there (newest only)
         # remote_only: our own puts on these keys never reach the callback (no GIL, no decode)
+        # the parsed keys: at most one per uav id the key expression admits (1..255)
+        parsed: dict[str, keys.Key] = {}
         async with mesh.subscribe(key, qos, prefilter=cls.plausible, remote_only=True) as sub:
             self._subs.append(sub)
             async for s in sub:
                 try:
-                    k = keys.parse(s.key)
+                    k = parsed.get(s.key)
+                    if k is None:
+                        k = parsed[s.key] = keys.parse(s.key)
                     msg = cls.decode(s.payload)
                 except (messages.WireError, keys.KeyExprError):
                     self.bad_input += 1

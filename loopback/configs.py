@@ -79,8 +79,9 @@ def merge_tables(cfg: dict[str, Any], extra: dict[str, Any] | None) -> dict[str,
 class RunConfigs:
     """The configs of one run. ``endpoints`` {uid: (listen host, connect
     host)} for an agent in another network namespace; ``listen_host`` of
-    the others; ``full_mesh``: every agent dials every other one (else only
-    those started before it); ``agent_extra`` {uid: {section: {key: value}}}
+    the others; ``full_mesh``: every agent dials every other one (default: only
+    those started before it, so each pair is dialled from one side; see
+    :meth:`agent_mesh`); ``agent_extra`` {uid: {section: {key: value}}}
     merged into an agent's config; ``camera`` (:func:`camera_choice`): "companion" gives each agent a
     simulated companion camera and the SITLs none."""
 
@@ -93,7 +94,7 @@ class RunConfigs:
     secure: bool = False
     endpoints: dict[int, tuple[str, str]] = dataclasses.field(default_factory=dict)
     listen_host: str = LOOPBACK_HOST
-    full_mesh: bool = True
+    full_mesh: bool = False
     agent_extra: dict[int, dict[str, Any]] = dataclasses.field(default_factory=dict)
     camera: str = AUTOPILOT_CAMERA
 
@@ -184,7 +185,15 @@ class RunConfigs:
         """The ``k``-th agent's listen and connect endpoints, and where this
         host reaches it: it dials the gateway and the agents started before
         it (with ``full_mesh`` every other one), each at its own listen
-        address if it has one (another namespace)."""
+        address if it has one (another namespace).
+
+        One dialler per pair: when both sides dial, a peer whose lease
+        expired on one side only (an agent frozen longer than lease_ms) can
+        have the other's reconnect merged into its stale transport, and the
+        two then never hear each other again (eclipse-zenoh/zenoh#2806; seen
+        here in 4 of 10 loaded freezes). Dialled from one side, every freeze
+        and partition came back within the lease (tests/test_mesh_recovery.py,
+        the fault suite's partition)."""
         uid = self.ids[k]
         listen_host, connect_host = self.endpoints.get(uid, (self.listen_host, LOOPBACK_HOST))
         others = [self.endpoint(self.endpoints.get(self.ids[j], (connect_host,))[0], p)

@@ -99,10 +99,9 @@ class LoopbackRun:
     an agent in another network namespace, ``listen_host`` of the gateway
     and the other agents (127.0.0.1); ``gcs_direct``: this launcher's
     session is a peer dialling every agent too (it sees them while the
-    gateway is down; plain mesh only); ``full_mesh`` (default): every agent
-    dials every other one (False: only those started before it, the rest by
-    gossip, which does not bring a link back after a partition heals: the
-    fault suite's finding); ``on_tick(run)`` called every
+    gateway is down; plain mesh only); ``full_mesh``: every agent dials
+    every other one (default False: only those started before it, one
+    dialler per pair, see RunConfigs.agent_mesh); ``on_tick(run)`` called every
     0.25 s while waiting. ``watch_dead`` (default True) ends a wait when a
     child exited; fault tests that kill children set it to False.
     """
@@ -110,7 +109,7 @@ class LoopbackRun:
     def __init__(self, args: argparse.Namespace, out: pathlib.Path, *, agent_extra: dict | None = None,
                  env: dict[str, dict[str, str]] | None = None, prefix: dict[str, list[str]] | None = None,
                  endpoints: dict[int, tuple[str, str]] | None = None, listen_host: str = "127.0.0.1",
-                 gcs_direct: bool = False, full_mesh: bool = True,
+                 gcs_direct: bool = False, full_mesh: bool = False,
                  on_tick: Callable[[LoopbackRun], None] | None = None) -> None:
         self.args, self.out = args, pathlib.Path(out)
         self.mission = load_mission(args.mission)

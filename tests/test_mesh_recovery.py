@@ -1,16 +1,20 @@
 """A peer frozen for longer than the lease is heard again by every other one, and hears them, once it
 runs again: three real peer processes and a router (the site gateway) on real Zenoh, wired as the
-loopback wires its agents (loopback.configs.RunConfigs.agent_mesh: each dials the gateway and
-every other agent) and streaming UavState at an agent's 25 Hz.
+loopback wires its agents (loopback.configs.RunConfigs.agent_mesh: each dials the gateway and the
+ones started before it) and streaming UavState at an agent's 25 Hz.
 
 The freeze is SIGSTOP, what CPU starvation or a hung agent looks like to the others: its transports
 expire on their side after the lease (1 s) while it notices nothing until it runs again. Frozen in
-turn: the first peer started and the last. With both sides of a pair dialling each other, the
-reconnect can be merged into the stale transport of the frozen side and the pair never hears each
-other again (eclipse-zenoh/zenoh#2806). This small mesh came back every time (8 of 8 freezes, one
-core kept busy); the split showed in the loaded bridge-ch6 flight, in 4 of 10 (two healed after
-3.3 and 12.7 s, two never did; dialled from one side: 2.2-2.3 s, the freeze itself, in 10 of 10),
-which tests/test_silent_member_flight.py reports (facts.longest_silence_s).
+turn: the first peer started (everyone else dials it: its links are all accepted ones) and the
+last (it dials everyone). When both sides of a pair dial each other instead, the reconnect can be
+merged into the stale transport of the frozen side and the pair never hears each other again
+(eclipse-zenoh/zenoh#2806), which is why the loopback and deploy/README.md dial from one side only.
+This small mesh came back on mutual dialling too (8 of 8 freezes, one core kept busy); the split
+showed in the loaded bridge-ch6 flight, in 4 of 10 (two healed after 3.3 and 12.7 s, two never did;
+dialled from one side: 2.2-2.3 s, the freeze itself, in 10 of 10), which
+tests/test_silent_member_flight.py checks (the members' longest silences). The diallers retry at
+least every second (skynet/mesh/config.py CONNECT_RETRY_MAX_MS): with Zenoh's default backoff to 4 s,
+the peer everyone dials was not heard again within RECOVER_S in 2 of 6 runs (8 of 8 with the 1 s cap).
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ IDS = [1, 2, 3]
 #: Twice the default lease (skynet.mesh: lease_ms 1000): every other peer has given the frozen one up
 FREEZE_S = 2.2
 #: After SIGCONT, the streams must be back within: the lease again (the frozen side expires its own
-#: transports on waking) plus one connect retry (Zenoh's first retry period, 1 s) and the ages'
+#: transports on waking) plus one connect retry (at most CONNECT_RETRY_MAX_MS, 1 s) and the ages'
 #: print period; measured here: back within one print period of the freeze's end
 RECOVER_S = 3.0
 #: "Heard again": a state newer than this (s), two state periods at 25 Hz plus scheduling slack
@@ -53,10 +57,7 @@ def ages(proc) -> dict[int, float]:
 
 
 @pytest.mark.parametrize("frozen", [
-    pytest.param(0, id="first-started", marks=pytest.mark.xfail(strict=False, reason=(
-        "open finding (closing note, session 7): with one-sided dialling, in the full fresh-clone suite one "
-        "dialler did not hear the frozen listener (or was not heard) again within 4 s; on the loopback's mutual "
-        "dialling it came back in 0.1-0.2 s (8 of 8, loaded). Kept running so that each run reports it"))),
+    pytest.param(0, id="first-started"),
     pytest.param(2, id="last-started")])
 def test_a_peer_frozen_past_its_lease_is_heard_again_both_ways(spawn, free_ports, frozen):
     *ports, gw_port = free_ports(len(IDS) + 1)

@@ -14,11 +14,11 @@ in the file ran into the first. Now a silent member's progress is presumed only 
 agent/neighbours.progress_horizon_s; past it the others brake and wait.
 
 After SIGCONT the head's vehicle is metres ahead of its frozen reference and every member adopts the
-slowest progress (the head's). The members' longest silences are printed:
-with both sides of a pair dialling each other (the loopback's wiring), Zenoh can merge the
-reconnect into the frozen side's stale transport and leave the pair deaf to each other for good
-(eclipse-zenoh/zenoh#2806), which is what failed this test (4 of 10 loaded runs split, 0 of 10 with
-one-sided dialling; closing note, session 7).
+slowest progress (the head's). The mesh must come back at once: the others gave the frozen peer up
+after the 1 s lease, and with both sides of a pair dialling each other Zenoh could merge the
+reconnect into the stale transport and leave the pair deaf to each other for good
+(eclipse-zenoh/zenoh#2806: 4 of 10 loaded runs, one at 0.71 m on the truth); the loopback dials
+each pair from one side (0 of 10), and the members' longest silences are checked.
 """
 
 from __future__ import annotations
@@ -54,6 +54,12 @@ START_DEADLINE_S = 240.0
 FILE_DEADLINE_S = 240.0
 DONE_DEADLINE_S = 300.0
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
+
+#: After the freeze every member hears every other again within the lease: the others gave the
+#: frozen one up after lease_ms (1 s) and its dialler re-opens the transport at once; a longer
+#: silence between two members is a mesh link that did not come back (eclipse-zenoh/zenoh#2806 on
+#: mutual dialling: 3.3 and 12.7 s when it healed, for good when it did not)
+LINK_BACK_S = FREEZE_S + 1.0
 
 
 def longest_silences(run_dir: pathlib.Path) -> dict[str, float]:
@@ -100,11 +106,6 @@ async def until(run: LoopbackRun, pred, timeout: float, what: str) -> None:
     assert await run.wait(pred, timeout, what), f"{what} not within {timeout:.0f} s"
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "open safety finding (closing note, session 7): the loopback's mutual dialling lets Zenoh split a pair's "
-    "transport after the freeze (eclipse-zenoh/zenoh#2806: 4 of 10 loaded runs, one at 0.71 m on the truth); "
-    "one-sided dialling fixed it (0 of 10) but the live-view flight's commands then timed out in 2 of 3 runs. "
-    "Kept running so that each run reports it (facts.longest_silence_s)"))
 def test_frozen_head_of_file_is_not_closed_on(tmp_path):
     out = tmp_path / "run"
     # the others hold (not "continue") for the silent member while it is frozen
@@ -136,12 +137,15 @@ def test_frozen_head_of_file_is_not_closed_on(tmp_path):
 
     facts = asyncio.run(flight())
     summary = summarise(out)
-    facts["longest_silence_s"] = longest_silences(out)
+    facts["longest_silence_s"] = silences = longest_silences(out)
     info = json.dumps({"facts": facts, "summary": {k: summary.get(k) for k in (
         "min_separation_m", "separation_source", "completed", "formation_max_m")}}, default=str)
     print(info)
     # the freeze was real: the head's status (2 Hz) stopped for about the whole freeze
     assert facts["head_status_gap_s"] >= FREEZE_S - 0.5, info
     assert summary.get("separation_source") == "simulation truth", info
+    # every member heard every other one, before the freeze, through it (the frozen one is silent
+    # for the freeze) and after it: no link stayed down
+    assert len(silences) == 6 and max(silences.values()) <= LINK_BACK_S, info
     # thesis eq. 6.1, on the vehicles' true positions
     assert summary["min_separation_m"] is not None and summary["min_separation_m"] >= 2 * R_Q_M, info

@@ -4,9 +4,9 @@ One flight of the default mission at --speedup 2 (as tests/test_loopback.py) car
 assertion, to keep CI time: (i) a Foxglove WebSocket client written here from the published
 protocol (github.com/foxglove/ws-protocol: advertise, subscribe, binary message frames) sees
 the channels advertised and LocationFix, FrameTransform and SceneUpdate messages of 3 drones;
-(ii) Debian's headless Chromium (through its chromedriver) loads the page, sees 3 drone
-markers move, sends HOLD to all from the page (the confirm dialog accepted) and sees every
-phase turn to HOLD, then RESUME, and the mission completes; (iii) the loopback's own screenshot of
+(ii) Debian's headless Chromium (through its chromedriver) loads the page, sends HOLD to all
+from the page once the formation flies (the confirm dialog accepted) and sees every phase turn
+to HOLD, then RESUME, sees 3 drone markers move on, and the mission completes; (iii) the loopback's own screenshot of
 the page mid-flight is in the run directory and in the report. The flight itself is judged by the loopback's exit
 code and summary (the SITLs' ground truth), not by what the view shows.
 """
@@ -215,22 +215,27 @@ def test_view_live_flight(tmp_path):
         def transforms(d):
             return {m.get_attribute("data-uav-id"): m.get_attribute("transform")
                     for m in d.find_elements(By.CSS_SELECTOR, markers)}
-        # the drones fly in formation: every marker moves (take-off, transfer or the leg)
+        # HOLD as soon as the formation flies: at --speedup 2 its leg lasts ~30 s, and on a loaded
+        # machine every page round trip below takes a while, so the commands come first
         wait.until(lambda d: set(_phases(d).values()) == {"formation"})
-        before = transforms(driver)
-        assert sorted(before) == [str(u) for u in UAVS]
-        wait.until(lambda d: all(t != before[k] for k, t in transforms(d).items()))
-        rate_hz = driver.execute_script("return window.skynetView.rateHz")
-        assert rate_hz >= MIN_PAGE_RATE_HZ, rate_hz
-        # each drone's marker and table row carry its phase (the DOM contract)
-        for m in driver.find_elements(By.CSS_SELECTOR, markers):
-            assert m.get_attribute("data-phase") == "formation"
-
         _command_all(driver, "hold")
         wait.until(lambda d: set(_phases(d).values()) == {"hold"})
         assert {m.get_attribute("data-phase") for m in driver.find_elements(By.CSS_SELECTOR, markers)} == {"hold"}
         _command_all(driver, "resume")
         wait.until(lambda d: "hold" not in set(_phases(d).values()))
+        # the drones fly on: every marker moves (the leg, or the landing once it ends)
+        before = transforms(driver)
+        assert sorted(before) == [str(u) for u in UAVS]
+        wait.until(lambda d: all(t != before[k] for k, t in transforms(d).items()))
+        rate_hz = driver.execute_script("return window.skynetView.rateHz")
+        assert rate_hz >= MIN_PAGE_RATE_HZ, rate_hz
+        # each drone's marker carries the phase its table row shows (the DOM contract); read together in
+        # the page, so that a phase change between two reads cannot tell them apart
+        rows, marks = driver.execute_script(
+            "const f = s => Object.fromEntries([...document.querySelectorAll(s)].map("
+            "e => [e.dataset.uavId, e.dataset.phase]));"
+            "return [f('#uav-table tr[data-uav-id]'), f('#g-uavs [data-uav-id]')];")
+        assert rows == marks and sorted(rows) == [str(u) for u in UAVS], (rows, marks)
         frames = driver.execute_script("return window.skynetView.frames")
         page_s = time.monotonic() - t_load
         print(f"view: page rate {rate_hz:.1f} Hz, first frame {first_frame_s:.2f} s after navigation, "

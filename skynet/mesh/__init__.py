@@ -73,7 +73,9 @@ Mesh.connect(cfg)`` and ``await mesh.close()`` are the same in two steps.
 Closing undeclares everything (subscription iterators end, tokens vanish)
 and closes the session within ``cfg.close_timeout_s``. Reconnection is
 Zenoh's: peers and routers retry their ``connect`` endpoints in the
-background, so a peer opens even when nobody listens yet; a client fails to
+background (at least every second, ``CONNECT_RETRY_MAX_MS``, so that a peer
+frozen past the lease is heard again within a second of waking), so a peer
+opens even when nobody listens yet; a client fails to
 open (MeshOpenError) when its router is unreachable, and the owning service
 decides whether to retry.
 

@@ -38,6 +38,9 @@ __all__ = ["Mode", "MeshConfig", "MAX_MESSAGE_BYTES", "insecure_endpoints"]
 MAX_MESSAGE_BYTES = PHOTO_LIMIT + 1024 * 1024
 #: Where a peer listens when its configuration names no endpoint.
 LOOPBACK_ANY_PORT = "tcp/127.0.0.1:0"
+#: Zenoh's connect retry (ms): the first retry of a dialled endpoint, and the longest wait between two
+CONNECT_RETRY_INIT_MS = 250
+CONNECT_RETRY_MAX_MS = 1000
 #: Protocols that authenticate and encrypt (with the TLS settings of transport/link/tls).
 _SECURE_PROTOCOLS = ("tls", "quic")
 #: Protocols that never leave the machine.
@@ -140,6 +143,11 @@ class MeshConfig:
         ins("scouting/gossip/enabled", self.gossip_scouting, True)
         ins("transport/link/tx/lease", self.lease_ms, 1000)
         ins("transport/link/tx/keep_alive", self.keep_alive, 4)
+        # a dialler whose transport closed (the peer was silent past the lease) tries again every
+        # CONNECT_RETRY_MS: Zenoh's default backs off to 4 s, longer than a whole 1 s lease and a
+        # freeze put together, and a peer is deaf to the other meanwhile
+        ins("connect/retry", None, {"period_init_ms": CONNECT_RETRY_INIT_MS,
+                                    "period_max_ms": CONNECT_RETRY_MAX_MS, "period_increase_factor": 2})
         ins("transport/shared_memory/enabled", self.shared_memory, False)
         conf.insert_json5("transport/link/rx/max_message_size", json.dumps(MAX_MESSAGE_BYTES))
         try:
