@@ -247,7 +247,7 @@ class Mesh:
         self._check()
         sub = Subscription(self._loop, keyexpr, Policy.QUEUE, maxsize, liveliness=True)
         sub._zsub = self._s.liveliness().declare_subscriber(
-            keyexpr, zenoh.handlers.Callback(sub._on_sample), history=history)
+            keyexpr, zenoh.handlers.Callback(sub._on_liveliness), history=history)
         self._register(sub)
         return sub
 

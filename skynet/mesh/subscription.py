@@ -8,6 +8,7 @@ import asyncio
 import collections
 import contextlib
 import dataclasses
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -20,6 +21,9 @@ from .liveliness import LivelinessEvent
 from .qos import Policy
 
 __all__ = ["Sample", "SubStats", "Subscription"]
+
+_time_ns = time.time_ns
+_PUT = zenoh.SampleKind.PUT
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -61,6 +65,8 @@ class Subscription:
         self.rejected = 0  # payloads the prefilter refused (never buffered)
         self._loop = loop
         self._liveliness = liveliness
+        self._keep_latest = policy is Policy.LATEST
+        self._max_payload = max_payload if max_payload is not None else sys.maxsize
         self._lock = threading.Lock()
         self._latest: dict[str, Any] = {}
         self._fifo: collections.deque[Any] = collections.deque()
@@ -71,56 +77,64 @@ class Subscription:
         self._on_close: Callable[[Subscription], None] | None = None
 
     # -- Zenoh thread side: never blocks on the loop
+    # These run once per sample on Zenoh's thread, holding the GIL, mostly with cold
+    # caches (a few per 40 ms): each touch of the Zenoh sample is a call into the
+    # extension, so each is made once and only when needed (bench/zenoh_put.py).
     def _on_sample(self, zs: Any) -> None:
-        t_ns = time.time_ns()
+        """A data sample: filtered, copied out once, then buffered."""
+        t_ns = _time_ns()
+        zpayload = zs.payload
+        size = len(zpayload)
+        if not size and zs.kind != _PUT:
+            return  # a delete (its payload is empty): deletes carry no message in SkyNet
+        if size > self._max_payload:
+            # refused before the copy: a huge put costs the receiver no memory
+            with self._lock:
+                self.received += 1
+                self.rejected += 1
+            return
+        payload = zpayload.to_bytes()   # the one copy, out of Zenoh's buffer
+        if self.prefilter is not None and not self.prefilter(payload):
+            # a flood of garbage on a key must not displace the real message
+            # pending there (LATEST keeps one per key); counted, not buffered
+            with self._lock:
+                self.received += 1
+                self.rejected += 1
+            return
         key = str(zs.key_expr)
-        if self._liveliness:
-            item: Any = LivelinessEvent(key, zs.kind == zenoh.SampleKind.PUT, t_ns)
-        else:
-            if zs.kind != zenoh.SampleKind.PUT:
-                return  # deletes carry no message in SkyNet
-            zpayload = zs.payload
-            if self.max_payload is not None and len(zpayload) > self.max_payload:
-                # refused before the copy: a huge put costs the receiver no memory
-                with self._lock:
-                    self.received += 1
-                    self.rejected += 1
-                return
-            payload = zpayload.to_bytes()   # the one copy, out of Zenoh's buffer
-            if self.prefilter is not None and not self.prefilter(payload):
-                # a flood of garbage on a key must not displace the real message
-                # pending there (LATEST keeps one per key); counted, not buffered
-                with self._lock:
-                    self.received += 1
-                    self.rejected += 1
-                return
-            item = Sample(key, payload, t_ns)
+        self._buffer(key, Sample(key, payload, t_ns))
+
+    def _on_liveliness(self, zs: Any) -> None:
+        """A liveliness sample: a join (PUT) or a leave (DELETE)."""
+        t_ns = _time_ns()
+        key = str(zs.key_expr)
+        self._buffer(key, LivelinessEvent(key, zs.kind == _PUT, t_ns))
+
+    def _buffer(self, key: str, item: Any) -> None:
         with self._lock:
             if self._closed:
                 return
             self.received += 1
-            if self.policy is Policy.LATEST:
-                if key in self._latest:
+            if self._keep_latest:
+                latest = self._latest
+                if key in latest:
                     self.dropped += 1  # the older pending sample is replaced
-                elif len(self._latest) >= self.maxsize:
+                elif len(latest) >= self.maxsize:
                     self.dropped += 1
                     return
-                self._latest[key] = item
+                latest[key] = item
             else:
                 if len(self._fifo) >= self.maxsize:
                     self.dropped += 1
                     return
                 self._fifo.append(item)
             if self._wake_pending:
-                return
+                return  # the consumer has not drained since the last wake-up
             self._wake_pending = True
         try:
-            self._loop.call_soon_threadsafe(self._wake)
+            self._loop.call_soon_threadsafe(self._event.set)
         except RuntimeError:  # the loop is closed: nobody will read
             pass
-
-    def _wake(self) -> None:
-        self._event.set()
 
     def _pop(self) -> Any | None:
         with self._lock:
