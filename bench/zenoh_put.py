@@ -20,6 +20,15 @@ payload. Reported per put (CPU µs, from getrusage / CLOCK_THREAD_CPUTIME_ID):
 Each row is run ``--repeat`` times; the table shows the minimum of caller and process and the
 median of the rest. Ratios are against the baseline row (today's STATE class, 3 direct peers).
 The machine is shared: CPU time, not wall time, is the measure; latency is indicative.
+
+Found on the 2-vCPU development VM (run to run the baseline's process cost spans 156-265 µs):
+a put back to back costs ~1 µs, but paced like the agent's it costs 40-100 µs in the caller
+(cold caches after every sleep; zenoh-python keeps the GIL throughout, and half the native
+samples are the eventfd write that wakes Zenoh's runtime) and 150-250 µs in the process with
+1-3 peers (the first subscriber ~110 µs, each further one ~15-30 µs). No Zenoh setting beat
+that beyond the noise; ``transport/unicast/lowlatency`` only moves the tx work onto the caller
+(caller x2.5). A subscriber pays ~220 µs per sample bare, ~450 µs through skynet.mesh (the
+wake-up of the asyncio consumer is the difference).
 """
 
 from __future__ import annotations
