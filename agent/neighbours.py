@@ -30,10 +30,11 @@ member again as soon as it is heard.
 
 from __future__ import annotations
 
+import asyncio
 import dataclasses
 import itertools
 import time
-from collections.abc import AsyncIterator, Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -50,6 +51,9 @@ from .steps import MemberView, Picture
 #: forged stamp far in the future (2^63-1) would otherwise outrank every genuine state after it.
 FUTURE_WINDOW_S = 5.0
 NS_PER_S = 1_000_000_000
+#: The members' states are taken into the table at every control tick, and at least this often (s)
+#: between them (a table read by the status loop, or before the control loop runs)
+STATE_POLL_S = 0.1
 #: What the stopping gap must keep beyond 2·r_Q: a vehicle's lag behind its reference and the
 #: state's age on arrival (the mesh's latency and one state period), m
 HORIZON_MARGIN_M = 0.5
@@ -117,6 +121,8 @@ class Neighbours:
         self.forged = 0
         self.implausible = 0             # states stamped beyond FUTURE_WINDOW_S ahead of our clock
         self._subs: list[Subscription] = []
+        self._state_sub: Subscription | None = None
+        self._state_keys: dict[str, keys.Key] = {}
 
     # ----------------------------------------------------------------- table
     def entry(self, uav_id: int) -> Neighbour:
@@ -174,41 +180,68 @@ class Neighbours:
                        alive={m: n.alive for m, n in self.table.items()})
 
     # ------------------------------------------------------------------ mesh
-    async def _member_msgs(self, mesh: Mesh, key: str, qos: QoS, cls) -> AsyncIterator:
-        """The other members' messages of one kind, checked (see the module
-        docstring); every accepted one is logged raw."""
+    def _accept(self, s, cls, parsed: dict[str, keys.Key]):
+        """A member's message of kind ``cls`` from sample ``s``, checked (see the module
+        docstring) and logged raw; None when refused. ``parsed``: the keys parsed so far,
+        at most one per uav id the key expression admits (1..255)."""
+        try:
+            k = parsed.get(s.key)
+            if k is None:
+                k = parsed[s.key] = keys.parse(s.key)
+            msg = cls.decode(s.payload)
+        except (messages.WireError, keys.KeyExprError):
+            self.bad_input += 1
+            return None
+        if k.uav_id != msg.uav_id or msg.sender != f"uav{msg.uav_id}":
+            self.forged += 1
+            return None
+        if msg.uav_id == self.self_id:
+            return None
+        if self.mcap is not None:
+            self.mcap.raw(s.key, s.payload, s.t_ns)
+        return msg
+
+    def _subscribe(self, mesh: Mesh, key: str, qos: QoS, cls, *, wake: bool = True) -> Subscription:
         # plausible(): garbage is refused on Zenoh's thread, so that a flood on a
         # member's key cannot displace its real state pending there (newest only)
         # remote_only: our own puts on these keys never reach the callback (no GIL, no decode)
-        # the parsed keys: at most one per uav id the key expression admits (1..255)
-        parsed: dict[str, keys.Key] = {}
-        async with mesh.subscribe(key, qos, prefilter=cls.plausible, remote_only=True) as sub:
-            self._subs.append(sub)
-            async for s in sub:
-                try:
-                    k = parsed.get(s.key)
-                    if k is None:
-                        k = parsed[s.key] = keys.parse(s.key)
-                    msg = cls.decode(s.payload)
-                except (messages.WireError, keys.KeyExprError):
-                    self.bad_input += 1
-                    continue
-                if k.uav_id != msg.uav_id or msg.sender != f"uav{msg.uav_id}":
-                    self.forged += 1
-                    continue
-                if msg.uav_id == self.self_id:
-                    continue
-                if self.mcap is not None:
-                    self.mcap.raw(s.key, s.payload, s.t_ns)
-                yield msg
+        sub = mesh.subscribe(key, qos, prefilter=cls.plausible, remote_only=True, wake=wake)
+        self._subs.append(sub)
+        return sub
 
     async def run_states(self, mesh: Mesh) -> None:
-        async for msg in self._member_msgs(mesh, keys.uav_state_all(self.site), QoS.STATE, messages.UavState):
-            self.on_state(msg, self.clock())
+        """The members' states, without a wake-up per state: :meth:`poll_states` takes what
+        arrived (the control loop calls it at every tick, right before :meth:`picture`), and
+        this task does too every STATE_POLL_S, for a table read between ticks or without them."""
+        self._state_sub = self._subscribe(mesh, keys.uav_state_all(self.site), QoS.STATE, messages.UavState,
+                                          wake=False)
+        with self._state_sub as sub:
+            while not sub.closed:
+                self.poll_states()
+                await asyncio.sleep(STATE_POLL_S)
+
+    def poll_states(self) -> int:
+        """Take the members' states that arrived since the last poll, each at its arrival
+        time; how many were taken."""
+        sub = self._state_sub
+        if sub is None:
+            return 0
+        taken = 0
+        now_s, mono_ns = self.clock(), time.monotonic_ns()
+        for s in sub.drain():
+            msg = self._accept(s, messages.UavState, self._state_keys)
+            if msg is not None:
+                # the arrival on our clock: now, less the sample's age (it waited for this poll)
+                taken += self.on_state(msg, now_s - (mono_ns - s.mono_ns) / NS_PER_S)
+        return taken
 
     async def run_status(self, mesh: Mesh) -> None:
-        async for msg in self._member_msgs(mesh, keys.uav_status_all(self.site), QoS.CONTROL, messages.UavStatus):
-            self.on_status(msg, self.clock())
+        parsed: dict[str, keys.Key] = {}
+        with self._subscribe(mesh, keys.uav_status_all(self.site), QoS.CONTROL, messages.UavStatus) as sub:
+            async for s in sub:
+                msg = self._accept(s, messages.UavStatus, parsed)
+                if msg is not None:
+                    self.on_status(msg, self.clock())
 
     async def run_alive(self, mesh: Mesh) -> None:
         async for ev in mesh.liveliness(keys.alive_all(self.site, "uav")):

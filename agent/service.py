@@ -366,6 +366,7 @@ class Agent:
                 # what waited in the sockets and queues while we did not run is history: no decision
                 # on it (a hold point taken from it would fly the vehicle back to where it was)
                 resync_from = now + RESYNC_S
+            self.neighbours.poll_states()   # the members' states that arrived since the last tick
             own = self.telemetry.own()
             if own is None or own.t_meas_s < resync_from:
                 continue

@@ -99,3 +99,32 @@ def test_ordering_restart_replay_clock_step_and_future_window():
     assert nb.on_state(state(MAX, now + 4 * NS_PER_S, 666.0), 0.0)
     assert nb.on_state(state(3, now + 1 * ms, 5.0), 0.0)
     assert nb.table[2].state.pos_enu_m[0] == 5.0
+
+
+async def test_a_polled_state_is_taken_at_its_arrival_not_at_the_poll(free_port, monkeypatch):
+    """The table takes states when polled (the control loop's tick, or every STATE_POLL_S), yet a
+    member's age is counted from when its state arrived: staleness must not look fresher by a poll."""
+    monkeypatch.setattr(neighbours, "STATE_POLL_S", 60.0)   # only the polls of this test, after the first
+    nb = Neighbours(SITE, 1, clock=time.monotonic)
+    ep = f"tcp/127.0.0.1:{free_port}"
+    async with Mesh.open(MeshConfig(listen=(ep,))) as agent_mesh, \
+            Mesh.open(MeshConfig(listen=("tcp/127.0.0.1:0",), connect=(ep,))) as other:
+        task = asyncio.create_task(nb.run_states(agent_mesh))
+        try:
+            seq = 0
+            deadline = time.monotonic() + 10
+            while not nb.poll_states():    # until the link is up
+                assert time.monotonic() < deadline, "no state reached the agent"
+                seq += 1
+                other.put(keys.uav_state(SITE, 2), state(seq, time.time_ns(), 1.0).encode(), QoS.STATE)
+                await asyncio.sleep(0.05)
+            t_put = time.monotonic()
+            other.put(keys.uav_state(SITE, 2), state(seq + 1, time.time_ns(), 2.0).encode(), QoS.STATE)
+            await asyncio.sleep(0.3)
+            t_poll = time.monotonic()
+            assert nb.poll_states() == 1 and nb.table[2].state.pos_enu_m[0] == 2.0
+            # loopback delivers within milliseconds; 0.1 s is slack for a loaded machine, and still
+            # far from the 0.3 s the state then waited for the poll
+            assert t_put <= nb.table[2].seen_s <= t_put + 0.1 < t_poll
+        finally:
+            task.cancel()

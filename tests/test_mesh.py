@@ -95,6 +95,28 @@ async def test_state_policy_keeps_newest_per_key_and_counts_drops() -> None:
         assert remote.received == 0  # our own publications are local
 
 
+async def test_a_non_waking_subscription_is_drained_newest_per_key_without_waking_the_loop() -> None:
+    async with Mesh.open(local_cfg()) as mesh:
+        sub = mesh.subscribe("t/state/*", QoS.STATE, wake=False)
+        woken = mesh.subscribe("t/state/*", QoS.STATE)
+        before = time.monotonic_ns()
+        for i in range(5):
+            mesh.put("t/state/a", b"%d" % i, QoS.STATE)
+            mesh.put("t/state/b", b"%d" % (1000 + i), QoS.STATE)
+        # the waking one is woken by these samples; by then both have had all of them
+        await woken.recv(10)
+        after = time.monotonic_ns()
+        assert sub.received == 10
+        assert not sub._event.is_set()          # no sample asked the loop to run its consumer
+        items = sub.drain()
+        assert sorted((s.key, s.payload) for s in items) == [("t/state/a", b"4"), ("t/state/b", b"1004")]
+        # each carries its arrival on the monotonic clock
+        assert all(before <= s.mono_ns <= after for s in items)
+        assert sub.drain() == [] and sub.delivered == 2 and sub.dropped == 8
+        assert not sub.closed
+    assert sub.closed
+
+
 async def test_prefilter_keeps_a_flood_of_garbage_from_displacing_the_real_state() -> None:
     from skynet import messages
 

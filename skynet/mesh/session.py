@@ -219,7 +219,7 @@ class Mesh:
     def subscribe(self, keyexpr: str, qos_or_policy: QoS | Policy = QoS.CONTROL, *,
                   maxsize: int = 1024, remote_only: bool = False,
                   prefilter: Callable[[bytes], bool] | None = None,
-                  max_payload: int | None = None) -> Subscription:
+                  max_payload: int | None = None, wake: bool = True) -> Subscription:
         """Subscribe to ``keyexpr``; see the skynet.mesh package docstring for the policies.
         ``remote_only`` skips this session's own publications. ``prefilter``
         (payload -> bool, run on Zenoh's thread: keep it to a cheap look such as
@@ -227,13 +227,15 @@ class Mesh:
         are buffered, counted in ``Subscription.rejected``. ``max_payload``
         (bytes; default SMALL_LIMIT for the STATE and CONTROL classes, whose
         messages are all small) refuses a larger payload before it is copied
-        out of Zenoh's buffer, also counted in ``rejected``."""
+        out of Zenoh's buffer, also counted in ``rejected``. ``wake=False``: samples
+        never wake the event loop; read them with ``Subscription.drain``."""
         self._check()
         policy = (qos_or_policy if isinstance(qos_or_policy, Policy)
                   else ZENOH_QOS[qos_or_policy].policy)
         if max_payload is None and qos_or_policy in (QoS.STATE, QoS.CONTROL):
             max_payload = SMALL_LIMIT
-        sub = Subscription(self._loop, keyexpr, policy, maxsize, prefilter=prefilter, max_payload=max_payload)
+        sub = Subscription(self._loop, keyexpr, policy, maxsize, prefilter=prefilter, max_payload=max_payload,
+                           wake=wake)
         sub._zsub = self._s.declare_subscriber(
             keyexpr, zenoh.handlers.Callback(sub._on_sample, indirect=_INDIRECT),
             allowed_origin=zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY)

@@ -23,17 +23,20 @@ from .qos import Policy
 __all__ = ["Sample", "SubStats", "Subscription"]
 
 _time_ns = time.time_ns
+_monotonic_ns = time.monotonic_ns
 _PUT = zenoh.SampleKind.PUT
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
 class Sample:
     """A received sample: concrete ``key``, ``payload`` bytes and the local
-    UTC receive time ``t_ns`` (``time.time_ns()`` in the Zenoh callback)."""
+    UTC receive time ``t_ns`` (``time.time_ns()`` in the Zenoh callback), and
+    the same moment on the monotonic clock, ``mono_ns``."""
 
     key: str
     payload: bytes
     t_ns: int
+    mono_ns: int = 0
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -47,11 +50,18 @@ class SubStats:
 class Subscription:
     """An async iterator of :class:`Sample` (or :class:`LivelinessEvent` for
     liveliness subscriptions). Ends when closed (or the mesh closes) and the
-    buffer is drained. Use as ``async with`` (or ``with``) to close on exit."""
+    buffer is drained. Use as ``async with`` (or ``with``) to close on exit.
+
+    With ``wake=False`` a sample never wakes the event loop: the consumer takes
+    what is pending with :meth:`drain` when it wants it (a control loop, at its
+    tick; :attr:`closed` says when to stop). Each wake-up is a hop
+    from Zenoh's thread into the loop, costlier than the sample itself
+    (bench/zenoh_put.py)."""
 
     def __init__(self, loop: asyncio.AbstractEventLoop, keyexpr: str, policy: Policy,
                  maxsize: int, liveliness: bool = False,
-                 prefilter: Callable[[bytes], bool] | None = None, max_payload: int | None = None) -> None:
+                 prefilter: Callable[[bytes], bool] | None = None, max_payload: int | None = None,
+                 wake: bool = True) -> None:
         if maxsize < 1:
             raise ValueError(f"maxsize {maxsize} must be at least 1")
         self.keyexpr = keyexpr
@@ -70,6 +80,7 @@ class Subscription:
         self._lock = threading.Lock()
         self._latest: dict[str, Any] = {}
         self._fifo: collections.deque[Any] = collections.deque()
+        self._wakes = wake
         self._wake_pending = False
         self._event = asyncio.Event()
         self._closed = False
@@ -102,7 +113,7 @@ class Subscription:
                 self.rejected += 1
             return
         key = str(zs.key_expr)
-        self._buffer(key, Sample(key, payload, t_ns))
+        self._buffer(key, Sample(key, payload, t_ns, _monotonic_ns()))
 
     def _on_liveliness(self, zs: Any) -> None:
         """A liveliness sample: a join (PUT) or a leave (DELETE)."""
@@ -128,13 +139,27 @@ class Subscription:
                     self.dropped += 1
                     return
                 self._fifo.append(item)
-            if self._wake_pending:
+            if self._wake_pending or not self._wakes:
                 return  # the consumer has not drained since the last wake-up
             self._wake_pending = True
         try:
             self._loop.call_soon_threadsafe(self._event.set)
         except RuntimeError:  # the loop is closed: nobody will read
             pass
+
+    def drain(self) -> list[Any]:
+        """Everything pending, oldest first (with LATEST: the newest per key), without waiting."""
+        with self._lock:
+            items = [*self._latest.values(), *self._fifo]
+            self._latest.clear()
+            self._fifo.clear()
+            self.delivered += len(items)
+            return items
+
+    @property
+    def closed(self) -> bool:
+        """Whether :meth:`close` was called (or the mesh closed)."""
+        return self._closed
 
     def _pop(self) -> Any | None:
         with self._lock:
