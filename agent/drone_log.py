@@ -72,6 +72,7 @@ class DroneLog:
         self.mcap = mcap
         self.id = uav_id
         self.frame = uav_frame(uav_id)
+        self._topics = {part: uav_topic(uav_id, part) for part in ("fix", "tf", "trail", "scene")}
         self.trail: collections.deque = collections.deque(maxlen=TRAIL_POSES)
         self._next_trail_ns = 0
         self._next_scene_ns = 0
@@ -94,23 +95,24 @@ class DroneLog:
               position_ok: bool) -> None:
         """One telemetry state: fix, transform, and at their rates trail and scene."""
         if valid_fix(lat_deg, lon_deg, alt_amsl_m, position_ok):
-            self.mcap.location_fix(uav_topic(self.id, "fix"), t_ns, lat_deg, lon_deg, alt_amsl_m,
+            self.mcap.location_fix(self._topics["fix"], t_ns, lat_deg, lon_deg, alt_amsl_m,
                                    frame_id=self.frame)
-        if not np.all(np.isfinite(pos_enu_m)):
+        x, y, z = pos_enu_m
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
             return
         q = body_quat(att_rpy_rad)
-        self.mcap.foxglove(uav_topic(self.id, "tf"), t_ns,
+        self.mcap.foxglove(self._topics["tf"], t_ns,
                            *fx.frame_transform(t_ns, SITE_FRAME, self.frame, pos_enu_m, q))
         if t_ns >= self._next_trail_ns:
             self._next_trail_ns = t_ns + int(NS_PER_S / TRAIL_HZ)
             self.trail.append((tuple(float(v) for v in pos_enu_m), q))
-            self.mcap.foxglove(uav_topic(self.id, "trail"), t_ns, *fx.poses_in_frame(t_ns, SITE_FRAME, self.trail))
+            self.mcap.foxglove(self._topics["trail"], t_ns, *fx.poses_in_frame(t_ns, SITE_FRAME, self.trail))
         if t_ns >= self._next_scene_ns:
             self._next_scene_ns = t_ns + int(NS_PER_S / SCENE_HZ)
             with_plan = t_ns >= self._next_plan_ns
             if with_plan:
                 self._next_plan_ns = t_ns + int(NS_PER_S * PLAN_SCENE_S)
-            self.mcap.foxglove(uav_topic(self.id, "scene"), t_ns,
+            self.mcap.foxglove(self._topics["scene"], t_ns,
                                *fx.scene_update(self._entities(t_ns, with_plan)))
 
     def _entities(self, t_ns: int, with_plan: bool) -> list[dict]:

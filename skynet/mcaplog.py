@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import base64
 import collections
+import functools
 import json
 import math
 import os
@@ -72,6 +73,7 @@ _RAW_SCHEMAS = {"state": "skynet.UavState", "status": "skynet.UavStatus",
                 "link": "skynet.Link", "alive": "skynet.Alive"}
 
 
+@functools.lru_cache(maxsize=4096)
 def raw_schema_name(key: str) -> str:
     """The schema name for a raw payload on mesh ``key``."""
     try:
@@ -118,11 +120,6 @@ class _CountingFile:
 
     def flush(self) -> None:
         self.fh.flush()
-
-
-def _record_bytes(rec: tuple[Any, ...]) -> int:
-    """The payload bytes of a queued record (its bytes and str fields)."""
-    return sum(len(x) for x in rec if isinstance(x, (bytes, bytearray, str)))
 
 
 class McapLog:
@@ -186,8 +183,8 @@ class McapLog:
         self._thread.start()
 
     # ------------------------------------------------------------- producer API
-    def _put(self, rec: tuple[Any, ...]) -> bool:
-        size = _record_bytes(rec)
+    def _put(self, rec: tuple[Any, ...], size: int) -> bool:
+        """Queue ``rec``, whose bytes and str fields hold ``size`` bytes (what the byte bound counts)."""
         with self._lock:                 # close() sets _closed under it: nothing lands after the drain
             if self._closed:
                 return False
@@ -206,7 +203,9 @@ class McapLog:
             self.bad += 1
             return False
         topic = mcaptopics.mesh_topic(key, self.recorder) if self.recorder else key
-        return self._put(("mesh", topic, schema or raw_schema_name(key), bytes(payload), int(t_ns)))
+        schema = schema or raw_schema_name(key)
+        payload = bytes(payload)
+        return self._put(("mesh", topic, schema, payload, int(t_ns)), len(topic) + len(schema) + len(payload))
 
     def foxglove(self, topic: str, t_ns: int, schema: str, msg: dict[str, Any]) -> bool:
         """A Foxglove well-known message (skynet.foxglove_msgs builds them) on ``topic``."""
@@ -251,7 +250,9 @@ class McapLog:
     def image(self, topic: str, t_ns: int, data: bytes, frame_id: str,
               fmt: str = "jpeg") -> bool:
         """foxglove.CompressedImage; ``data`` is base64-encoded on the writer thread."""
-        return self._put(("image", topic, bytes(data), frame_id, fmt, int(t_ns)))
+        data = bytes(data)
+        return self._put(("image", topic, data, frame_id, fmt, int(t_ns)),
+                         len(topic) + len(data) + len(frame_id) + len(fmt))
 
     def log(self, level: LogLevel | int, name: str, message: str, t_ns: int | None = None,
             *, file: str = "", line: int = 0, topic: str = "/log") -> bool:
@@ -267,7 +268,7 @@ class McapLog:
         return self._json(topic, "skynet.Event", dict(data), t)
 
     def _json(self, topic: str, schema: str, msg: dict[str, Any], t_ns: int) -> bool:
-        return self._put(("json", topic, schema, msg, int(t_ns)))
+        return self._put(("json", topic, schema, msg, int(t_ns)), len(topic) + len(schema))
 
     # ------------------------------------------------------------- lifecycle
     def close(self, timeout: float = 30.0) -> None:

@@ -25,6 +25,8 @@ each line naming its process and drone.
 
 from __future__ import annotations
 
+import functools
+
 from skynet import keys
 
 #: The one log topic of every process (foxglove.Log; the name says who).
@@ -55,8 +57,10 @@ def camera_frame(uav_id: int) -> str:
     return f"{uav_ns(uav_id)}_camera"
 
 
+@functools.lru_cache(maxsize=4096)
 def mesh_topic(key: str, recorder: str) -> str:
-    """The topic of mesh ``key`` as logged by ``recorder`` (see the module docstring)."""
+    """The topic of mesh ``key`` as logged by ``recorder`` (see the module docstring); cached: a
+    process logs a few keys many times a second (the members' states)."""
     suffix = ""
     for s in SUFFIXES:
         if key.endswith(s):
