@@ -1,6 +1,6 @@
 """McapLog's writer thread: CPU time per record, this tree against another revision.
 
-    .venv/bin/python bench/mcap_writer.py [--before main] [--members 6] [--seconds 20] [--repeat 5]
+    .venv/bin/python bench/mcap_writer.py [--before 8c179ed] [--members 6] [--seconds 20] [--repeat 5]
 
 One flying agent's second of log, ``--seconds`` times over: its own
 UavState and each other member's (``--members`` in all, 25 Hz each) through
@@ -40,6 +40,9 @@ STATE_HZ = 25
 STATUS_HZ = 2
 SITE = "bench"
 
+
+#: the revision the bench compares against by default: the writer before its fast path
+BEFORE_REV = "8c179ed"
 
 def feed(log, members: int, seconds: int) -> int:
     """Queue the record mix on McapLog ``log``; the number of records queued."""
@@ -128,7 +131,8 @@ def run_side(tree: pathlib.Path, a: argparse.Namespace, out_dir: pathlib.Path) -
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--before", default="main", help="git revision to compare against (default main)")
+    # the last revision before the writer's fast path (orjson, packed records, skynet/mcapwriter.py)
+    ap.add_argument("--before", default=BEFORE_REV, help=f"git revision to compare against (default {BEFORE_REV})")
     ap.add_argument("--members", type=int, default=6, help="members whose UavState the agent logs (with its own)")
     ap.add_argument("--seconds", type=int, default=20, help="seconds of flight logged per repeat")
     ap.add_argument("--repeat", type=int, default=5)
