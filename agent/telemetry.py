@@ -65,8 +65,7 @@ class Telemetry:
             if not math.isfinite(st.lat_deg):
                 continue
             self.pos_enu_m = enu_of(st, self.origin)
-            vn, ve, vd = st.vel_ned_mps
-            self.vel_enu_mps = np.array((ve, vn, -vd))   # NED -> ENU as frames.ned_to_enu, for one vector
+            self.vel_enu_mps = frames.ned_to_enu(st.vel_ned_mps)
             now = time.monotonic()
             if now - last < RATE_JITTER_FRACTION * self.period_s:
                 continue
@@ -74,7 +73,7 @@ class Telemetry:
             msg = messages.UavState(
                 **self.header(), uav_id=self.id, pos_enu_m=tuple(self.pos_enu_m.tolist()),
                 lat_deg=st.lat_deg, lon_deg=st.lon_deg, alt_amsl_m=st.alt_amsl_m,
-                vel_enu_mps=(float(ve), float(vn), float(-vd)), att_rpy_rad=st.att_rpy_rad,
+                vel_enu_mps=tuple(self.vel_enu_mps.tolist()), att_rpy_rad=st.att_rpy_rad,
                 mode=st.mode, armed=st.armed, battery_pct=max(st.battery_pct, BATTERY_UNKNOWN_PCT),
                 battery_v=st.battery_v, progress_s=self.progress(), mono_ns=time.monotonic_ns())
             data = msg.encode()

@@ -82,34 +82,18 @@ def test_decode_logged_names_what_is_wrong() -> None:
 
 
 # --------------------------------------------------------------------------- the fast path writes the same JSON
-# The reference: the JSON mesh_json wrote before it took orjson's fast path (every value through
-# _ref_to_json, then json.dumps), kept here as it was.
-
-def _ref_to_json(v, name=""):
-    if isinstance(v, dict):
-        return {k: _ref_to_json(x, k) for k, x in v.items()}
-    if isinstance(v, list):
-        return [_ref_to_json(x) for x in v]
-    if isinstance(v, bool):
-        return v
-    if isinstance(v, int):
-        if name.endswith("_ns") and v >= 0:
-            return {"sec": v // 10**9, "nsec": v % 10**9}
-        return str(v) if abs(v) > JS_SAFE_INT else v
-    if isinstance(v, (bytes, bytearray)):
-        return base64.b64encode(v).decode("ascii")
-    return v
-
+# The reference: mesh_json's exact path (every value through mcapjson._to_json, then json.dumps),
+# which the orjson fast path must match value for value.
 
 def _ref_mesh_json(payload, expected=""):
-    """(schema name, parsed JSON) as mesh_json wrote them before; raises where it raised."""
+    """(schema name, parsed JSON) as mesh_json's exact path writes them; raises where it raises."""
     try:
         obj = msgpack.unpackb(payload, raw=False, strict_map_key=False)
         cls = messages.MESSAGE_TYPES[obj["k"]]
     except Exception:
         return UNDECODABLE, {"bytes": len(payload), "data": base64.b64encode(payload).decode("ascii"),
                              "expected": expected}
-    return f"skynet.{cls.__name__}", json.loads(json.dumps(_ref_to_json(obj), separators=(",", ":"),
+    return f"skynet.{cls.__name__}", json.loads(json.dumps(mcapjson._to_json(obj), separators=(",", ":"),
                                                            allow_nan=False))
 
 
