@@ -33,6 +33,7 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import itertools
+import math
 import time
 from collections.abc import Callable
 
@@ -54,6 +55,9 @@ NS_PER_S = 1_000_000_000
 #: The members' states are taken into the table at every control tick, and at least this often (s)
 #: between them (a table read by the status loop, or before the control loop runs)
 STATE_POLL_S = 0.1
+#: While the ticks take them, the state task only looks this often (s) whether they still do: a wake-up
+#: of the event loop per STATE_POLL_S would cost more CPU than it buys (the ticks come every 40 ms)
+STATE_WATCH_S = 1.0
 #: What the stopping gap must keep beyond 2·r_Q: a vehicle's lag behind its reference and the
 #: state's age on arrival (the mesh's latency and one state period), m
 HORIZON_MARGIN_M = 0.5
@@ -122,6 +126,7 @@ class Neighbours:
         self.implausible = 0             # states stamped beyond FUTURE_WINDOW_S ahead of our clock
         self._subs: list[Subscription] = []
         self._state_sub: Subscription | None = None
+        self._polled_mono_s = -math.inf   # time.monotonic() of the last poll_states()
         self._state_keys: dict[str, keys.Key] = {}
 
     # ----------------------------------------------------------------- table
@@ -212,13 +217,17 @@ class Neighbours:
     async def run_states(self, mesh: Mesh) -> None:
         """The members' states, without a wake-up per state: :meth:`poll_states` takes what
         arrived (the control loop calls it at every tick, right before :meth:`picture`), and
-        this task does too every STATE_POLL_S, for a table read between ticks or without them."""
+        this task does too every STATE_POLL_S when no tick did meanwhile (before the control loop
+        runs, or if it stops), and while the ticks do it looks only every STATE_WATCH_S."""
         self._state_sub = self._subscribe(mesh, keys.uav_state_all(self.site), QoS.STATE, messages.UavState,
                                           wake=False)
         with self._state_sub as sub:
             while not sub.closed:
-                self.poll_states()
-                await asyncio.sleep(STATE_POLL_S)
+                if time.monotonic() - self._polled_mono_s >= STATE_POLL_S:
+                    self.poll_states()
+                    await asyncio.sleep(STATE_POLL_S)
+                else:
+                    await asyncio.sleep(STATE_WATCH_S)
 
     def poll_states(self) -> int:
         """Take the members' states that arrived since the last poll, each at its arrival
@@ -228,6 +237,7 @@ class Neighbours:
             return 0
         taken = 0
         now_s, mono_ns = self.clock(), time.monotonic_ns()
+        self._polled_mono_s = mono_ns / NS_PER_S
         for s in sub.drain():
             msg = self._accept(s, messages.UavState, self._state_keys)
             if msg is not None:

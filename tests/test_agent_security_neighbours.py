@@ -101,6 +101,18 @@ def test_ordering_restart_replay_clock_step_and_future_window():
     assert nb.table[2].state.pos_enu_m[0] == 5.0
 
 
+async def link_up(other: Mesh, until) -> int:
+    """Put member 2's states (x = 1) until ``until()`` is true: the link is up; the last seq put."""
+    seq = 0
+    deadline = time.monotonic() + 10
+    while not until():
+        assert time.monotonic() < deadline, "no state reached the agent"
+        seq += 1
+        other.put(keys.uav_state(SITE, 2), state(seq, time.time_ns(), 1.0).encode(), QoS.STATE)
+        await asyncio.sleep(0.05)
+    return seq
+
+
 async def test_a_polled_state_is_taken_at_its_arrival_not_at_the_poll(free_port, monkeypatch):
     """The table takes states when polled (the control loop's tick, or every STATE_POLL_S), yet a
     member's age is counted from when its state arrived: staleness must not look fresher by a poll."""
@@ -111,13 +123,7 @@ async def test_a_polled_state_is_taken_at_its_arrival_not_at_the_poll(free_port,
             Mesh.open(MeshConfig(listen=("tcp/127.0.0.1:0",), connect=(ep,))) as other:
         task = asyncio.create_task(nb.run_states(agent_mesh))
         try:
-            seq = 0
-            deadline = time.monotonic() + 10
-            while not nb.poll_states():    # until the link is up
-                assert time.monotonic() < deadline, "no state reached the agent"
-                seq += 1
-                other.put(keys.uav_state(SITE, 2), state(seq, time.time_ns(), 1.0).encode(), QoS.STATE)
-                await asyncio.sleep(0.05)
+            seq = await link_up(other, until=nb.poll_states)
             t_put = time.monotonic()
             other.put(keys.uav_state(SITE, 2), state(seq + 1, time.time_ns(), 2.0).encode(), QoS.STATE)
             await asyncio.sleep(0.3)
@@ -128,3 +134,43 @@ async def test_a_polled_state_is_taken_at_its_arrival_not_at_the_poll(free_port,
             assert t_put <= nb.table[2].seen_s <= t_put + 0.1 < t_poll
         finally:
             task.cancel()
+
+
+async def test_the_state_task_takes_over_when_the_ticks_stop(free_port, monkeypatch):
+    """While the control loop's ticks take the states, the state task only watches; when the ticks
+    stop, it takes them itself again, within a watch period and a poll period."""
+    monkeypatch.setattr(neighbours, "STATE_WATCH_S", 0.5)
+    nb = Neighbours(SITE, 1, clock=time.monotonic)
+    ep = f"tcp/127.0.0.1:{free_port}"
+    polls = 0
+    own_poll = nb.poll_states
+
+    def counted() -> int:
+        nonlocal polls
+        polls += 1
+        return own_poll()
+
+    async with Mesh.open(MeshConfig(listen=(ep,))) as agent_mesh, \
+            Mesh.open(MeshConfig(listen=("tcp/127.0.0.1:0",), connect=(ep,))) as other:
+        task = asyncio.create_task(nb.run_states(agent_mesh))
+        try:
+            seq = await link_up(other, until=lambda: 2 in nb.table)   # the task polls: no ticks yet
+            # ticks every 40 ms for 1.5 s: the task's own polls stop (it wakes once a watch period)
+            nb.poll_states = counted
+            for _ in range(38):
+                nb.poll_states()
+                await asyncio.sleep(0.04)
+            ticks = 38
+            assert polls - ticks <= 1, f"the state task polled {polls - ticks} times beside the ticks"
+            # no more ticks: a new state is taken by the task alone
+            t_put = time.monotonic()
+            other.put(keys.uav_state(SITE, 2), state(seq + 1, time.time_ns(), 2.0).encode(), QoS.STATE)
+            while nb.table[2].state.pos_enu_m[0] != 2.0:
+                # a watch period, a poll period, and 0.5 s of slack for a loaded machine
+                assert time.monotonic() - t_put < 0.5 + neighbours.STATE_POLL_S + 0.5, "the task did not take over"
+                await asyncio.sleep(0.01)
+            assert polls > ticks
+        finally:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task

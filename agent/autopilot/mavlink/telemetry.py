@@ -29,7 +29,9 @@ from ..base import PhotoCaptured, VehicleState, blank_fields
 #: that each UavState carries a fresh fix.
 DEFAULT_RATES_HZ = {
     mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 25.0,
-    mavlink.MAVLINK_MSG_ID_ATTITUDE: 20.0,
+    # at GLOBAL_POSITION_INT's rate: messages of one interval go out together (one bucket in
+    # ArduPilot, one grid in our SITL), one read and one wake-up of the agent for both
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: 25.0,
     mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 2.0,
     mavlink.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
     mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 2.0,
