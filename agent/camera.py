@@ -25,11 +25,6 @@ import secrets
 import time
 import urllib.parse
 
-try:  # Pillow reads the pose from the EXIF when a camera writes no sidecar; a drone may omit it
-    from PIL import Image
-except ImportError:
-    Image = None
-
 from skynet import frames, messages
 
 from .autopilot.base import PhotoCaptured
@@ -62,9 +57,11 @@ def read_meta(path: pathlib.Path, jpeg: bytes) -> dict:
     side = path.with_suffix(".json")
     if side.exists():
         return json.loads(side.read_text())
-    if Image is None:
+    try:  # imported here: only a camera that writes no sidecar needs it (2 MB of the board's memory)
+        from PIL import Image
+    except ImportError:
         raise ValueError(f"{path}: no sidecar {side.name}, and reading the camera pose from the EXIF "
-                         "needs Pillow: pip install pillow")
+                         "needs Pillow: pip install pillow") from None
     with Image.open(io.BytesIO(jpeg)) as im:
         desc = im.getexif().get(EXIF_IMAGE_DESCRIPTION)
     if not desc:

@@ -39,7 +39,9 @@ The RCU is down at first (the flight goes on, photos queue): window A,
 backlogs through the gateway while flying: window B, "flying + bulk", until
 the bulk agents' queues are empty (or the formation lands). Per agent and
 window: CPU % of one core (utime+stime from /proc/PID/stat over the
-window), RSS (VmRSS from /proc/PID/status, mean and max of 0.5 s samples),
+window), RSS (VmRSS from /proc/PID/status, mean and max of 0.5 s samples, and
+the mean of its anonymous part, RssAnon: the same agent's VmRSS here read 77-88 MB
+by how much of its libraries' code the page cache kept mapped, its RssAnon 38-40 MB),
 state messages received per second and the latency p50/p99, for the direct
 peer and the via-gateway path. The agents without a backlog are the
 control within window B.
@@ -104,16 +106,19 @@ class Sampler:
         self.t0 = time.monotonic()
         self.cpu0 = {u: B.proc_cpu_s(p) for u, p in pids.items()}
         self.rss: dict[int, list[float]] = {u: [] for u in pids}
+        self.anon: dict[int, list[float]] = {u: [] for u in pids}
 
     def sample(self) -> None:
         for u, p in self.pids.items():
             self.rss[u].append(B.proc_rss_mb(p))
+            self.anon[u].append(B.proc_rss_mb(p, "RssAnon"))
 
     def finish(self) -> dict[int, dict]:
         dt = time.monotonic() - self.t0
         self.sample()
         return {u: {"cpu_pct": (B.proc_cpu_s(p) - self.cpu0[u]) / dt * 100,
                     "rss_mean": sum(self.rss[u]) / len(self.rss[u]), "rss_max": max(self.rss[u]),
+                    "anon_mean": sum(self.anon[u]) / len(self.anon[u]),
                     "t0": self.t0, "t1": self.t0 + dt} for u, p in self.pids.items()}
 
 
@@ -340,7 +345,7 @@ def main() -> int:
         print(f"window B: uav{u} forwarded {n} photos in {dur_b:.1f} s "
               f"({n * r['photo_mb'] / dur_b:.1f} MB/s, while flying)")
     print()
-    hdr = (f"{'window':<16} {'uav':>4} {'bulk':>5} {'CPU %':>6} {'x base':>6} {'RSS MB':>7} {'max':>6} "
+    hdr = (f"{'window':<16} {'uav':>4} {'bulk':>5} {'CPU %':>6} {'x base':>6} {'RSS MB':>7} {'max':>6} {'anon':>5} "
            f"{'path':>8} {'msg/s':>6} {'p50 ms':>7} {'p99 ms':>7} {'max ms':>7} {'p99/A':>6}")
     print(hdr)
     print("-" * len(hdr))
@@ -351,7 +356,7 @@ def main() -> int:
         for u, c in sorted(r[w].items()):
             if u == 0:
                 print(f"{label:<16} {'base':>4} {'no':>5} {c['cpu_pct']:>6.1f} {1.0:>6.2f} {c['rss_mean']:>7.1f} "
-                      f"{c['rss_max']:>6.1f}")
+                      f"{c['rss_max']:>6.1f} {c['anon_mean']:>5.1f}")
                 continue
             for path in ("direct", "gateway"):
                 lat = [x[2] for x in r["got"][path] if x[1] == u and lo <= x[0] <= hi]
@@ -361,7 +366,7 @@ def main() -> int:
                 ratio = p99 / base.get((u, path), float("nan"))
                 print(f"{label:<16} {u:>4} {'yes' if w == 'B' and u in bulk else 'no':>5} "
                       f"{c['cpu_pct']:>6.1f} {c['cpu_pct'] / base_cpu:>6.2f} {c['rss_mean']:>7.1f} "
-                      f"{c['rss_max']:>6.1f} {path:>8} "
+                      f"{c['rss_max']:>6.1f} {c['anon_mean']:>5.1f} {path:>8} "
                       f"{len(lat) / ((hi - lo) / 1e9):>6.1f} {B.pct(lat, 50):>7.2f} {p99:>7.2f} "
                       f"{(max(lat) if lat else float('nan')):>7.2f} {ratio:>6.2f}")
     lo, hi = r["A_ns"]
@@ -371,6 +376,8 @@ def main() -> int:
         print(f"note: state_rate_hz {a.hz:g} but {rate:.0f} msg/s per agent measured: UavState goes out once per "
               f"telemetry sample, at most one per 1/state_rate_hz (see bench/_procs/agent_rates.py)")
     print("(CPU % of one core over the window; x base: against the baseline process (base) in the same window; "
+          "anon: the RSS's anonymous (private) part, MB: the rest is file-backed library code, counted as far as "
+          "touched and as the page cache holds it; "
           "msg/s: UavState received by the observer from that uav; p99/A: against the same uav and path in window A)")
     for u, line in sorted(r["ticks"].items()):
         print(f"uav{u} control ticks over the flight: {line}")
