@@ -110,8 +110,9 @@ class Sampler:
 
     def sample(self) -> None:
         for u, p in self.pids.items():
-            self.rss[u].append(B.proc_rss_mb(p))
-            self.anon[u].append(B.proc_rss_mb(p, "RssAnon"))
+            rss, anon = B.proc_mem_mb(p, "VmRSS", "RssAnon")
+            self.rss[u].append(rss)
+            self.anon[u].append(anon)
 
     def finish(self) -> dict[int, dict]:
         dt = time.monotonic() - self.t0

@@ -157,10 +157,10 @@ async def test_the_state_task_takes_over_when_the_ticks_stop(free_port, monkeypa
             seq = await link_up(other, until=lambda: 2 in nb.table)   # the task polls: no ticks yet
             # ticks every 40 ms for 1.5 s: the task's own polls stop (it wakes once a watch period)
             nb.poll_states = counted
-            for _ in range(38):
+            ticks = 38
+            for _ in range(ticks):
                 nb.poll_states()
                 await asyncio.sleep(0.04)
-            ticks = 38
             assert polls - ticks <= 1, f"the state task polled {polls - ticks} times beside the ticks"
             # no more ticks: a new state is taken by the task alone
             t_put = time.monotonic()

@@ -178,9 +178,12 @@ def proc_cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def proc_rss_mb(pid: int, field: str = "VmRSS") -> float:
-    """A memory figure of /proc/PID/status in MB: VmRSS, or e.g. RssAnon (its anonymous, private part)."""
+def proc_mem_mb(pid: int, *fields: str) -> tuple[float, ...]:
+    """Memory figures of /proc/PID/status in MB, one read for all (e.g. VmRSS, and RssAnon: its
+    anonymous, private part); nan for a field the kernel does not report."""
+    found = {}
     for line in pathlib.Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith(field + ":"):
-            return int(line.split()[1]) / 1024
-    return float("nan")
+        name, _, rest = line.partition(":")
+        if name in fields:
+            found[name] = int(rest.split()[0]) / 1024
+    return tuple(found.get(f, float("nan")) for f in fields)
