@@ -114,7 +114,7 @@ class Agent:
         self.rejoined = False
         self._guiding: asyncio.Task | None = None
         self.ticks = 0                 # control ticks run
-        self.tick_late_max_s = 0.0     # the latest a tick ran after its period (s), over the whole flight
+        self.tick_late_max_s = 0.0     # the latest a tick ran after its target period (s), over the whole flight
 
     # ------------------------------------------------------------------ utils
     def _hdr(self) -> dict:
@@ -349,11 +349,16 @@ class Agent:
 
     # -------------------------------------------------------------- control
     async def _control_loop(self) -> None:
+        """A tick on each fix this vehicle publishes as its state (at ``[flight] state_rate_hz``,
+        25 Hz: the decision is made on the newest fix, in the event-loop turn that read it, one
+        wake-up for both), and one after a target period without such a fix, so the
+        autopilot's target stream never falls below ``[autopilot] target_rate_hz`` (GUIDED and
+        offboard need one)."""
         period = 1.0 / self.cfg.autopilot.target_rate_hz
         last = mono_s()
         resync_from = 0.0      # decide only on telemetry received after this (monotonic s)
         while True:
-            await asyncio.sleep(period)
+            await self.telemetry.next_fix(period)
             now = mono_s()
             dt, last = now - last, now
             self.ticks += 1

@@ -5,7 +5,9 @@ Real processes, real MAVLink over TCP, real Zenoh: the agent flies the plan of t
 Command from a test mesh session. Checked from the agent's own MCAP log, read back after it exits:
 the flown path passes within 1 m of the start, of the planned point farthest off the straight line
 (the detour's apex, 1.6 m off the straight start-target line, so a straight flight fails) and of the
-target, and the vehicle lands there.
+target, and the vehicle lands there. The pymavlink agent talks to its vehicle through a tap (tests/mavtap.py)
+that times every message on the wire: its position targets must come at least at the 20 Hz GUIDED needs,
+each decided on the fix that had just arrived.
 
 MAVSDK's offboard position setpoints carry no velocity feed-forward (agent/autopilot/mavsdk_backend/autopilot.py
 counts the dropped ones in stats["vel_ff_dropped"]), so that backend tracks the moving reference with
@@ -25,6 +27,7 @@ import numpy as np
 import pytest
 
 from loopback.report import iter_mcap
+from mavtap import MavTap
 from skynet import frames, keys, messages
 from skynet.mcapjson import decode_logged
 from skynet.mesh import Mesh, MeshConfig, Mode, QoS
@@ -91,8 +94,38 @@ def read_log(logdir: pathlib.Path, site: str, uid: int):
     return np.array(pos), phases
 
 
+def fix_to_target(tap: MavTap) -> tuple[float, float, float]:
+    """The pymavlink agent's position targets as they reached the vehicle through the tap: their
+    rate (Hz, over the span they were sent), the median time (s) each came after the newest
+    GLOBAL_POSITION_INT that had passed the tap the other way, and those fixes' rate (Hz)."""
+    fixes = np.array(tap.times("GLOBAL_POSITION_INT", up=False))
+    targets = np.array(tap.times("SET_POSITION_TARGET_GLOBAL_INT", up=True))
+    targets = targets[targets > fixes[0]]
+    newest_fix = fixes[np.searchsorted(fixes, targets, side="right") - 1]
+    return ((len(targets) - 1) / (targets[-1] - targets[0]), float(np.median(targets - newest_fix)),
+            (len(fixes) - 1) / (fixes[-1] - fixes[0]))
+
+
 @pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
 async def test_one_agent_one_sitl(backend, spawn, free_ports, tmp_path, plan):
+    async with MavTap(0) as tap:
+        await fly_one_agent_one_sitl(backend, spawn, free_ports, tmp_path, plan, tap)
+    if backend == "pymavlink":
+        rate_hz, after_fix_s, fix_hz = fix_to_target(tap)
+        print(f"targets at {rate_hz:.1f} Hz, each {after_fix_s * 1e3:.1f} ms (median) after a fix; "
+              f"fixes at {fix_hz:.1f} Hz")
+        # the control loop ticks on each fix it publishes as its state, [flight] state_rate_hz
+        # (25 Hz of wall time; at this speed-up every fourth of the SITL's 100 Hz), and after a
+        # target period (20 Hz) without one: a loop on a timer of its own would send 20 Hz. The
+        # 10 % are the scheduling jitter of this loaded machine on the 32 ms publication spacing
+        assert rate_hz >= 25.0 * 0.9, rate_hz
+        # each decision is taken in the event-loop turn that read the fix: a tick's own work, a
+        # few ms; at real time a timer unsynchronised with the 25 Hz fixes would put its ticks
+        # half a fix period (20 ms) after the newest fix on average
+        assert after_fix_s < 0.010, after_fix_s
+
+
+async def fly_one_agent_one_sitl(backend, spawn, free_ports, tmp_path, plan, tap: MavTap):
     sitl_port, agent_port, gcs_port = free_ports(3)
     uid = 1
     origin = frames.Origin.from_seq(plan.origin)
@@ -100,10 +133,13 @@ async def test_one_agent_one_sitl(backend, spawn, free_ports, tmp_path, plan):
     sitl = spawn(sys.executable, "-m", "skynet", "sitl", "-I", "61", "--port", str(sitl_port), "--speedup",
                  str(SPEEDUP), "--ekf-delay", "2", f"--home={lat:.9f},{lon:.9f},{alt:.3f},0")
     sitl.wait_line("sitl", 60)
+    tap.autopilot_port = sitl_port
+    # the pymavlink agent talks to the vehicle through the tap (the test's event loop relays it)
+    ap_port = tap.port if backend == "pymavlink" else sitl_port
     (tmp_path / "plan.json").write_text(plan.to_json())
     cfg = {"uav_id": uid, "site": plan.site, "mission": plan.mission_id, "members": [uid],
            "plan_file": str(tmp_path / "plan.json"),
-           "autopilot": {"url": f"tcp:127.0.0.1:{sitl_port}", "backend": backend},
+           "autopilot": {"url": f"tcp:127.0.0.1:{ap_port}", "backend": backend},
            "mesh": {"mode": "peer", "listen": [f"tcp/127.0.0.1:{agent_port}"],
                     "connect": [f"tcp/127.0.0.1:{gcs_port}"]},
            "photos": {"queue_dir": str(tmp_path / "queue")},
@@ -112,7 +148,7 @@ async def test_one_agent_one_sitl(backend, spawn, free_ports, tmp_path, plan):
     (tmp_path / "agent.toml").write_text(toml(cfg))
     t0 = time.monotonic()
     agent = spawn(sys.executable, "-m", "skynet", "agent", "--config", str(tmp_path / "agent.toml"))
-    agent.wait_line(f"agent uav{uid} ready", 90)
+    await agent.await_line(f"agent uav{uid} ready", 90)
     gcs = MeshConfig(mode=Mode.PEER, listen=(f"tcp/127.0.0.1:{gcs_port}",),
                      connect=(f"tcp/127.0.0.1:{agent_port}",))
     async with Mesh.open(gcs) as mesh:
@@ -130,7 +166,7 @@ async def test_one_agent_one_sitl(backend, spawn, free_ports, tmp_path, plan):
         await status_until(mesh, plan.site, lambda s: s.phase is messages.Phase.DONE, 100, "DONE")
     flight_s = time.monotonic() - t0
     agent.signal(signal.SIGTERM)
-    assert agent.popen.wait(30) == 0, agent.stderr
+    assert await asyncio.to_thread(agent.popen.wait, 30) == 0, agent.stderr
     pos, phases = read_log(tmp_path / "logs", plan.site, uid)
     if backend == "pymavlink":
         (f,) = sorted((tmp_path / "logs").glob(f"agent-uav{uid}-*.mcap"))

@@ -64,9 +64,11 @@ class MavsdkTelemetry:
         self._health_ok = False
         self._text_gps = False
         self._hb_mode = False  # custom_mode known from a HEARTBEAT
+        self._pos_t_mono_ns = 0  # when the newest position arrived
 
     def snapshot(self) -> VehicleState:
-        return VehicleState(t_mono_ns=time.monotonic_ns(), **self.fields)
+        """The state now; ``t_mono_ns`` is when its position arrived (VehicleState)."""
+        return VehicleState(t_mono_ns=self._pos_t_mono_ns or time.monotonic_ns(), **self.fields)
 
     def forget_evidence(self) -> None:
         """A new link: the vehicle may have rebooted, so gather the EKF evidence again."""
@@ -74,6 +76,7 @@ class MavsdkTelemetry:
 
     def on_position(self, p) -> bool:
         self._have_pos = True
+        self._pos_t_mono_ns = time.monotonic_ns()
         self.fields.update(lat_deg=p.latitude_deg, lon_deg=p.longitude_deg, alt_amsl_m=p.absolute_altitude_m,
                            alt_rel_m=p.relative_altitude_m)
         self.update_position_ok()
