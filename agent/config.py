@@ -99,8 +99,6 @@ class AutopilotConfig:
     ready_timeout_s: float = 180.0
     arm_timeout_s: float = 90.0
     source_system: int = 255
-    #: the least rate of position targets (Hz): the control loop ticks on each fix it publishes
-    #: ([flight] state_rate_hz) and after 1/target_rate_hz without one
     target_rate_hz: float = 20.0
     signing_key_file: pathlib.Path | None = None
     vehicle_failsafe: VehicleFailsafe = VehicleFailsafe.BRAKE

@@ -114,7 +114,7 @@ class Agent:
         self.rejoined = False
         self._guiding: asyncio.Task | None = None
         self.ticks = 0                 # control ticks run
-        self.tick_late_max_s = 0.0     # the latest a tick ran after its target period (s), over the whole flight
+        self.tick_late_max_s = 0.0     # the latest a tick ran after its period (s), over the whole flight
 
     # ------------------------------------------------------------------ utils
     def _hdr(self) -> dict:
@@ -349,25 +349,26 @@ class Agent:
 
     # -------------------------------------------------------------- control
     async def _control_loop(self) -> None:
-        """A tick on each fix this vehicle publishes as its state (at ``[flight] state_rate_hz``,
-        25 Hz: the decision is made on the newest fix, in the event-loop turn that read it, one
-        wake-up for both), and one after a target period without such a fix, so the
-        autopilot's target stream never falls below ``[autopilot] target_rate_hz`` (GUIDED and
-        offboard need one)."""
+        # ticks on a fixed grid of the target period: the stream keeps target_rate_hz whatever
+        # a tick's own work takes (a sleep of one period after each tick would run slow by it)
         period = 1.0 / self.cfg.autopilot.target_rate_hz
         last = mono_s()
+        due = last + period
         resync_from = 0.0      # decide only on telemetry received after this (monotonic s)
         while True:
-            await self.telemetry.next_fix(period)
+            await asyncio.sleep(due - mono_s())
             now = mono_s()
+            late = now - due
             dt, last = now - last, now
+            # a tick more than a period behind (a stall) starts a new grid: no burst to catch up
+            due = due + period if late < period else now + period
             self.ticks += 1
-            self.tick_late_max_s = max(self.tick_late_max_s, dt - period)
-            if dt > period + STALL_REPORT_S:
+            self.tick_late_max_s = max(self.tick_late_max_s, late)
+            if late > STALL_REPORT_S:
                 # the event loop did not run (CPU starvation, a blocking call): the
                 # vehicle flew on its last target meanwhile; logged so that a
                 # report's odd track can be traced
-                self.event("stall", late_s=round(dt - period, 3), phase=self.policy.phase.value)
+                self.event("stall", late_s=round(late, 3), phase=self.policy.phase.value)
                 # what waited in the sockets and queues while we did not run is history: no decision
                 # on it (a hold point taken from it would fly the vehicle back to where it was)
                 resync_from = now + RESYNC_S

@@ -5,7 +5,6 @@ at [flight] state_rate_hz (best effort, QoS.STATE).
 
 from __future__ import annotations
 
-import asyncio
 import math
 import time
 from collections.abc import Callable
@@ -44,20 +43,6 @@ class Telemetry:
         self.state: VehicleState | None = None
         self.pos_enu_m: np.ndarray = np.full(3, np.nan)
         self.vel_enu_mps: np.ndarray = np.zeros(3)
-        self._fix_waiter: asyncio.Future[None] | None = None
-
-    async def next_fix(self, timeout_s: float) -> None:
-        """Return at the next fix published as UavState (at most ``rate_hz``), once
-        :attr:`pos_enu_m` holds it, or after ``timeout_s`` without one. The waiter runs in the
-        event-loop turn that read the fix from the autopilot's socket: no wake-up of its own."""
-        loop = asyncio.get_running_loop()
-        fut = self._fix_waiter = loop.create_future()
-        timer = loop.call_later(timeout_s, _resolve, fut)
-        try:
-            await fut
-        finally:
-            timer.cancel()
-            self._fix_waiter = None
 
     def own(self) -> OwnState | None:
         """This vehicle for the flight policy (None before the first telemetry)."""
@@ -85,7 +70,6 @@ class Telemetry:
             if now - last < RATE_JITTER_FRACTION * self.period_s:
                 continue
             last = now
-            _resolve(self._fix_waiter)
             msg = messages.UavState(
                 **self.header(), uav_id=self.id, pos_enu_m=tuple(self.pos_enu_m.tolist()),
                 lat_deg=st.lat_deg, lon_deg=st.lon_deg, alt_amsl_m=st.alt_amsl_m,
@@ -98,8 +82,3 @@ class Telemetry:
                 self.mcap.raw(key, data, msg.t_ns)
                 self.drone_log.state(msg.t_ns, self.pos_enu_m, st.att_rpy_rad, st.lat_deg, st.lon_deg,
                                      st.alt_amsl_m, st.position_ok)
-
-
-def _resolve(fut: asyncio.Future[None] | None) -> None:
-    if fut is not None and not fut.done():
-        fut.set_result(None)

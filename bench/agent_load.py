@@ -344,7 +344,9 @@ def main() -> int:
     dur_b = (r["B_ns"][1] - r["B_ns"][0]) / 1e9
     for u, n in r["B_sent"].items():
         print(f"window B: uav{u} forwarded {n} photos in {dur_b:.1f} s "
-              f"({n * r['photo_mb'] / dur_b:.1f} MB/s, while flying)")
+              f"({per(n * r['photo_mb'], dur_b):.1f} MB/s, while flying)")
+    if dur_b < 1.0:
+        print("window B: too short to measure (the backlog was forwarded before it began): its rows read nan")
     print()
     hdr = (f"{'window':<16} {'uav':>4} {'bulk':>5} {'CPU %':>6} {'x base':>6} {'RSS MB':>7} {'max':>6} {'anon':>5} "
            f"{'path':>8} {'msg/s':>6} {'p50 ms':>7} {'p99 ms':>7} {'max ms':>7} {'p99/A':>6}")
@@ -366,9 +368,9 @@ def main() -> int:
                     base[(u, path)] = p99
                 ratio = p99 / base.get((u, path), float("nan"))
                 print(f"{label:<16} {u:>4} {'yes' if w == 'B' and u in bulk else 'no':>5} "
-                      f"{c['cpu_pct']:>6.1f} {c['cpu_pct'] / base_cpu:>6.2f} {c['rss_mean']:>7.1f} "
+                      f"{c['cpu_pct']:>6.1f} {per(c['cpu_pct'], base_cpu):>6.2f} {c['rss_mean']:>7.1f} "
                       f"{c['rss_max']:>6.1f} {c['anon_mean']:>5.1f} {path:>8} "
-                      f"{len(lat) / ((hi - lo) / 1e9):>6.1f} {B.pct(lat, 50):>7.2f} {p99:>7.2f} "
+                      f"{per(len(lat), (hi - lo) / 1e9):>6.1f} {B.pct(lat, 50):>7.2f} {p99:>7.2f} "
                       f"{(max(lat) if lat else float('nan')):>7.2f} {ratio:>6.2f}")
     lo, hi = r["A_ns"]
     n = len(r["ticks"])
@@ -384,6 +386,11 @@ def main() -> int:
         print(f"uav{u} control ticks over the flight: {line}")
     print("note: shared 2-core machine running gateway, 3 sitl, 3 agents, the RCU and this observer.")
     return 0
+
+
+def per(x: float, y: float) -> float:
+    """x / y, NaN when y is not positive (a window too short to measure)."""
+    return x / y if y > 0 else float("nan")
 
 
 if __name__ == "__main__":

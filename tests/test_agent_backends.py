@@ -6,8 +6,7 @@ Command from a test mesh session. Checked from the agent's own MCAP log, read ba
 the flown path passes within 1 m of the start, of the planned point farthest off the straight line
 (the detour's apex, 1.6 m off the straight start-target line, so a straight flight fails) and of the
 target, and the vehicle lands there. The pymavlink agent talks to its vehicle through a tap (tests/mavtap.py)
-that times every message on the wire: its position targets must come at least at the 20 Hz GUIDED needs,
-each decided on the fix that had just arrived.
+that times every message on the wire: its position targets must come at the 20 Hz GUIDED needs.
 
 MAVSDK's offboard position setpoints carry no velocity feed-forward (agent/autopilot/mavsdk_backend/autopilot.py
 counts the dropped ones in stats["vel_ff_dropped"]), so that backend tracks the moving reference with
@@ -114,15 +113,11 @@ async def test_one_agent_one_sitl(backend, spawn, free_ports, tmp_path, plan):
         rate_hz, after_fix_s, fix_hz = fix_to_target(tap)
         print(f"targets at {rate_hz:.1f} Hz, each {after_fix_s * 1e3:.1f} ms (median) after a fix; "
               f"fixes at {fix_hz:.1f} Hz")
-        # the control loop ticks on each fix it publishes as its state, [flight] state_rate_hz
-        # (25 Hz of wall time; at this speed-up every fourth of the SITL's 100 Hz), and after a
-        # target period (20 Hz) without one: a loop on a timer of its own would send 20 Hz. The
-        # 10 % are the scheduling jitter of this loaded machine on the 32 ms publication spacing
-        assert rate_hz >= 25.0 * 0.9, rate_hz
-        # each decision is taken in the event-loop turn that read the fix: a tick's own work, a
-        # few ms; at real time a timer unsynchronised with the 25 Hz fixes would put its ticks
-        # half a fix period (20 ms) after the newest fix on average
-        assert after_fix_s < 0.010, after_fix_s
+        # GUIDED flies the stream of targets the agent sends at [autopilot] target_rate_hz, 20 Hz
+        # of wall time on a fixed grid, from the first to the last one (the take-off's freeze
+        # above comes before the first). Only a tick a whole period late is lost (it starts a new
+        # grid): the 2 % are 4 of those in this 10 s span
+        assert rate_hz >= 20.0 * 0.98, rate_hz
 
 
 async def fly_one_agent_one_sitl(backend, spawn, free_ports, tmp_path, plan, tap: MavTap):
