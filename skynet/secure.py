@@ -33,7 +33,7 @@ from typing import Any
 from skynet import acl, certs, secrets
 from skynet.tlsfiles import check_node_files
 from skynet.fsio import atomic_write
-from skynet.mesh.config import MAX_MESSAGE_BYTES
+from skynet.mesh.config import GOSSIP_AUTOCONNECT, MAX_MESSAGE_BYTES
 
 __all__ = ["SecureConfigError", "render", "secure_config", "tls_section", "check_node_files", "examples",
            "docs_block"]
@@ -81,7 +81,8 @@ def render(role: str, certs_dir: str | os.PathLike[str], *, mode: str, listen: S
         "mode": mode,
         "listen": {"endpoints": list(listen)},
         "connect": {"endpoints": list(connect)},
-        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": mode != "client"}},
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": mode != "client",
+                                                                   "autoconnect": GOSSIP_AUTOCONNECT}},
         # TLS links only, in and out: never a plain link to a gossiped tcp/ locator
         "transport": {"link": {"protocols": ["tls"], "tls": tls_section(role, certs_dir),
                                # no message above the largest legal one (a 32 MiB photo)

@@ -117,14 +117,18 @@ def test_bad_config_exits_2(tmp_path) -> None:
 
 
 async def test_gateway_router_monitors_links_and_logs_every_report(tmp_path, spawn,
-                                                                    free_port) -> None:
+                                                                    free_ports) -> None:
+    free_port, uav1_port = free_ports(2)
     site = write_site(tmp_path, free_port)
     gw = spawn(*SKYNET, "gateway", "--config", site, "--out", tmp_path / "out")
     line = await gw.await_line("gateway ready", 60)
     assert ep(free_port) in line
     gw_ep = ep(free_port)
-    uav1 = linkmon(spawn, "uav1", "--connect", gw_ep, "--token", "uav/1", "--peers", "rcu,uav2")
-    uav2 = linkmon(spawn, "uav2", "--connect", gw_ep, "--token", "uav/2", "--peers", "uav1")
+    # wired as the loopback wires its agents: each dials the gateway and the ones before it
+    uav1 = linkmon(spawn, "uav1", "--connect", gw_ep, "--listen", ep(uav1_port), "--token", "uav/1",
+                   "--peers", "rcu,uav2")
+    uav2 = linkmon(spawn, "uav2", "--connect", gw_ep, "--connect", ep(uav1_port), "--token", "uav/2",
+                   "--peers", "uav1")
     rcu = linkmon(spawn, "rcu", "--mode", "client", "--connect", gw_ep, "--token", "rcu/0",
                   "--peers", "")
     for p in (uav1, uav2, rcu):

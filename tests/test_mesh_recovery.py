@@ -8,7 +8,11 @@ expire on their side after the lease (1 s) while it notices nothing until it run
 turn: the first peer started (everyone else dials it: its links are all accepted ones) and the
 last (it dials everyone). When both sides of a pair dial each other instead, the reconnect can be
 merged into the stale transport of the frozen side and the pair never hears each other again
-(eclipse-zenoh/zenoh#2806), which is why the loopback and deploy/README.md dial from one side only.
+(eclipse-zenoh/zenoh#2806), which is why the loopback and deploy/README.md dial from one side only,
+and why a peer dials no peer gossip tells of (skynet/mesh/config.py GOSSIP_AUTOCONNECT): with Zenoh's
+default the dialled side dialled back, the pair then had two connections (checked here from the
+kernel's connection table), and about 1 in 30 loaded freezes of the first-started peer left a pair
+deaf to each other for good.
 This small mesh came back on mutual dialling too (8 of 8 freezes, one core kept busy); the split
 showed in the loaded bridge-ch6 flight, in 4 of 10 (two healed after 3.3 and 12.7 s, two never did;
 dialled from one side: 2.2-2.3 s, the freeze itself, in 10 of 10), which
@@ -27,6 +31,7 @@ import pytest
 
 from conftest import PROCS
 from loopback.configs import RunConfigs
+from tcplinks import links_between
 
 PEER = str(PROCS / "meshpeer.py")
 IDS = [1, 2, 3]
@@ -90,9 +95,13 @@ def test_a_peer_frozen_past_its_lease_is_heard_again_both_ways(spawn, free_ports
         for k, p in enumerate(procs):
             if k not in back and all(a < FRESH_S for a in ages(p).values()):
                 back[k] = time.monotonic() - t_cont
+    # the kernel's connection table: each pair linked once, by its dialler alone (a peer dials
+    # no peer that gossip tells of, skynet/mesh/config.py GOSSIP_AUTOCONNECT)
+    links = links_between({uid: p.pid for uid, p in zip(IDS, procs)}, dict(zip(IDS, ports)))
     for p in [*procs, gateway]:
         assert p.stop(20) == 0, p.stderr
     print(json.dumps({"frozen": IDS[frozen], "heard_again_after_s": {IDS[k]: round(v, 2) for k, v in back.items()}}))
     # every peer hears every other one again, the frozen one included
     assert set(back) == set(range(len(procs))), back
     assert max(back.values()) <= RECOVER_S, back
+    assert all(n == 1 for n in links.values()), f"TCP connections per pair of peers: {links}"

@@ -41,6 +41,12 @@ LOOPBACK_ANY_PORT = "tcp/127.0.0.1:0"
 #: Zenoh's connect retry (ms): the first retry of a dialled endpoint, and the longest wait between two
 CONNECT_RETRY_INIT_MS = 250
 CONNECT_RETRY_MAX_MS = 1000
+#: Whom a node dials when gossip tells of it: routers only. A peer dials the peers its connect list
+#: names and no other; Zenoh's default also dials every peer it hears of, so both sides of a pair
+#: whose configs dial one way end up dialling each other, the mutual dialling of
+#: eclipse-zenoh/zenoh#2806 (a freeze past the lease then left a pair deaf to each other for good,
+#: tests/test_mesh_recovery.py). Peers that do not dial each other meet through their router.
+GOSSIP_AUTOCONNECT = {"router": [], "peer": ["router"]}
 #: Protocols that authenticate and encrypt (with the TLS settings of transport/link/tls).
 _SECURE_PROTOCOLS = ("tls", "quic")
 #: Protocols that never leave the machine.
@@ -141,6 +147,7 @@ class MeshConfig:
             ins("connect/endpoints", list(self.connect), None)
         ins("scouting/multicast/enabled", self.multicast_scouting, False)
         ins("scouting/gossip/enabled", self.gossip_scouting, True)
+        ins("scouting/gossip/autoconnect", None, GOSSIP_AUTOCONNECT)
         ins("transport/link/tx/lease", self.lease_ms, 1000)
         ins("transport/link/tx/keep_alive", self.keep_alive, 4)
         # a dialler whose transport closed (the peer was silent past the lease) tries again every
