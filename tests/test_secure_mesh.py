@@ -2,7 +2,7 @@
 Zenoh processes on loopback.
 
 Topology (one per module): a ``gateway`` router, a ``gcs`` peer and a
-``uav1`` peer (both listening and connected to the router) and an ``rcu``
+``uav1`` peer (both listening and connected to the router, the gcs to uav1 too) and an ``rcu``
 client of the router, all with the secure configs of skynet/secure.py.
 Intruders connect to the router *and* straight to the peers' listeners, so
 both the router's and the peers' enforcement are exercised. Negative
@@ -158,7 +158,9 @@ class Site:
         conf = base / "config"
         self.conf = conf
         gw = secure.secure_config("gateway", self.certs.dir, "router", [self.ep["gateway"]], [], SITE, conf)
-        gcs = secure.secure_config("gcs", self.certs.dir, "peer", [self.ep["gcs"]], [self.ep["gateway"]], SITE, conf)
+        # the gcs dials uav1 too: peers meet on the links their configs dial (skynet/mesh/config.py)
+        gcs = secure.secure_config("gcs", self.certs.dir, "peer", [self.ep["gcs"]],
+                                   [self.ep["gateway"], self.ep["uav1"]], SITE, conf)
         u1 = secure.secure_config("uav1", self.certs.dir, "peer", [self.ep["uav1"]], [self.ep["gateway"]], SITE, conf)
         rcu = secure.secure_config("rcu", self.certs.dir, "client", [], [self.ep["gateway"]], SITE, conf)
         self.gateway = _start(gw, procs)
