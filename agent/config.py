@@ -252,5 +252,22 @@ class AgentConfig:
             raise ValueError(f"uav_id {self.uav_id} is not in 1..255")
 
 
+def dial_shortfall(cfg: AgentConfig, members: tuple[int, ...]) -> str | None:
+    """Why this drone's ``[mesh] connect`` is too short to reach the formation, or None.
+
+    A drone dials the gateway and the members with a lower uav_id (deploy/README.md): peers
+    hear each other only on a link one of them dials, never through the gateway, since gossip
+    makes them dial routers alone (skynet/mesh/config.py GOSSIP_AUTOCONNECT). Counted, not
+    matched: an endpoint does not say whose it is. A Zenoh config file may dial for itself."""
+    if cfg.mesh.zenoh_config is not None and not cfg.mesh.connect:
+        return None
+    lower = [m for m in members if m < cfg.uav_id]
+    if len(cfg.mesh.connect) >= 1 + len(lower):
+        return None
+    return (f"[mesh] connect names {len(cfg.mesh.connect)} endpoint(s), fewer than the gateway and the "
+            f"{len(lower)} drone(s) with a lower uav_id ({', '.join(f'uav{m}' for m in lower)}): "
+            f"peers hear each other only on links one of them dials, never through the gateway")
+
+
 def load(path: str | pathlib.Path) -> AgentConfig:
     return config.load(AgentConfig, path)

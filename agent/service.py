@@ -38,7 +38,7 @@ from .autopilot.base import AutopilotError, VehicleState
 from .camera import flight_nonce
 from .camera_companion import CompanionCamera, make_source
 from .commands import Commands
-from .config import AgentConfig, CameraBackend, OnStop
+from .config import AgentConfig, CameraBackend, OnStop, dial_shortfall
 from .forwarder import Forwarder, PhotoQueue
 from .neighbours import MIN_HORIZON_STATE_PERIODS, Neighbours, plan_spacing_speed, progress_horizon_s
 from .phases import AIRBORNE
@@ -228,6 +228,10 @@ class Agent:
         plan.validate(cfg.site_limits, self.id)
         self.origin = frames.Origin.from_seq(plan.origin)
         self.policy = FlightPolicy(cfg, plan)
+        shortfall = dial_shortfall(cfg, tuple(self.policy.members))
+        if shortfall is not None:
+            log.warning("%s", shortfall)
+            self.event("mesh_config", warning=shortfall)
         # how long a silent member's progress is presumed (agent/neighbours), in wall s
         spacing_m, speed_mps = plan_spacing_speed(plan)
         horizon_plan_s = progress_horizon_s(spacing_m, plan.uav_radius_m, speed_mps, cfg.autopilot.guided_timeout_s,
