@@ -45,7 +45,8 @@ CONNECT_RETRY_MAX_MS = 1000
 #: names and no other; Zenoh's default also dials every peer it hears of, so both sides of a pair
 #: whose configs dial one way end up dialling each other, the mutual dialling of
 #: eclipse-zenoh/zenoh#2806 (a freeze past the lease then left a pair deaf to each other for good,
-#: tests/test_mesh_recovery.py). Peers that do not dial each other meet through their router.
+#: tests/test_mesh_recovery.py). Peers that do not dial each other do not meet: Zenoh 1.10's router does not
+#: carry data between two peers (tests/test_gateway.py wires its peers as the loopback does).
 GOSSIP_AUTOCONNECT = {"router": [], "peer": ["router"]}
 #: Protocols that authenticate and encrypt (with the TLS settings of transport/link/tls).
 _SECURE_PROTOCOLS = ("tls", "quic")
