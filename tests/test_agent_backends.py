@@ -114,9 +114,9 @@ async def test_one_agent_one_sitl(backend, spawn, free_ports, tmp_path, plan):
         print(f"targets at {rate_hz:.1f} Hz, each {after_fix_s * 1e3:.1f} ms (median) after a fix; "
               f"fixes at {fix_hz:.1f} Hz")
         # GUIDED flies the stream of targets the agent sends at [autopilot] target_rate_hz, 20 Hz
-        # of wall time on a fixed grid, from the first to the last one (the take-off's freeze
-        # above comes before the first). Only a tick a whole period late is lost (it starts a new
-        # grid): the 2 % are 4 of those in this 10 s span
+        # of wall time on a fixed grid, from the first to the last one (the freeze during the
+        # climb, in fly_one_agent_one_sitl, comes before the first). Only a tick a whole period
+        # late is lost (it starts a new grid): the 2 % are 4 of those in this 10 s span
         assert rate_hz >= 20.0 * 0.98, rate_hz
 
 
