@@ -228,7 +228,7 @@ class Agent:
         plan.validate(cfg.site_limits, self.id)
         self.origin = frames.Origin.from_seq(plan.origin)
         self.policy = FlightPolicy(cfg, plan)
-        shortfall = dial_shortfall(cfg, tuple(self.policy.members))
+        shortfall = dial_shortfall(cfg, self.policy.members)
         if shortfall is not None:
             log.warning("%s", shortfall)
             self.event("mesh_config", warning=shortfall)
