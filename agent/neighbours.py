@@ -3,9 +3,11 @@ status, their liveliness, and what was refused on the way.
 
 :class:`Neighbours` is the table (pure) plus the three mesh subscriptions
 that fill it (:meth:`run_states`, :meth:`run_status`, :meth:`run_alive`).
-Every accepted message is checked first: a malformed one is refused unread
-(``Message.plausible`` on Zenoh's thread) or counted in ``bad_input``; one
-whose key, ``uav_id`` and ``sender`` disagree is counted in ``forged``.
+Every accepted message is checked first: a malformed one, or one whose
+``sender`` is not the member its key names, is refused unread
+(``Message.plausible`` on Zenoh's thread, so that it cannot displace the
+member's real message pending there) or counted in ``bad_input``; one whose
+key, ``uav_id`` and ``sender`` disagree after decoding is counted in ``forged``.
 A state stamped more than :data:`FUTURE_WINDOW_S` ahead of our clock is
 refused and counted in ``implausible`` (see :meth:`Neighbours.on_state` for
 the ordering rule, which one forged state cannot wedge).
@@ -128,6 +130,7 @@ class Neighbours:
         self._state_sub: Subscription | None = None
         self._polled_mono_s = -math.inf   # time.monotonic() of the last poll_states()
         self._state_keys: dict[str, keys.Key] = {}
+        self._sender_tags: dict[str, bytes] = {}   # key -> the sender tag its member's messages carry
 
     # ----------------------------------------------------------------- table
     def entry(self, uav_id: int) -> Neighbour:
@@ -206,11 +209,30 @@ class Neighbours:
             self.mcap.raw(s.key, s.payload, s.t_ns)
         return msg
 
+    def _sender_tag(self, key: str) -> bytes | None:
+        """The sender tag of the member ``key`` names (None: not a member's key); Zenoh's thread."""
+        tag = self._sender_tags.get(key)
+        if tag is None:
+            try:
+                uid = keys.parse(key).uav_id
+            except keys.KeyExprError:
+                return None
+            if uid is None:
+                return None
+            # at most one entry per uav id the key expression admits (1..255)
+            tag = self._sender_tags[key] = messages.sender_tag(f"uav{uid}")
+        return tag
+
     def _subscribe(self, mesh: Mesh, key: str, qos: QoS, cls, *, wake: bool = True) -> Subscription:
-        # plausible(): garbage is refused on Zenoh's thread, so that a flood on a
-        # member's key cannot displace its real state pending there (newest only)
+        # plausible(): garbage, and a message on a member's key that another sender
+        # wrote, are refused on Zenoh's thread, so that a flood on a member's key
+        # cannot displace its real state pending there (newest only)
         # remote_only: our own puts on these keys never reach the callback (no GIL, no decode)
-        sub = mesh.subscribe(key, qos, prefilter=cls.plausible, remote_only=True, wake=wake)
+        def prefilter(k: str, payload: bytes) -> bool:
+            tag = self._sender_tag(k)
+            return tag is not None and cls.plausible(payload, tag)
+
+        sub = mesh.subscribe(key, qos, prefilter=prefilter, remote_only=True, wake=wake)
         self._subs.append(sub)
         return sub
 

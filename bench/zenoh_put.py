@@ -226,7 +226,7 @@ def child_meshsub(spec: dict) -> None:
     run(main())
 
 
-def _tagged(data: bytes) -> bool:
+def _tagged(_key: str, data: bytes) -> bool:
     """The cost of Message.plausible (a length and a tag in the first 40 bytes)."""
     return len(data) <= 4096 and TAG in data[:40]
 

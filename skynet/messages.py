@@ -14,7 +14,7 @@ from typing import ClassVar
 import msgpack
 
 from skynet.wire import (MAX_ID, PHOTO_LIMIT, SCHEMA_VERSION, SMALL_LIMIT, FieldError, FormatError,  # noqa: F401
-                         Message, SizeError, Vec3, WireError, field)
+                         Message, SizeError, Vec3, WireError, field, sender_tag)
 
 
 class Phase(enum.Enum):

@@ -70,6 +70,14 @@ MAX_ID = 255
 
 
 _KIND_TAGS: dict[str, bytes] = {}  # Message.plausible's per-kind tag
+#: What encode writes before the sender tag is at most this long (bytes): the map header 3, the
+#: version 2 + 9 and the kind 2 + 1 + 13 (Message.plausible looks that far, plus the tag itself)
+_BEFORE_SENDER = 40
+
+
+def sender_tag(sender: str) -> bytes:
+    """The bytes :meth:`Message.encode` writes for ``sender`` (what :meth:`Message.plausible` looks for)."""
+    return b"\xa6sender" + msgpack.packb(sender)
 
 
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
@@ -95,15 +103,18 @@ class Message:
         return data
 
     @classmethod
-    def plausible(cls, data: bytes) -> bool:
+    def plausible(cls, data: bytes, sender_tag: bytes | None = None) -> bool:
         """A cheap look (no decoding, about a microsecond): within LIMIT and
-        carrying this kind's tag where :meth:`encode` writes it. For a hot
-        path that must not let a flood of garbage displace real messages
-        before :meth:`decode` checks them; never a substitute for decode."""
+        carrying this kind's tag where :meth:`encode` writes it, and with
+        ``sender_tag`` (:func:`sender_tag`) the sender it names. For a hot
+        path that must not let a flood of garbage, or of messages on a key
+        that is not their sender's, displace real messages before
+        :meth:`decode` checks them; never a substitute for decode."""
         tag = _KIND_TAGS.get(cls.KIND)
         if tag is None:
             tag = _KIND_TAGS[cls.KIND] = b"\xa1k" + msgpack.packb(cls.KIND)
-        return len(data) <= cls.LIMIT and tag in data[:40]
+        return (len(data) <= cls.LIMIT and tag in data[:40]
+                and (sender_tag is None or sender_tag in data[:_BEFORE_SENDER + len(sender_tag)]))
 
     @classmethod
     def decode(cls, data: bytes | bytearray | memoryview) -> Self:

@@ -11,8 +11,10 @@ separation of the first flight from the SITLs' ground truth (``--truth-log``).
 from __future__ import annotations
 
 import asyncio
+import collections
 import itertools
 import json
+import math
 import pathlib
 import signal
 import sys
@@ -142,6 +144,19 @@ def read_logs(logdir: pathlib.Path):
     return states, errs, phases
 
 
+def neighbour_states(logdir: pathlib.Path, uid: int) -> collections.Counter:
+    """How many states of each member uav ``uid``'s agent took (all its runs), from its MCAPs."""
+    from skynet.mcaplog import read_messages as iter_mcap
+
+    heard: collections.Counter = collections.Counter()
+    prefix = f"/uav{uid}/neighbours/uav"
+    for f in sorted(logdir.glob(f"agent-uav{uid}-*.mcap")):
+        for topic, _schema, _log_time, _data in iter_mcap(f):
+            if topic.startswith(prefix) and topic.endswith("/state"):
+                heard[int(topic[len(prefix):-len("/state")])] += 1
+    return heard
+
+
 def read_truth(logdir: pathlib.Path, origin: frames.Origin) -> dict[int, list[tuple[float, np.ndarray]]]:
     """The simulated vehicles' true positions per uav (wall time s, site ENU m), from
     each sitl-uavN.mcap's /uavN/sitl/truth (WGS84, placed in the site's frame: the truth's
@@ -159,8 +174,9 @@ def read_truth(logdir: pathlib.Path, origin: frames.Origin) -> dict[int, list[tu
     return truth
 
 
-def min_separation(states) -> float:
-    """Minimum pairwise distance, positions time-aligned by interpolation at 20 Hz."""
+def closest_approach(states) -> tuple[float, tuple[int, int], float]:
+    """The minimum pairwise distance (m), its pair and when (s after the first common time),
+    positions time-aligned by interpolation at 20 Hz."""
     t0 = max(v[0][0] for v in states.values())
     t1 = min(v[-1][0] for v in states.values())
     grid = np.arange(t0, t1, 0.05)
@@ -169,8 +185,18 @@ def min_separation(states) -> float:
         t = np.array([x[0] for x in v])
         p = np.array([x[1] for x in v])
         pos[uid] = np.stack([np.interp(grid, t, p[:, i]) for i in range(3)], -1)
-    return min(float(np.min(np.linalg.norm(pos[a] - pos[b], axis=1)))
-               for a, b in itertools.combinations(pos, 2))
+    best = (math.inf, (0, 0), 0.0)
+    for a, b in itertools.combinations(sorted(pos), 2):
+        d = np.linalg.norm(pos[a] - pos[b], axis=1)
+        k = int(np.argmin(d))
+        if d[k] < best[0]:
+            best = (float(d[k]), (a, b), float(grid[k] - t0))
+    return best
+
+
+def min_separation(states) -> float:
+    """Minimum pairwise distance (m): see :func:`closest_approach`."""
+    return closest_approach(states)[0]
 
 
 @pytest.fixture(scope="module")
@@ -205,7 +231,8 @@ async def test_three_agents_crossing_initialisation_then_formation(spawn, free_p
     # separation as the vehicles flew, from the simulation (not what the agents published)
     truth = read_truth(tmp_path / "logs", fleet.origin)
     assert sorted(truth) == fleet.ids and all(len(v) > 100 for v in truth.values())
-    assert min_separation(truth) >= 2 * 0.5
+    d, pair, at = closest_approach(truth)
+    assert d >= 2 * 0.5, f"uav{pair[0]} and uav{pair[1]} {d:.2f} m apart {at:.1f} s into the flight"
     for uid in fleet.ids:
         assert phases[uid][:4] == ["takeoff", "initialise", "formation", "land"], phases[uid]
     rms = float(np.sqrt(np.mean(np.square(errs))))
@@ -226,8 +253,10 @@ async def test_kill_restart_garbage_and_rcu_late(spawn, free_ports, tmp_path, pl
         lat, lon, alt = frames.enu_to_geodetic(plan.uav(uid).takeoff, fleet.origin)
         p = spawn(sys.executable, "-m", "skynet", "sitl", "-I", str(60 + k), "--port", str(fleet.sitl_ports[k]),
                   "--speedup", str(SPEEDUP), "--ekf-delay", "2", f"--home={lat:.9f},{lon:.9f},{alt:.3f},0",
-                  "--camera-mission", str(MISSION), "--camera-dir", str(tmp_path / f"photos{uid}"))
+                  "--camera-mission", str(MISSION), "--camera-dir", str(tmp_path / f"photos{uid}"),
+                  "--truth-log", str(tmp_path / "logs" / f"sitl-uav{uid}.mcap"))
         p.wait_line("sitl", 60)
+        fleet.sitls[uid] = p
     for uid in fleet.ids:
         fleet.start_agent(uid)
     async with Mesh.open(fleet.gcs()) as mesh:
@@ -289,6 +318,16 @@ async def test_kill_restart_garbage_and_rcu_late(spawn, free_ports, tmp_path, pl
     ids = [r[0] for r in rows]
     assert len(ids) == len(set(ids)) == n_files, (len(ids), len(set(ids)), n_files)
     # the restarted agent resumed from the autopilot: its vehicle held where it was
-    states, _errs, phases = read_logs(tmp_path / "logs")
+    _states, _errs, phases = read_logs(tmp_path / "logs")
     assert "formation" in phases[2] and phases[2][-1] == "done"
-    assert min_separation(states) >= 2 * 0.5
+    # the flood of uav3's states on uav1's key displaced none of uav1's: uav1 and uav3 publish at the
+    # control loop's rate all flight long, so uav2 (in either run) takes as many of one's as of the
+    # other's, give or take the few in flight when a run started or stopped
+    heard = neighbour_states(tmp_path / "logs", 2)
+    assert heard[1] >= 0.95 * heard[3], heard
+    for p in fleet.sitls.values():   # their truth logs closed, not cut at the last chunk
+        p.signal(signal.SIGTERM)
+        assert p.popen.wait(30) == 0
+    # separation as the vehicles flew, from the simulation (not what the agents published)
+    d, pair, at = closest_approach(read_truth(tmp_path / "logs", fleet.origin))
+    assert d >= 2 * 0.5, f"uav{pair[0]} and uav{pair[1]} {d:.2f} m apart {at:.1f} s into the flight"

@@ -174,3 +174,33 @@ async def test_the_state_task_takes_over_when_the_ticks_stop(free_port, monkeypa
             task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await task
+
+
+async def test_another_senders_flood_on_a_members_key_does_not_displace_its_state(free_port, monkeypatch):
+    """The STATE class keeps the newest sample per key until the tick takes it. A flood of well-formed
+    states from another sender on uav2's key (uav3's, as an unauthenticated publisher can put) is
+    refused on Zenoh's thread, so the genuine state pending there is the one the tick takes."""
+    monkeypatch.setattr(neighbours, "STATE_POLL_S", 60.0)   # only the polls of this test, after the first
+    nb = Neighbours(SITE, 1, clock=time.monotonic)
+    ep = f"tcp/127.0.0.1:{free_port}"
+    forged = messages.UavState(sender="uav3", seq=1, t_ns=time.time_ns(), uav_id=3, pos_enu_m=(666.0, 0.0, 0.0),
+                               lat_deg=0.0, lon_deg=0.0, alt_amsl_m=0.0, vel_enu_mps=(0.0, 0.0, 0.0),
+                               att_rpy_rad=(0.0, 0.0, 0.0), mode="GUIDED", armed=True, battery_pct=50.0,
+                               battery_v=15.0).encode()
+    async with Mesh.open(MeshConfig(listen=(ep,))) as agent_mesh, \
+            Mesh.open(MeshConfig(listen=("tcp/127.0.0.1:0",), connect=(ep,))) as other:
+        task = asyncio.create_task(nb.run_states(agent_mesh))
+        try:
+            seq = await link_up(other, until=nb.poll_states)
+            sub = nb._state_sub
+            before = sub.received
+            other.put(keys.uav_state(SITE, 2), state(seq + 1, time.time_ns(), 2.0).encode(), QoS.STATE)
+            for _ in range(50):
+                other.put(keys.uav_state(SITE, 2), forged, QoS.STATE)
+            # all 51 reached the subscription before the tick takes what is pending
+            await until(lambda: sub.received - before == 51, 5.0, "the flood at the agent")
+            assert nb.poll_states() == 1
+            assert nb.table[2].state.seq == seq + 1 and nb.table[2].state.pos_enu_m[0] == 2.0
+            assert 3 not in nb.table and sub.rejected == 50 and nb.drops() >= 50
+        finally:
+            task.cancel()

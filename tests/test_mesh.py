@@ -129,7 +129,8 @@ async def test_prefilter_keeps_a_flood_of_garbage_from_displacing_the_real_state
     garbage += [b"\x93\x01" + bytes(40), real[:-1] + b"\xff" * 70_000]
     async with Mesh.open(local_cfg()) as mesh:
         plain = mesh.subscribe("t/uav/*/state", QoS.STATE, max_payload=10**9)   # no size cap: see below
-        checked = mesh.subscribe("t/uav/*/state", QoS.STATE, prefilter=messages.UavState.plausible)
+        checked = mesh.subscribe("t/uav/*/state", QoS.STATE,
+                                 prefilter=lambda _key, payload: messages.UavState.plausible(payload))
         # no await: the real state arrives first, then the flood, before anyone reads
         mesh.put("t/uav/3/state", real, QoS.STATE)
         for g in garbage:

@@ -73,6 +73,22 @@ def test_round_trip(cls, data):
 
 
 @pytest.mark.parametrize("cls", list(STRATEGIES), ids=lambda c: c.KIND)
+@settings(max_examples=60, deadline=None)
+@given(data=st.data())
+def test_plausible_finds_the_kind_and_the_sender_in_every_encoded_message(cls, data):
+    """The Zenoh-thread look (Message.plausible) passes every message as encoded, with its own
+    sender, even the longest sender and the widest header, and refuses it under any other sender."""
+    msg = data.draw(STRATEGIES[cls])
+    # up to the longest sender the wire admits (64), in any characters
+    msg = dataclasses.replace(msg, sender=data.draw(st.text(max_size=64)))
+    wire = msg.encode()
+    assert cls.plausible(wire) and cls.plausible(wire, m.sender_tag(msg.sender))
+    assert not cls.plausible(wire, m.sender_tag(msg.sender + "x"))
+    if msg.sender:
+        assert not cls.plausible(wire, m.sender_tag(msg.sender[:-1]))
+
+
+@pytest.mark.parametrize("cls", list(STRATEGIES), ids=lambda c: c.KIND)
 @settings(max_examples=80, deadline=None)
 @given(blob=st.binary(max_size=600))
 def test_random_bytes_raise_only_wire_error(cls, blob):

@@ -218,11 +218,11 @@ class Mesh:
     # -- subscribe
     def subscribe(self, keyexpr: str, qos_or_policy: QoS | Policy = QoS.CONTROL, *,
                   maxsize: int = 1024, remote_only: bool = False,
-                  prefilter: Callable[[bytes], bool] | None = None,
+                  prefilter: Callable[[str, bytes], bool] | None = None,
                   max_payload: int | None = None, wake: bool = True) -> Subscription:
         """Subscribe to ``keyexpr``; see the skynet.mesh package docstring for the policies.
         ``remote_only`` skips this session's own publications. ``prefilter``
-        (payload -> bool, run on Zenoh's thread: keep it to a cheap look such as
+        ((key, payload) -> bool, run on Zenoh's thread: keep it to a cheap look such as
         :meth:`skynet.messages.Message.plausible`) refuses payloads before they
         are buffered, counted in ``Subscription.rejected``. ``max_payload``
         (bytes; default SMALL_LIMIT for the STATE and CONTROL classes, whose

@@ -60,7 +60,7 @@ class Subscription:
 
     def __init__(self, loop: asyncio.AbstractEventLoop, keyexpr: str, policy: Policy,
                  maxsize: int, liveliness: bool = False,
-                 prefilter: Callable[[bytes], bool] | None = None, max_payload: int | None = None,
+                 prefilter: Callable[[str, bytes], bool] | None = None, max_payload: int | None = None,
                  wake: bool = True) -> None:
         if maxsize < 1:
             raise ValueError(f"maxsize {maxsize} must be at least 1")
@@ -105,14 +105,14 @@ class Subscription:
                 self.rejected += 1
             return
         payload = zpayload.to_bytes()   # the one copy, out of Zenoh's buffer
-        if self.prefilter is not None and not self.prefilter(payload):
+        key = str(zs.key_expr)
+        if self.prefilter is not None and not self.prefilter(key, payload):
             # a flood of garbage on a key must not displace the real message
             # pending there (LATEST keeps one per key); counted, not buffered
             with self._lock:
                 self.received += 1
                 self.rejected += 1
             return
-        key = str(zs.key_expr)
         self._buffer(key, Sample(key, payload, t_ns, _monotonic_ns()))
 
     def _on_liveliness(self, zs: Any) -> None:
