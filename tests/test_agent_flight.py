@@ -65,7 +65,9 @@ class Fleet:
             self.sitls[uid] = p
 
     def agent_config(self, k: int, uid: int) -> pathlib.Path:
-        eps = [f"tcp/127.0.0.1:{p}" for j, p in enumerate(self.agent_ports) if j != k]
+        # wired as a site is (deploy/README.md): each agent dials the members before it and the GCS
+        # (the gateway's place), so that no pair dials both ways (skynet/mesh/config.py GOSSIP_AUTOCONNECT)
+        eps = [f"tcp/127.0.0.1:{p}" for p in self.agent_ports[:k]]
         cfg = {"uav_id": uid, "site": self.plan.site, "mission": self.plan.mission_id, "members": self.ids,
                "plan_file": str(self.tmp / "plan.json"),
                "autopilot": {"url": f"tcp:127.0.0.1:{self.sitl_ports[k]}"},
@@ -88,8 +90,8 @@ class Fleet:
         return p
 
     def gcs(self) -> MeshConfig:
-        return MeshConfig(mode=Mode.PEER, listen=(f"tcp/127.0.0.1:{self.gcs_port}",),
-                          connect=tuple(f"tcp/127.0.0.1:{p}" for p in self.agent_ports))
+        """The test's GCS session: it listens where every agent dials (they retry until it is up)."""
+        return MeshConfig(mode=Mode.PEER, listen=(f"tcp/127.0.0.1:{self.gcs_port}",))
 
 
 async def command(mesh, site, uid, action, timeout=120.0) -> messages.CommandReply:
