@@ -215,18 +215,18 @@ class LoopbackRun:
             (out / d).mkdir(parents=True, exist_ok=True)
         if self.secure:
             cfgs.create_certs()
-        gw_port, *agent_ports = free_ports(1 + len(ids))
-        sitl_ports = free_ports(len(ids))
+        # every port of the run chosen at once, so that none is chosen twice
+        gw_port, uplink_port, cloud_port, *ports = free_ports(3 + 2 * len(ids))
+        agent_ports, sitl_ports = ports[:len(ids)], ports[len(ids):]
         self.gw_port, self.agent_ports = gw_port, agent_ports
         self.gw_ep = cfgs.endpoint(cfgs.listen_host, gw_port)
         world = World.from_mission(self.mission, seed=args.seed)
         world.save_ground_truth(out / "world" / "ground_truth.json")
 
-        site_toml, rcu_ep = cfgs.write_site(self.gw_ep, gw_port, args.emulate_4g)
+        site_toml, rcu_ep = cfgs.write_site(self.gw_ep, gw_port, args.emulate_4g, uplink_port)
         await self._start("gateway", ["gateway", "--config", str(site_toml)], "gateway ready")
         if self.routers == 2:
             # the RCU behind a second router that federates with the site's gateway
-            cloud_port = free_ports(1)[0]
             rcu_ep = cfgs.endpoint(LOOPBACK_HOST, cloud_port)
             cloud_toml = cfgs.write_cloud_router(rcu_ep, cfgs.endpoint(LOOPBACK_HOST, gw_port))
             await self._start("cloud-router", ["gateway", "--config", str(cloud_toml)], "gateway ready")

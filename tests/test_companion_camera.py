@@ -16,7 +16,6 @@ import json
 import math
 import os
 import pathlib
-import socket
 import subprocess
 import sys
 import threading
@@ -38,6 +37,7 @@ from agent.camera_sources import DirectorySource, Frame, FrameRequest, FrameTime
 from agent.config import CameraBackend, CameraConfig, CameraSource
 from loopback.configs import RunConfigs, camera_choice, takeoff_positions
 from skynet import frames
+from skynet.ports import free_run
 from skynet.ardupilot import MavResult
 from skynet.camera_model import CameraModel
 from skynet.config import ConfigError, build
@@ -284,29 +284,6 @@ def test_the_loopback_gives_the_agents_a_simulated_companion_camera_exactly_when
 
 
 # ------------------------------------------------------------------------------------------- a flight
-def _free_run(n: int) -> int:
-    """A base port with ``n`` consecutive free TCP ports after it."""
-    for _ in range(50):
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            base = s.getsockname()[1]
-        if base + n >= 65535:
-            continue
-        socks = []
-        try:
-            for p in range(base, base + n):
-                s = socket.socket()
-                socks.append(s)
-                s.bind(("127.0.0.1", p))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no run of free ports")
-
-
 def _camera_refused(port: int) -> int:
     """MAV_CMD_IMAGE_START_CAPTURE to the vehicle on ``port``: its COMMAND_ACK result."""
     m = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", source_system=250)
@@ -333,7 +310,7 @@ def test_a_loopback_flight_against_camera_less_sitls_takes_its_photos_with_the_c
     # "neighbour lost" holds and the run outlived its time limit; 1x flew (11/11 photos, recall 1.0)
     n, speedup = 3, 1.0
     origin = frames.Origin.from_seq(mission.site.origin)
-    base = _free_run(n)
+    base = free_run(n)
     sitls = []
     for k, pos in enumerate(takeoff_positions(mission, n)):
         lat, lon, alt = frames.enu_to_geodetic(pos, origin)
