@@ -193,14 +193,23 @@ async def test_another_senders_flood_on_a_members_key_does_not_displace_its_stat
         try:
             seq = await link_up(other, until=nb.poll_states)
             sub = nb._state_sub
+            # the genuine state, pending (STATE is best effort: put again until it is)
+            genuine = state(seq + 1, time.time_ns(), 2.0).encode()
+            deadline = time.monotonic() + 5.0
+            while sub.pending() == 0:
+                assert time.monotonic() < deadline, "uav2's state never reached the agent"
+                other.put(keys.uav_state(SITE, 2), genuine, QoS.STATE)
+                await asyncio.sleep(0.05)
+            # then the flood, until 50 of it reached the subscription, before the tick takes what is pending
             before = sub.received
-            other.put(keys.uav_state(SITE, 2), state(seq + 1, time.time_ns(), 2.0).encode(), QoS.STATE)
-            for _ in range(50):
-                other.put(keys.uav_state(SITE, 2), forged, QoS.STATE)
-            # all 51 reached the subscription before the tick takes what is pending
-            await until(lambda: sub.received - before == 51, 5.0, "the flood at the agent")
+            deadline = time.monotonic() + 5.0
+            while sub.received - before < 50:
+                assert time.monotonic() < deadline, "the flood never reached the agent"
+                for _ in range(10):
+                    other.put(keys.uav_state(SITE, 2), forged, QoS.STATE)
+                await asyncio.sleep(0.01)
             assert nb.poll_states() == 1
             assert nb.table[2].state.seq == seq + 1 and nb.table[2].state.pos_enu_m[0] == 2.0
-            assert 3 not in nb.table and sub.rejected == 50 and nb.drops() >= 50
+            assert 3 not in nb.table and sub.rejected >= 50 and nb.drops() >= 50
         finally:
             task.cancel()

@@ -21,13 +21,14 @@ def test_ports_are_distinct_bindable_and_below_the_ephemeral_range():
 
 def test_a_listening_port_is_never_chosen(monkeypatch):
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as held:
-        held.bind(("127.0.0.1", 20_000))
+        held.bind(("127.0.0.1", ports.free_ports(1)[0]))
         held.listen()
-        # a range of exactly MIN_CANDIDATES ports, one of them taken: the other 999 are chosen from
-        monkeypatch.setattr(ports, "LOWEST_PORT", 20_000)
-        monkeypatch.setattr(ports, "ephemeral_range", lambda: (20_000 + ports.MIN_CANDIDATES, 60999))
+        lo = held.getsockname()[1]
+        # a range of exactly MIN_CANDIDATES ports, the first of them taken: the others are chosen from
+        monkeypatch.setattr(ports, "LOWEST_PORT", lo)
+        monkeypatch.setattr(ports, "ephemeral_range", lambda: (lo + ports.MIN_CANDIDATES, 60999))
         got = ports.free_ports(300)
-        assert 20_000 not in got and all(20_000 < p < 21_000 for p in got)
+        assert lo not in got and all(lo < p < lo + ports.MIN_CANDIDATES for p in got)
 
 
 def test_an_ephemeral_range_that_leaves_no_room_falls_back_to_the_kernels_choice(tmp_path, monkeypatch):
