@@ -18,7 +18,6 @@ import numpy as np
 from skynet import certs
 from skynet.mesh import MeshConfig, Mode
 from skynet.mission import Mission
-from skynet.ports import free_ports
 from skynet.secure import secure_config
 
 from .cli import ARDUPILOT_SITL_PORT, ARDUPILOT_SITL_PORT_STEP
@@ -130,18 +129,16 @@ class RunConfigs:
         OUT/certs-ca-private (replacing a previous run's)."""
         certs.create_site(self.out / "certs", self.site, max(self.ids), overwrite=True)
 
-    def write_site(self, gw_ep: str, gw_port: int, emulate_4g: bool,
-                   uplink_port: int | None = None) -> tuple[pathlib.Path, str]:
+    def write_site(self, gw_ep: str, gw_port: int, emulate_4g: bool, uplink_port: int) -> tuple[pathlib.Path, str]:
         """The gateway's config (a router listening on ``gw_ep``, port
-        ``gw_port``); with ``emulate_4g`` an uplink port (``uplink_port``, else
-        a free one) the RCU reaches it through. The file and the RCU's endpoint."""
+        ``gw_port``); with ``emulate_4g`` the uplink port ``uplink_port`` the
+        RCU reaches it through. The file and the RCU's endpoint."""
         mesh_gw = {"listen": [gw_ep], **self.zenoh("gateway", "router", [gw_ep], [])}
         site_cfg: dict[str, Any] = {"site": self.site, "mesh": mesh_gw, "log": {"dir": str(self.out / "logs")}}
         rcu_ep = self.endpoint(LOOPBACK_HOST, gw_port)
         if emulate_4g:
-            uplink = uplink_port if uplink_port is not None else free_ports(1)[0]
-            site_cfg["netem"] = {"mode": "auto", "uplink": f"{LOOPBACK_HOST}:{uplink}"}
-            rcu_ep = f"tcp/{LOOPBACK_HOST}:{uplink}"
+            site_cfg["netem"] = {"mode": "auto", "uplink": f"{LOOPBACK_HOST}:{uplink_port}"}
+            rcu_ep = f"tcp/{LOOPBACK_HOST}:{uplink_port}"
         path = self.config_dir / "site.toml"
         path.write_text(toml_text(site_cfg))
         return path, rcu_ep

@@ -23,26 +23,32 @@ MIN_CANDIDATES = 1_000
 TRIES_PER_PORT = 200
 
 
-def ephemeral_range(path: str | None = None) -> tuple[int, int]:
-    """The kernel's ephemeral port range (first, last), from ``path`` (default PORT_RANGE_FILE);
-    Linux's default when it cannot be read."""
+def ephemeral_range() -> tuple[int, int]:
+    """The kernel's ephemeral port range (first, last), from PORT_RANGE_FILE; Linux's default when
+    it cannot be read."""
     try:
-        with open(path or PORT_RANGE_FILE) as f:
+        with open(PORT_RANGE_FILE) as f:
             lo, hi = (int(x) for x in f.read().split())
         return lo, hi
     except (OSError, ValueError):
         return 32768, 60999
 
 
+def _below_ephemeral(n: int) -> int | None:
+    """The end (exclusive) of the ports from LOWEST_PORT a run of ``n`` may start at below the
+    ephemeral range; None when that leaves fewer than MIN_CANDIDATES (take the kernel's choice)."""
+    hi = min(ephemeral_range()[0], 65536) - n + 1
+    return hi if hi - LOWEST_PORT >= MIN_CANDIDATES else None
+
+
 def free_ports(n: int = 1, host: str = "127.0.0.1") -> list[int]:
     """``n`` distinct TCP ports free on host, below the ephemeral range where it leaves room,
     held together while chosen so that they differ (another process that binds explicitly may
     still take one before it is used)."""
-    first, _last = ephemeral_range()
-    hi = min(first, 65536)
+    hi = _below_ephemeral(1)
     socks: list[socket.socket] = []
     try:
-        if hi - LOWEST_PORT >= MIN_CANDIDATES:
+        if hi is not None:
             rnd = random.Random()   # seeded from the OS: concurrent runs choose apart
             tries = 0
             while len(socks) < n:
@@ -70,11 +76,10 @@ def free_ports(n: int = 1, host: str = "127.0.0.1") -> list[int]:
 def free_run(n: int, host: str = "127.0.0.1") -> int:
     """A base port with ``n`` consecutive TCP ports free on host from it (``skynet loopback``'s
     SITLs take base + instance), below the ephemeral range like :func:`free_ports`."""
-    first, _last = ephemeral_range()
-    hi = min(first, 65536) - n
+    hi = _below_ephemeral(n)
     rnd = random.Random()
     for _ in range(TRIES_PER_PORT):
-        base = rnd.randrange(LOWEST_PORT, hi) if hi - LOWEST_PORT >= MIN_CANDIDATES else free_ports(1, host)[0]
+        base = rnd.randrange(LOWEST_PORT, hi) if hi is not None else free_ports(1, host)[0]
         if base + n > 65536:
             continue
         socks: list[socket.socket] = []

@@ -196,11 +196,6 @@ def closest_approach(states) -> tuple[float, tuple[int, int], float]:
     return best
 
 
-def min_separation(states) -> float:
-    """Minimum pairwise distance (m): see :func:`closest_approach`."""
-    return closest_approach(states)[0]
-
-
 @pytest.fixture(scope="module")
 def plan():
     from skynet.mission import load_mission
