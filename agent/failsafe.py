@@ -11,8 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-
-import numpy as np
+import math
 
 from .config import AfterHold, FailsafeConfig
 
@@ -87,8 +86,9 @@ def evaluate(*, now_s: float, members: tuple[int, ...], self_id: int, last_seen_
     if 0 <= battery_pct < cfg.low_battery_pct:
         action = max(action, FailsafeAction.LAND)
         reasons.append(f"battery {battery_pct:.0f}% < {cfg.low_battery_pct:.0f}%: land")
-    p = np.asarray(pos_enu_m, float)
-    if np.all(np.isfinite(p)) and (np.any(p < np.asarray(bounds_min)) or np.any(p > np.asarray(bounds_max))):
+    # scalar comparisons: this runs at every control tick, on three numbers
+    p = [float(v) for v in pos_enu_m]
+    if all(map(math.isfinite, p)) and any(v < lo or v > hi for v, lo, hi in zip(p, bounds_min, bounds_max)):
         action = max(action, FailsafeAction.HOLD)
         reasons.append("outside the site bounds: hold")
     return Verdict(action, tuple(reasons), tuple(lost), tuple(dropped))

@@ -34,6 +34,7 @@ from skynet.plan import Plan
 from skynet.sdnotify import Notifier
 from skynet.supervision import Supervisor, backoff, never
 
+from . import cpu
 from .autopilot.base import AutopilotError, VehicleState
 from .camera import flight_nonce
 from .camera_companion import CompanionCamera, make_source
@@ -188,6 +189,7 @@ class Agent:
     async def _serve(self, mesh: Mesh) -> None:
         async with Lifecycle(f"agent uav{self.id}", notifier=self.notifier, stop=self.stop) as lc:
             self.lc = lc
+            cpu.SECTIONS.start()
             lc.critical(self.telemetry.run(self.ap, mesh), "telemetry")
             lc.critical(self.neighbours.run_states(mesh), "state-sub")
             lc.critical(self.neighbours.run_status(mesh), "status-sub")
@@ -208,6 +210,8 @@ class Agent:
             await self._on_stop()
             log.info("control ticks: %d, worst lateness %.1f ms", self.ticks, self.tick_late_max_s * 1e3)
             self.event("ticks", ticks=self.ticks, late_max_s=round(self.tick_late_max_s, 4))
+            log.info("cpu by section: %s", cpu.SECTIONS.summary())
+            self.event("cpu", **cpu.SECTIONS.table())
 
     def _companion_camera(self, plan: Plan) -> CompanionCamera | None:
         """The camera on this board (``[camera] backend = "companion"``), or None: the autopilot's."""
@@ -376,12 +380,20 @@ class Agent:
                 # what waited in the sockets and queues while we did not run is history: no decision
                 # on it (a hold point taken from it would fly the vehicle back to where it was)
                 resync_from = now + RESYNC_S
+            t0 = cpu.now_ns()
             self.neighbours.poll_states()   # the members' states that arrived since the last tick
+            cpu.SECTIONS.add("tick.poll", t0)
             own = self.telemetry.own()
             if own is None or own.t_meas_s < resync_from:
                 continue
+            t0 = cpu.now_ns()
+            section = f"tick.policy.{self.policy.phase.value}"
             picture = self.neighbours.picture(now, self.cfg.failsafe.stale_s, self.progress_horizon_s)
+            step = self.policy.tick(now, min(dt, MAX_TICK_DT_S), own, picture)
+            cpu.SECTIONS.add(section, t0)
+            t0 = cpu.now_ns()
             try:
-                await self.apply(self.policy.tick(now, min(dt, MAX_TICK_DT_S), own, picture))
+                await self.apply(step)
             except AutopilotError as exc:
                 log.warning("control tick: %s", exc)
+            cpu.SECTIONS.add("tick.apply", t0)

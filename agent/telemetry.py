@@ -15,6 +15,7 @@ from skynet import frames, keys, messages
 from skynet.mcaplog import McapLog
 from skynet.mesh import Mesh, QoS
 
+from . import cpu
 from .autopilot.base import VehicleState
 from .drone_log import DroneLog
 from .steps import OwnState
@@ -43,6 +44,7 @@ class Telemetry:
         self.state: VehicleState | None = None
         self.pos_enu_m: np.ndarray = np.full(3, np.nan)
         self.vel_enu_mps: np.ndarray = np.zeros(3)
+        self._last_pub_s = 0.0           # monotonic time of the last UavState published
 
     def own(self) -> OwnState | None:
         """This vehicle for the flight policy (None before the first telemetry)."""
@@ -59,26 +61,34 @@ class Telemetry:
         """Follow the autopilot's telemetry and publish UavState (runs until cancelled)."""
         key = keys.uav_state(self.site, self.id)
         pub = mesh.publisher(key, QoS.STATE)
-        last = 0.0
         async for st in ap.telemetry():
-            self.state = st
-            if not math.isfinite(st.lat_deg):
-                continue
-            self.pos_enu_m = enu_of(st, self.origin)
-            self.vel_enu_mps = frames.ned_to_enu(st.vel_ned_mps)
-            now = time.monotonic()
-            if now - last < RATE_JITTER_FRACTION * self.period_s:
-                continue
-            last = now
-            msg = messages.UavState(
-                **self.header(), uav_id=self.id, pos_enu_m=tuple(self.pos_enu_m.tolist()),
-                lat_deg=st.lat_deg, lon_deg=st.lon_deg, alt_amsl_m=st.alt_amsl_m,
-                vel_enu_mps=tuple(self.vel_enu_mps.tolist()), att_rpy_rad=st.att_rpy_rad,
-                mode=st.mode, armed=st.armed, battery_pct=max(st.battery_pct, BATTERY_UNKNOWN_PCT),
-                battery_v=st.battery_v, progress_s=self.progress(), mono_ns=time.monotonic_ns())
-            data = msg.encode()
-            pub.put(data)
-            if self.mcap is not None:
-                self.mcap.raw(key, data, msg.t_ns)
-                self.drone_log.state(msg.t_ns, self.pos_enu_m, st.att_rpy_rad, st.lat_deg, st.lon_deg,
-                                     st.alt_amsl_m, st.position_ok)
+            t0 = cpu.now_ns()
+            self._sample(st, pub, key)
+            cpu.SECTIONS.add("state", t0)
+
+    def _sample(self, st: VehicleState, pub, key: str) -> None:
+        """One telemetry sample: this vehicle's ENU position and velocity, and at the state
+        rate its UavState, published and logged."""
+        self.state = st
+        if not math.isfinite(st.lat_deg):
+            return
+        self.pos_enu_m = enu_of(st, self.origin)
+        vn, ve, vd = st.vel_ned_mps
+        vel_enu = (float(ve), float(vn), -float(vd))    # frames.ned_to_enu of one vector, in scalars
+        self.vel_enu_mps = np.array(vel_enu)
+        now = time.monotonic()
+        if now - self._last_pub_s < RATE_JITTER_FRACTION * self.period_s:
+            return
+        self._last_pub_s = now
+        msg = messages.UavState(
+            **self.header(), uav_id=self.id, pos_enu_m=tuple(self.pos_enu_m.tolist()),
+            lat_deg=st.lat_deg, lon_deg=st.lon_deg, alt_amsl_m=st.alt_amsl_m,
+            vel_enu_mps=vel_enu, att_rpy_rad=st.att_rpy_rad,
+            mode=st.mode, armed=st.armed, battery_pct=max(st.battery_pct, BATTERY_UNKNOWN_PCT),
+            battery_v=st.battery_v, progress_s=self.progress(), mono_ns=time.monotonic_ns())
+        data = msg.encode()
+        pub.put(data)
+        if self.mcap is not None:
+            self.mcap.raw(key, data, msg.t_ns)
+            self.drone_log.state(msg.t_ns, self.pos_enu_m, st.att_rpy_rad, st.lat_deg, st.lon_deg,
+                                 st.alt_amsl_m, st.position_ok)

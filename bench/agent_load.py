@@ -14,7 +14,8 @@ ratio to it. ``--phantoms N`` adds N members that only publish UavState
 (from this process, at ``--hz``, uav ids after the plan's): the agents hear
 3 + N members' states, as in a larger formation (their flight policy still
 flies the plan's 3). After the run each agent's log gives its control
-ticks' worst lateness over the whole flight (``control ticks: ...``).
+ticks' worst lateness over the whole flight (``control ticks: ...``) and its main thread's CPU
+by section of the flight loop (agent/cpu.py, ``cpu by section: ...``).
 
 Real processes on loopback: `skynet gateway`, three `skynet sitl` (camera
 on, demo resolution: the agents take and queue their own photos too) and
@@ -300,6 +301,7 @@ async def run(a: argparse.Namespace) -> dict:
         for p in reversed(procs):
             p.stop(40)
         out["ticks"] = {u: tick_line(p.log) for u, p in agents.items()} if "agents" in locals() else {}
+        out["cpu"] = {u: logged(p.log, "cpu by section:") for u, p in agents.items()} if "agents" in locals() else {}
         if a.keep:
             print(f"run directory: {tmp}")
         else:
@@ -309,8 +311,13 @@ async def run(a: argparse.Namespace) -> dict:
 
 def tick_line(log: pathlib.Path) -> str:
     """The agent's own account of its control ticks over the flight (logged when it stops)."""
-    lines = [x for x in log.read_text(errors="replace").splitlines() if "control ticks:" in x]
-    return lines[-1].split("control ticks:", 1)[1].strip() if lines else "(not logged)"
+    return logged(log, "control ticks:")
+
+
+def logged(log: pathlib.Path, tag: str) -> str:
+    """What the agent logged after ``tag`` when it stopped (its last such line)."""
+    lines = [x for x in log.read_text(errors="replace").splitlines() if tag in x]
+    return lines[-1].split(tag, 1)[1].strip() if lines else "(not logged)"
 
 
 def main() -> int:
@@ -384,6 +391,8 @@ def main() -> int:
           "msg/s: UavState received by the observer from that uav; p99/A: against the same uav and path in window A)")
     for u, line in sorted(r["ticks"].items()):
         print(f"uav{u} control ticks over the flight: {line}")
+    for u, line in sorted(r.get("cpu", {}).items()):
+        print(f"uav{u} main thread CPU by section over the flight (agent/cpu.py): {line}")
     print("note: shared 2-core machine running gateway, 3 sitl, 3 agents, the RCU and this observer.")
     return 0
 

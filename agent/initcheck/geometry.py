@@ -19,35 +19,51 @@ def seg_seg_dist(p1: np.ndarray, q1: np.ndarray, p2: np.ndarray, q2: np.ndarray)
     """Distance (m) between segments [p1,q1] and [p2,q2], broadcast over leading axes.
 
     Degenerate segments (p == q) are points. Closest points of two segments
-    (Ericson, Real-Time Collision Detection, 5.1.9).
+    (Ericson, Real-Time Collision Detection, 5.1.9). Ufuncs called directly (no np.clip,
+    no ndarray.sum): the control loop runs this at every tick of the initialisation.
     """
     d1 = q1 - p1
     d2 = q2 - p2
     r = p1 - p2
-    a = (d1 * d1).sum(-1)
-    e = (d2 * d2).sum(-1)
-    f = (d2 * r).sum(-1)
-    c = (d1 * r).sum(-1)
-    b = (d1 * d2).sum(-1)
+    a = _dot(d1, d1)
+    e = _dot(d2, d2)
+    f = _dot(d2, r)
+    c = _dot(d1, r)
+    b = _dot(d1, d2)
     a_ok = a > _EPS
     e_ok = e > _EPS
-    a_s = np.where(a_ok, a, 1.0)
-    e_s = np.where(e_ok, e, 1.0)
-    denom = a * e - b * b
-    s = np.where(denom > _EPS * np.maximum(a * e, _EPS),
-                 np.clip((b * f - c * e) / np.where(denom > 0, denom, 1.0), 0.0, 1.0), 0.0)
+    a_s = _where(a_ok, a, 1.0)
+    e_s = _where(e_ok, e, 1.0)
+    ae = a * e
+    denom = ae - b * b
+    s = _where(denom > _EPS * _maximum(ae, _EPS),
+               _clip01((b * f - c * e) / _where(denom > 0, denom, 1.0)), 0.0)
     t = (b * s + f) / e_s
-    s = np.where(t < 0.0, np.clip(-c / a_s, 0.0, 1.0),
-                 np.where(t > 1.0, np.clip((b - c) / a_s, 0.0, 1.0), s))
-    t = np.clip(t, 0.0, 1.0)
+    s = _where(t < 0.0, _clip01(-c / a_s), _where(t > 1.0, _clip01((b - c) / a_s), s))
+    t = _clip01(t)
     # first segment a point: closest point on the second to it
-    s = np.where(a_ok, s, 0.0)
-    t = np.where(a_ok, t, np.clip(f / e_s, 0.0, 1.0))
+    s = _where(a_ok, s, 0.0)
+    t = _where(a_ok, t, _clip01(f / e_s))
     # second segment a point: closest point on the first to it
-    t = np.where(e_ok, t, 0.0)
-    s = np.where(e_ok, s, np.where(a_ok, np.clip(-c / a_s, 0.0, 1.0), 0.0))
+    t = _where(e_ok, t, 0.0)
+    s = _where(e_ok, s, _where(a_ok, _clip01(-c / a_s), 0.0))
     diff = (p1 + d1 * s[..., None]) - (p2 + d2 * t[..., None])
-    return np.sqrt((diff * diff).sum(-1))
+    return np.sqrt(_dot(diff, diff))
+
+
+_where = np.where
+_maximum = np.maximum
+_minimum = np.minimum
+_add_reduce = np.add.reduce
+
+
+def _dot(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Row-wise dot product over the last axis."""
+    return _add_reduce(u * v, axis=-1)
+
+
+def _clip01(x: np.ndarray) -> np.ndarray:
+    return _minimum(_maximum(x, 0.0), 1.0)
 
 
 def _segments(polys: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

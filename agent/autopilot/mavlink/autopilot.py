@@ -42,6 +42,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from skynet.ardupilot import CopterMode, MavResult
 from skynet.supervision import GaveUp, Policy, Supervisor, backoff, supervise
 
+from ... import cpu
 from ..base import AutopilotKind, BackendBase, CommandRefused, LinkState, NotConnected
 from .commands import MS_PER_S, Exchanges, position_target
 from .link import MavlinkLink, enable_signing
@@ -193,6 +194,13 @@ class MavlinkAutopilot(BackendBase):
     def _feed(self, data: bytes) -> bool:
         """Parse and route ``data``; whether it held an authentic packet of the vehicle
         (parsed, so signed correctly when signing is on, and from its system id)."""
+        t0 = cpu.now_ns()
+        try:
+            return self._route(data)
+        finally:
+            cpu.SECTIONS.add("mavlink", t0)
+
+    def _route(self, data: bytes) -> bool:
         try:
             msgs = self._mav.parse_buffer(data) or []
         except mavlink.MAVError:
