@@ -26,7 +26,7 @@ from skynet.messages import Phase
 from skynet.plan import Plan
 from skynet.px4 import Px4Mode
 
-from . import failsafe, guard, keeper
+from . import failsafe, guard, initcheck, keeper
 from .config import AgentConfig
 from .phases import PhaseError, PhaseMachine, Transition
 from .steps import HoldCause, MemberView, OwnState, Picture, Step, Target
@@ -46,6 +46,10 @@ REJOIN_BRAKE_GRACE_S = 1.5
 REJOIN_WAIT_ALL_S = 10.0
 #: (t, s) pairs kept to look up the reference at a measurement's time: 2 s at 20 Hz
 S_HISTORY_TICKS = 40
+#: rate (Hz of flight time) of the initialisation checks (agent/initcheck): 10 Hz, at 1-2 m/s
+#: of transfer speed 0.1-0.2 m of flight between two decisions, within the clearance's margin
+#: over 2·r_Q; the target along the route is still taken at every control tick
+INITCHECK_HZ = 10.0
 #: ArduCopter's mode after its companion-link failsafe (FS_GCS_ENABLE = 7) braked the vehicle
 BRAKE_MODE = CopterMode.BRAKE.name
 #: The modes in which the vehicle flies the targets we send: ArduPilot's GUIDED, PX4's OFFBOARD
@@ -71,6 +75,9 @@ class FlightPolicy:
         self.err_m = 0.0
         self.c_i = 1
         self.at_slot = False
+        #: the last decision of the initialisation checks and when it was taken (monotonic s)
+        self.init_decision: initcheck.Decision | None = None
+        self.init_decided_s = 0.0
         self.hold_point: np.ndarray | None = None
         self.hold_cause: HoldCause | None = None
         self.rejoin_since_s = 0.0
@@ -197,6 +204,8 @@ class FlightPolicy:
         """One control tick: the failsafe rules, then the current phase's step."""
         step = Step()
         self._failsafes(step, now_s, own, picture)
+        if self.phase is not Phase.INITIALISE:
+            self.init_decision = None        # (re-)entering the initialisation decides afresh
         self._phase_tick(step, now_s, dt_s, own, picture)
         if self.phase in _WATCHED:
             if own.mode == BRAKE_MODE and self.hold_cause is not HoldCause.REJOIN:
@@ -305,8 +314,13 @@ class FlightPolicy:
                                        v.c_i == 1 and v.phase is Phase.INITIALISE and not v.at_slot)
             else:
                 pic[m] = MemberPicture(absent_position(tr, k, m in self.dropped), False, False)
-        ts = transfer_target(tr, self.id, own.pos_enu_m, pic)
+        # the checks at INITCHECK_HZ of flight time (agent/initcheck), the target at every tick
+        reuse = (self.init_decision is not None
+                 and now_s - self.init_decided_s < 1.0 / (INITCHECK_HZ * self.cfg.flight.time_scale))
+        ts = transfer_target(tr, self.id, own.pos_enu_m, pic, self.init_decision if reuse else None)
         d = ts.decision
+        if not reuse:
+            self.init_decision, self.init_decided_s = d, now_s
         if d.c != self.c_i:
             step.events.append(("initcheck", dict(c_i=d.c, reason=d.reason.value, blocking=d.blocking_uav,
                                                   rank=int(d.rank))))

@@ -81,20 +81,23 @@ def absent_position(transfer: Transfer, k: int, dropped: bool) -> np.ndarray:
 
 
 def transfer_target(transfer: Transfer, uav_id: int, pos_enu_m: np.ndarray,
-                    picture: dict[int, MemberPicture]) -> TransferStep:
-    """One round of the initialisation checks for ``uav_id`` (Fig. 4.3).
+                    picture: dict[int, MemberPicture], decision: initcheck.Decision | None = None) -> TransferStep:
+    """One round of the initialisation checks for ``uav_id`` (Fig. 4.3), or with ``decision``
+    given, the target that decision flies from ``pos_enu_m`` (the checks not run again).
 
     ``picture`` holds every member of ``transfer.ids`` (this UAV's own entry
     included). Flying (c_i = 1): the target is a carrot ``CARROT_LEAD_S`` of
     flight ahead on the remaining route, at most the transfer speed; arrived:
     the slot; holding (c_i = 0): None."""
     ids = transfer.ids
-    pos = np.array([picture[m].pos_enu_m for m in ids], float)
-    active = np.array([picture[m].active for m in ids], bool)
-    moving = np.array([picture[m].moving for m in ids], bool)
     i = ids.index(uav_id)
-    d = initcheck.decide(i, pos, transfer.routes, transfer.speeds_mps, moving, transfer.rank, transfer.params,
-                         active=active)
+    d = decision
+    if d is None:
+        pos = np.array([picture[m].pos_enu_m for m in ids], float)
+        active = np.array([picture[m].active for m in ids], bool)
+        moving = np.array([picture[m].moving for m in ids], bool)
+        d = initcheck.decide(i, pos, transfer.routes, transfer.speeds_mps, moving, transfer.rank, transfer.params,
+                             active=active)
     route = transfer.routes[i]
     slot = route[-1]
     dist = float(np.linalg.norm(slot - pos_enu_m))

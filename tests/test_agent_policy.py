@@ -11,7 +11,7 @@ import pytest
 from agent import failsafe
 from agent.config import AfterHold, AgentConfig, FailsafeConfig, FlightConfig
 from agent.phases import PhaseError
-from agent.policy import FlightPolicy
+from agent.policy import INITCHECK_HZ, FlightPolicy
 from agent.steps import HoldCause, MemberView, OwnState, Picture
 from skynet.messages import Phase
 from skynet.plan import Plan, Trigger, UavPlan
@@ -211,3 +211,30 @@ def test_staleness_has_one_rule():
     since = failsafe.update_lost_since({}, now_s=5.0, members=IDS, self_id=1, last_seen_s={2: 4.5, 3: 4.5},
                                        alive={2: False, 3: True}, stale_s=1.0)
     assert since == {2: 5.0}
+
+
+def test_initialisation_checks_run_at_their_rate_and_the_target_at_every_tick():
+    pol = make_policy()
+    pol.begin_takeoff(0.0, 10.0)
+    pol.tick(0.0, 0.05, own((-5, 0, 10)), picture(0.0, {}))
+    route = pol.transfer.route(1)
+    start = route[0]
+    ahead = start + (route[1] - start) / np.linalg.norm(route[1] - start)   # 1 m along the route
+    away = {m: member(pol.transfer.route(m)[0], phase=Phase.INITIALISE, s=-1.0) for m in (2, 3)}
+    # uav2 holding 1 m ahead on uav1's route: uav1 holds (c_i = 0)
+    blocked = {**away, 2: member(ahead, phase=Phase.INITIALISE, s=-1.0)}
+    pol.tick(1.0, 0.05, own(start), picture(1.0, blocked))
+    assert pol.c_i == 0
+    # uav2 gone back: one control tick later (50 ms, within the 100 ms of INITCHECK_HZ) the decision
+    # holds, while the target is still taken from this tick's position
+    period = 1.0 / INITCHECK_HZ
+    step = pol.tick(1.0 + period / 2, 0.05, own(start + [0.0, 0.0, 0.3]), picture(1.0 + period / 2, away))
+    assert pol.c_i == 0
+    np.testing.assert_allclose(step.target.pos_enu_m, pol.hold_point)
+    # a period after the last decision: decided again, on the new picture
+    pol.tick(1.0 + period, 0.05, own(start), picture(1.0 + period, away))
+    fresh = make_policy()
+    fresh.begin_takeoff(0.0, 10.0)
+    fresh.tick(0.0, 0.05, own((-5, 0, 10)), picture(0.0, {}))
+    fresh.tick(1.0, 0.05, own(start), picture(1.0, away))
+    assert fresh.c_i == 1 and pol.c_i == 1
