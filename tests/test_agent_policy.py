@@ -66,6 +66,15 @@ def others_flying(plan: Plan, now: float, s: float, **kw) -> Picture:
     return picture(now, {m: member(plan.reference(m, s)[0], s=s, **kw) for m in (2, 3)})
 
 
+def transferring() -> FlightPolicy:
+    """uav1's policy past its take-off, in the initialisation (its transfer planned)."""
+    pol = make_policy()
+    pol.begin_takeoff(0.0, 10.0)
+    pol.tick(0.0, 0.05, own((-5, 0, 10)), picture(0.0, {}))
+    assert pol.phase is Phase.INITIALISE
+    return pol
+
+
 def to_formation(pol: FlightPolicy, now: float = 0.0) -> None:
     pol.begin_takeoff(now, 10.0)
     pol.tick(now, 0.05, own((-5, 0, 10)), others_flying(pol.plan, now, 0.0, phase=Phase.TAKEOFF))
@@ -93,9 +102,7 @@ def test_refused_takeoff_falls_back_to_preflight_in_the_machine():
 
 
 def test_transfer_flies_its_route_then_starts_the_formation_when_all_are_at_their_slots():
-    pol = make_policy()
-    pol.begin_takeoff(0.0, 10.0)
-    pol.tick(0.0, 0.05, own((-5, 0, 10)), picture(0.0, {}))
+    pol = transferring()
     route = pol.transfer.route(1)
     start = route[0]
     slot = route[-1]
@@ -214,9 +221,7 @@ def test_staleness_has_one_rule():
 
 
 def test_initialisation_checks_run_at_their_rate_and_the_target_at_every_tick():
-    pol = make_policy()
-    pol.begin_takeoff(0.0, 10.0)
-    pol.tick(0.0, 0.05, own((-5, 0, 10)), picture(0.0, {}))
+    pol = transferring()
     route = pol.transfer.route(1)
     start = route[0]
     ahead = start + (route[1] - start) / np.linalg.norm(route[1] - start)   # 1 m along the route
@@ -233,8 +238,6 @@ def test_initialisation_checks_run_at_their_rate_and_the_target_at_every_tick():
     np.testing.assert_allclose(step.target.pos_enu_m, pol.hold_point)
     # a period after the last decision: decided again, on the new picture
     pol.tick(1.0 + period, 0.05, own(start), picture(1.0 + period, away))
-    fresh = make_policy()
-    fresh.begin_takeoff(0.0, 10.0)
-    fresh.tick(0.0, 0.05, own((-5, 0, 10)), picture(0.0, {}))
+    fresh = transferring()
     fresh.tick(1.0, 0.05, own(start), picture(1.0, away))
     assert fresh.c_i == 1 and pol.c_i == 1
