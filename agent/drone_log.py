@@ -3,9 +3,9 @@
 Topics (frames: ``site`` the site's ENU, ``uavN`` the body, ``uavN_camera``
 the camera; skynet.mcaptopics):
 
-* ``/uavN/fix`` foxglove.LocationFix, only with a usable 3D position (no
+* ``/uavN/fix`` foxglove.LocationFix at TRANSFORM_HZ, only with a usable 3D position (no
   lat = lon = 0 before the autopilot's GPS lock);
-* ``/uavN/tf`` foxglove.FrameTransform ``site`` -> ``uavN`` at every state,
+* ``/uavN/tf`` foxglove.FrameTransform ``site`` -> ``uavN`` at TRANSFORM_HZ,
   and ``uavN`` -> ``uavN_camera`` at every photo (from the Photo's camera pose);
 * ``/uavN/trail`` foxglove.PosesInFrame, the last TRAIL_POSES poses, at TRAIL_HZ;
 * ``/uavN/scene`` foxglove.SceneUpdate at SCENE_HZ: the drone (in its own
@@ -32,6 +32,10 @@ from skynet.mcaplog import McapLog
 from skynet.mcaptopics import SITE_FRAME, camera_frame, uav_frame, uav_topic
 from skynet.plan import Plan
 
+#: Fix and body transform: at most this rate (Hz). A 3D panel interpolates between transforms, and
+#: the full-rate track is in the log anyway (the UavState on the mesh topic): each record costs the
+#: control loop's thread its building, and the log's thread its encoding and compression.
+TRANSFORM_HZ = 10.0
 #: Trail: poses kept (TRAIL_POSES / TRAIL_HZ = 60 s of flight) and their rate (Hz); a message holds them all.
 TRAIL_POSES = 30
 TRAIL_HZ = 0.5
@@ -75,6 +79,7 @@ class DroneLog:
         self._topics = {part: uav_topic(uav_id, part) for part in ("fix", "tf", "trail", "scene")}
         self.trail: collections.deque = collections.deque(maxlen=TRAIL_POSES)
         self._next_trail_ns = 0
+        self._next_transform_ns = 0
         self._next_scene_ns = 0
         self._next_plan_ns = 0
         self.path_enu_m: np.ndarray | None = None
@@ -93,7 +98,10 @@ class DroneLog:
 
     def state(self, t_ns: int, pos_enu_m, att_rpy_rad, lat_deg: float, lon_deg: float, alt_amsl_m: float,
               position_ok: bool) -> None:
-        """One telemetry state: fix, transform, and at their rates trail and scene."""
+        """One telemetry state: at their rates fix, transform, trail and scene."""
+        if t_ns < self._next_transform_ns:
+            return
+        self._next_transform_ns = t_ns + int(NS_PER_S / TRANSFORM_HZ)
         if valid_fix(lat_deg, lon_deg, alt_amsl_m, position_ok):
             self.mcap.location_fix(self._topics["fix"], t_ns, lat_deg, lon_deg, alt_amsl_m,
                                    frame_id=self.frame)

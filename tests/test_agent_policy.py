@@ -3,15 +3,18 @@ command transitions on plain values, no processes."""
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from agent import failsafe
 from agent.config import AfterHold, AgentConfig, FailsafeConfig, FlightConfig
 from agent.phases import PhaseError
-from agent.policy import INITCHECK_HZ, FlightPolicy
+from agent.policy import INITCHECK_HZ, S_HISTORY_TICKS, FlightPolicy, progress_at
 from agent.steps import HoldCause, MemberView, OwnState, Picture
 from skynet.messages import Phase
 from skynet.plan import Plan, Trigger, UavPlan
@@ -241,3 +244,13 @@ def test_initialisation_checks_run_at_their_rate_and_the_target_at_every_tick():
     fresh = transferring()
     fresh.tick(1.0, 0.05, own(start), picture(1.0, away))
     assert fresh.c_i == 1 and pol.c_i == 1
+
+
+@settings(max_examples=300, deadline=None)
+@given(steps=st.lists(st.tuples(st.floats(0.001, 0.2), st.floats(0.0, 0.5)), min_size=1, max_size=40),
+       at=st.floats(-1.0, 10.0))
+def test_progress_at_a_measurement_time_is_the_linear_interpolation_of_the_history(steps, at):
+    ts = np.cumsum([d for d, _ in steps])
+    ss = np.cumsum([v for _, v in steps])
+    hist = collections.deque(zip(ts.tolist(), ss.tolist()), maxlen=S_HISTORY_TICKS)
+    assert progress_at(hist, at) == pytest.approx(float(np.interp(at, ts, ss)), abs=1e-9)

@@ -1,5 +1,6 @@
 """agent/drone_log: the map gets no fix without a 3D position; the camera's transform from
-the body reproduces the Photo's camera pose; messages pass the official Foxglove schemas."""
+the body reproduces the Photo's camera pose; messages pass the official Foxglove schemas; fix and
+transform come at their rate, whatever the telemetry's."""
 
 from __future__ import annotations
 
@@ -9,8 +10,9 @@ import pathlib
 
 import jsonschema
 import numpy as np
+import pytest
 
-from agent.drone_log import DroneLog, body_quat, log_photo, valid_fix
+from agent.drone_log import TRANSFORM_HZ, DroneLog, body_quat, log_photo, valid_fix
 from skynet import foxglove_msgs as fx
 from skynet import messages
 from skynet.mcaplog import McapLog, read_messages
@@ -61,3 +63,19 @@ def test_camera_transform_reproduces_the_photo_camera_pose(tmp_path: pathlib.Pat
     assert cal["K"] == [800.0, 0.0, 320.0, 0.0, 800.0, 240.0, 0.0, 0.0, 1.0] and cal["frame_id"] == "uav2_camera"
     assert got[("/uav2/camera/image", "foxglove.CompressedImage")]["frame_id"] == "uav2_camera"
     assert ("/uav2/fix", "foxglove.LocationFix") in got and ("/uav2/scene", "foxglove.SceneUpdate") in got
+
+
+def test_fix_and_transform_come_at_their_rate_from_faster_telemetry(tmp_path: pathlib.Path) -> None:
+    path = tmp_path / "a.mcap"
+    telemetry_hz, seconds = 25.0, 2.0
+    with McapLog(path, recorder="uav2") as log:
+        dl = DroneLog(log, 2)
+        for k in range(int(telemetry_hz * seconds)):
+            t = T0 + int(k * 1e9 / telemetry_hz)
+            dl.state(t, np.array([0.1 * k, 0.0, 10.0]), (0.0, 0.0, 0.0), -33.9, 151.2, 20.0, True)
+    rows = [(t, topic) for topic, _schema, t, _d in read_messages(path)]
+    for topic in ("/uav2/tf", "/uav2/fix"):
+        stamps = [t for t, tp in rows if tp == topic]
+        # the first state, then one per 1/TRANSFORM_HZ: the telemetry's 40 ms grid rounds each gap up to 120 ms
+        assert stamps[0] == T0 and len(stamps) == pytest.approx(seconds * TRANSFORM_HZ / 1.2, abs=1)
+        assert min(b - a for a, b in zip(stamps, stamps[1:])) >= 1e9 / TRANSFORM_HZ

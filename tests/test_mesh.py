@@ -8,6 +8,7 @@ import hashlib
 import json
 import random
 import signal
+import threading
 import time
 
 import pytest
@@ -318,3 +319,37 @@ async def test_router_relays_between_peer_and_client(free_port: int) -> None:
         else:
             raise AssertionError("status never reached the client through the router")
         assert s.key == "t/status/1"
+
+
+async def test_zenoh_threads_keep_their_python_state_from_one_callback_to_the_next(free_port: int) -> None:
+    # A threading.local lives in the calling thread's Python state: an attribute set in one callback is
+    # still there in the next on that thread only if the thread kept its state (skynet.mesh.gilstate);
+    # otherwise each callback on Zenoh's thread would start from a new, empty one.
+    local = threading.local()
+    calls: list[tuple[int, bool]] = []
+
+    def prefilter(_key: str, _payload: bytes) -> bool:
+        calls.append((threading.get_ident(), getattr(local, "seen", False)))
+        local.seen = True
+        return True
+
+    n = 30
+    async with Mesh.open(local_cfg(free_port)) as pub, \
+            Mesh.open(local_cfg(connect=(ep(free_port),))) as sub_mesh:
+        sub = sub_mesh.subscribe("t/pin", QoS.CONTROL, prefilter=prefilter)
+        deadline = time.monotonic() + 20
+        while not calls and time.monotonic() < deadline:   # until the subscription is routed
+            pub.put("t/pin", b"x", QoS.CONTROL)
+            await asyncio.sleep(0.1)
+        for _ in range(n):
+            pub.put("t/pin", b"x", QoS.CONTROL)
+            await asyncio.sleep(0.005)
+        while len(calls) < n and time.monotonic() < deadline:
+            await asyncio.sleep(0.05)
+        sub.close()
+    assert len(calls) >= n
+    main = threading.get_ident()
+    assert all(ident != main for ident, _ in calls)        # called on Zenoh's threads, not ours
+    # every callback after a thread's first found what the earlier one left
+    later = [seen for k, (ident, seen) in enumerate(calls) if any(i == ident for i, _ in calls[:k])]
+    assert later and all(later)

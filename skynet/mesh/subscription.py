@@ -17,6 +17,7 @@ from typing import Any
 import zenoh
 
 from .errors import MeshClosed
+from .gilstate import pin as _pin
 from .liveliness import LivelinessEvent
 from .qos import Policy
 
@@ -93,6 +94,7 @@ class Subscription:
     # extension, so each is made once and only when needed (bench/zenoh_put.py).
     def _on_sample(self, zs: Any) -> None:
         """A data sample: filtered, copied out once, then buffered."""
+        _pin()
         t_ns = _time_ns()
         zpayload = zs.payload
         size = len(zpayload)
@@ -117,6 +119,7 @@ class Subscription:
 
     def _on_liveliness(self, zs: Any) -> None:
         """A liveliness sample: a join (PUT) or a leave (DELETE)."""
+        _pin()
         t_ns = _time_ns()
         key = str(zs.key_expr)
         self._buffer(key, LivelinessEvent(key, zs.kind == _PUT, t_ns))
