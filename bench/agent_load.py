@@ -2,8 +2,8 @@
 members, against a baseline doing the same I/O, and the state latency while
 4 MB photos are in flight.
 
-    .venv/bin/python bench/agent_load.py [--hz 25] [--telemetry-hz 25] [--phantoms 0] [--backlog 120]
-                                         [--bulk-uavs 1] [--window 8] [--size 12mp|demo] [--keep]
+    .venv/bin/python bench/agent_load.py [--hz 25] [--telemetry-hz 25] [--target-hz HZ] [--phantoms 0]
+                                         [--backlog 120] [--bulk-uavs 1] [--window 8] [--size 12mp|demo] [--keep]
 
 The baseline (bench/_procs/baseline_io.py) runs in the same windows: bare
 zenoh-python plus pymavlink on a fourth, idle SITL, asking for the agent's
@@ -173,6 +173,8 @@ async def run(a: argparse.Namespace) -> dict:
                    "photos": {"queue_dir": str(tmp / f"queue{uid}"), "budget_bytes": 4_000_000_000},
                    "log": {"dir": str(tmp / "logs")},
                    "flight": {"state_rate_hz": a.hz}}
+            if a.target_hz is not None:
+                cfg["autopilot"]["target_rate_hz"] = a.target_hz
             (tmp / f"agent{uid}.toml").write_text(B.toml_text(cfg))
             argv = B.skynet("agent", "--config", str(tmp / f"agent{uid}.toml"))
             if a.telemetry_hz > 0:  # see bench/_procs/agent_rates.py: the backend's 10 Hz telemetry caps state
@@ -323,6 +325,8 @@ def logged(log: pathlib.Path, tag: str) -> str:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--hz", type=float, default=25.0, help="flight.state_rate_hz of every agent")
+    ap.add_argument("--target-hz", type=float, default=None,
+                    help="autopilot.target_rate_hz of every agent: its control ticks (default: the agent's own)")
     ap.add_argument("--phantoms", type=int, default=0, help="members that only publish state (see above)")
     ap.add_argument("--telemetry-hz", type=float, default=25.0,
                     help="position/attitude telemetry the agents ask their SITL for (0: the backend's own "
