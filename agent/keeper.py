@@ -153,3 +153,18 @@ def formation_frame_error(err_enu_m, members_enu_m, offsets, yaw_hint_rad: float
     positions (rows NaN for members not heard from)."""
     fit = formation.fit(members_enu_m, offsets, yaw_hint_rad=yaw_hint_rad)
     return formation.error_formation(err_enu_m, fit.r_of)
+
+
+def progress_at(hist, t_s: float) -> float:
+    """The progress s at time ``t_s`` from the (time, s) history, oldest first: linear between the
+    entries around it, clamped to the first and the last (``np.interp``'s result). Searched from
+    the newest, where a telemetry sample's time falls, in scalars: it runs at every tick."""
+    newer = None
+    for t, s in reversed(hist):
+        if t <= t_s:
+            if newer is None or t == t_s:
+                return s
+            t1, s1 = newer
+            return s + (s1 - s) * (t_s - t) / (t1 - t)
+        newer = (t, s)
+    return hist[0][1]

@@ -358,7 +358,7 @@ class FlightPolicy:
         # e_n (5.16) at equal times: the position was measured at the telemetry's
         # time, so compare it with the reference of that moment, not of now
         hist = self.s_hist
-        s_meas = progress_at(hist, own.t_meas_s) if hist else self.s
+        s_meas = keeper.progress_at(hist, own.t_meas_s) if hist else self.s
         err_vec = np.asarray(self.plan.reference(self.id, s_meas)[0]) - own.pos_enu_m
         self.err_m = float(np.linalg.norm(err_vec))
         # a member rejoining (progress unknown, < 0): brake the reference and wait for it; and wait
@@ -416,18 +416,3 @@ class FlightPolicy:
         # the photos before s were taken by our previous run (and wait in the disk queue)
         self.next_trigger = sum(1 for t in self.plan.uav(self.id).triggers if t.t_s <= self.s)
         self._go(step, new, now_s, f"restarted in the air; resumed {new.value} at s={self.s:.1f} from the mesh")
-
-
-def progress_at(hist, t_s: float) -> float:
-    """The progress s at time ``t_s`` from the (time, s) history, oldest first: linear between the
-    entries around it, clamped to the first and the last (``np.interp``'s result). Searched from
-    the newest, where a telemetry sample's time falls, in scalars: it runs at every tick."""
-    newer = None
-    for t, s in reversed(hist):
-        if t <= t_s:
-            if newer is None or t == t_s:
-                return s
-            t1, s1 = newer
-            return s + (s1 - s) * (t_s - t) / (t1 - t)
-        newer = (t, s)
-    return hist[0][1]

@@ -13,8 +13,9 @@ from hypothesis import strategies as st
 
 from agent import failsafe
 from agent.config import AfterHold, AgentConfig, FailsafeConfig, FlightConfig
+from agent.keeper import progress_at
 from agent.phases import PhaseError
-from agent.policy import INITCHECK_HZ, S_HISTORY_TICKS, FlightPolicy, progress_at
+from agent.policy import INITCHECK_HZ, S_HISTORY_TICKS, FlightPolicy
 from agent.steps import HoldCause, MemberView, OwnState, Picture
 from skynet.messages import Phase
 from skynet.plan import Plan, Trigger, UavPlan
