@@ -4,6 +4,7 @@ members, against a baseline doing the same I/O, and the state latency while
 
     .venv/bin/python bench/agent_load.py [--hz 25] [--telemetry-hz 25] [--target-hz HZ] [--phantoms 0]
                                          [--backlog 120] [--bulk-uavs 1] [--window 8] [--size 12mp|demo] [--keep]
+                                         [--repeat 1]
 
 The baseline (bench/_procs/baseline_io.py) runs in the same windows: bare
 zenoh-python plus pymavlink on a fourth, idle SITL, asking for the agent's
@@ -58,6 +59,7 @@ import asyncio
 import os
 import pathlib
 import shutil
+import statistics
 import sys
 import tempfile
 import time
@@ -338,10 +340,41 @@ def main() -> int:
     ap.add_argument("--max-bulk-s", type=float, default=30.0, help="window B at most (s)")
     ap.add_argument("--keep", action="store_true", help="keep the run directory (logs, MCAPs, store)")
     ap.add_argument("--size", choices=sorted(B.SIZES), default="12mp", help="backlog photo size")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="fly this many times, each its own table, then window A's CPU over the runs "
+                         "(median and range: on a shared machine one run's figure moves by a fifth)")
     a = ap.parse_args()
-    load0 = os.getloadavg()[0]
-    t0 = time.monotonic()
-    r = asyncio.run(run(a))
+    if a.repeat < 1:
+        ap.error("--repeat must be at least 1")
+    runs = []
+    for k in range(a.repeat):
+        if a.repeat > 1:
+            print(f"=== run {k + 1} of {a.repeat}")
+        load0 = os.getloadavg()[0]
+        t0 = time.monotonic()
+        r = asyncio.run(run(a))
+        report(a, r, t0, load0)
+        runs.append(r)
+    if a.repeat > 1:
+        print(spread(runs))
+    return 0
+
+
+def spread(runs: list[dict]) -> str:
+    """Window A's CPU of the baseline and of each agent over the runs: median [min-max], and the same of
+    its ratio to the baseline of its own run."""
+    lines = [f"window A over {len(runs)} runs: CPU % median [min-max]; x base median [min-max]"]
+    for u in sorted(runs[0]["A"]):
+        cpu = [r["A"][u]["cpu_pct"] for r in runs]
+        ratio = [per(r["A"][u]["cpu_pct"], r["A"][0]["cpu_pct"]) for r in runs]
+        name = "base" if u == 0 else f"uav{u}"
+        lines.append(f"  {name:>5}  {statistics.median(cpu):5.1f} [{min(cpu):.1f}-{max(cpu):.1f}]   "
+                     f"x {statistics.median(ratio):.2f} [{min(ratio):.2f}-{max(ratio):.2f}]")
+    return "\n".join(lines)
+
+
+def report(a: argparse.Namespace, r: dict, t0: float, load0: float) -> None:
+    """One run's table."""
     bulk = [int(x) for x in a.bulk_uavs.split(",") if x]
     tel = f"telemetry requested at {a.telemetry_hz:g} Hz" if a.telemetry_hz > 0 else "backend's own telemetry rates"
     where = ("uav" + ",uav".join(map(str, bulk))) if bulk else "no agent (control run)"
@@ -398,7 +431,6 @@ def main() -> int:
     for u, line in sorted(r.get("cpu", {}).items()):
         print(f"uav{u} main thread CPU by section over the flight (agent/cpu.py): {line}")
     print("note: shared 2-core machine running gateway, 3 sitl, 3 agents, the RCU and this observer.")
-    return 0
 
 
 def per(x: float, y: float) -> float:
