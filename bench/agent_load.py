@@ -16,7 +16,10 @@ ratio to it. ``--phantoms N`` adds N members that only publish UavState
 3 + N members' states, as in a larger formation (their flight policy still
 flies the plan's 3). After the run each agent's log gives its control
 ticks' worst lateness over the whole flight (``control ticks: ...``) and its main thread's CPU
-by section of the flight loop (agent/cpu.py, ``cpu by section: ...``).
+by section of the flight loop (agent/cpu.py, ``cpu by section: ...``). Window A's
+CPU is also split by thread (/proc/PID/task: the main thread, Zenoh's runtime threads
+``tx-0``, ``rx-0``, ..., and Python's own threads, ``python``, the MCAP writer among them),
+with each thread's context switches per second.
 
 Real processes on loopback: `skynet gateway`, three `skynet sitl` (camera
 on, demo resolution: the agents take and queue their own photos too) and
@@ -108,6 +111,7 @@ class Sampler:
         self.pids = pids
         self.t0 = time.monotonic()
         self.cpu0 = {u: B.proc_cpu_s(p) for u, p in pids.items()}
+        self.threads0 = {u: B.proc_threads(p) for u, p in pids.items()}
         self.rss: dict[int, list[float]] = {u: [] for u in pids}
         self.anon: dict[int, list[float]] = {u: [] for u in pids}
 
@@ -123,7 +127,19 @@ class Sampler:
         return {u: {"cpu_pct": (B.proc_cpu_s(p) - self.cpu0[u]) / dt * 100,
                     "rss_mean": sum(self.rss[u]) / len(self.rss[u]), "rss_max": max(self.rss[u]),
                     "anon_mean": sum(self.anon[u]) / len(self.anon[u]),
-                    "t0": self.t0, "t1": self.t0 + dt} for u, p in self.pids.items()}
+                    "threads": self._threads(u, dt), "t0": self.t0, "t1": self.t0 + dt} for u, p in self.pids.items()}
+
+    def _threads(self, u: int, dt: float) -> dict[str, tuple[float, float]]:
+        """CPU % and context switches/s over the window by thread name (threads alive at both ends),
+        busiest first."""
+        before, after = self.threads0[u], B.proc_threads(self.pids[u])
+        by: dict[str, list[float]] = {}
+        for tid, (name, cpu_s, switches) in after.items():
+            if tid in before:
+                acc = by.setdefault(name, [0.0, 0.0])
+                acc[0] += (cpu_s - before[tid][1]) / dt * 100
+                acc[1] += (switches - before[tid][2]) / dt
+        return dict(sorted(((n, (c, w)) for n, (c, w) in by.items()), key=lambda kv: -kv[1][0]))
 
 
 async def run(a: argparse.Namespace) -> dict:
@@ -426,6 +442,11 @@ def report(a: argparse.Namespace, r: dict, t0: float, load0: float) -> None:
           "anon: the RSS's anonymous (private) part, MB: the rest is file-backed library code, counted as far as "
           "touched and as the page cache holds it; "
           "msg/s: UavState received by the observer from that uav; p99/A: against the same uav and path in window A)")
+    for u, c in sorted(r["A"].items()):
+        th = c["threads"]
+        print(f"{'base' if u == 0 else f'uav{u}'} threads in window A (CPU % / context switches per s): "
+              f"all {sum(x[0] for x in th.values()):.1f} / {sum(x[1] for x in th.values()):.0f}; "
+              + ", ".join(f"{n} {pct:.1f} / {sw:.0f}" for n, (pct, sw) in th.items()))
     for u, line in sorted(r["ticks"].items()):
         print(f"uav{u} control ticks over the flight: {line}")
     for u, line in sorted(r.get("cpu", {}).items()):

@@ -178,6 +178,25 @@ def proc_cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def proc_threads(pid: int) -> dict[int, tuple[str, float, int]]:
+    """Per thread of ``pid``: (name, utime + stime s, context switches voluntary and not). The name is
+    the kernel's (Zenoh's runtime threads name themselves, e.g. ``rx-0``; Python's threads show as
+    ``python``), ``main`` for the process's first thread. A thread that ended while read is left out."""
+    out = {}
+    for task in pathlib.Path(f"/proc/{pid}/task").iterdir():
+        try:
+            stat = (task / "stat").read_text()
+            status = (task / "status").read_text()
+        except OSError:
+            continue
+        fields = stat[stat.rindex(")") + 2:].split()
+        switches = sum(int(line.split()[1]) for line in status.splitlines() if "ctxt_switches:" in line)
+        tid = int(task.name)
+        name = "main" if tid == pid else stat[stat.index("(") + 1:stat.rindex(")")]
+        out[tid] = (name, (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK"), switches)
+    return out
+
+
 def proc_mem_mb(pid: int, *fields: str) -> tuple[float, ...]:
     """Memory figures of /proc/PID/status in MB, one read for all (e.g. VmRSS, and RssAnon: its
     anonymous, private part); nan for a field the kernel does not report."""
