@@ -104,44 +104,6 @@ def prefill(queue_dir: pathlib.Path, uav: int, n: int, jpeg: bytes, meta: dict, 
     return total
 
 
-class Sampler:
-    """CPU and RSS of the agent processes over a window."""
-
-    def __init__(self, pids: dict[int, int]) -> None:
-        self.pids = pids
-        self.t0 = time.monotonic()
-        self.cpu0 = {u: B.proc_cpu_s(p) for u, p in pids.items()}
-        self.threads0 = {u: B.proc_threads(p) for u, p in pids.items()}
-        self.rss: dict[int, list[float]] = {u: [] for u in pids}
-        self.anon: dict[int, list[float]] = {u: [] for u in pids}
-
-    def sample(self) -> None:
-        for u, p in self.pids.items():
-            rss, anon = B.proc_mem_mb(p, "VmRSS", "RssAnon")
-            self.rss[u].append(rss)
-            self.anon[u].append(anon)
-
-    def finish(self) -> dict[int, dict]:
-        dt = time.monotonic() - self.t0
-        self.sample()
-        return {u: {"cpu_pct": (B.proc_cpu_s(p) - self.cpu0[u]) / dt * 100,
-                    "rss_mean": sum(self.rss[u]) / len(self.rss[u]), "rss_max": max(self.rss[u]),
-                    "anon_mean": sum(self.anon[u]) / len(self.anon[u]),
-                    "threads": self._threads(u, dt), "t0": self.t0, "t1": self.t0 + dt} for u, p in self.pids.items()}
-
-    def _threads(self, u: int, dt: float) -> dict[str, tuple[float, float]]:
-        """CPU % and context switches/s over the window by thread name (threads alive at both ends),
-        busiest first."""
-        before, after = self.threads0[u], B.proc_threads(self.pids[u])
-        by: dict[str, list[float]] = {}
-        for tid, (name, cpu_s, switches) in after.items():
-            if tid in before:
-                acc = by.setdefault(name, [0.0, 0.0])
-                acc[0] += (cpu_s - before[tid][1]) / dt * 100
-                acc[1] += (switches - before[tid][2]) / dt
-        return dict(sorted(((n, (c, w)) for n, (c, w) in by.items()), key=lambda kv: -kv[1][0]))
-
-
 async def run(a: argparse.Namespace) -> dict:
     from skynet import keys, messages
     from skynet.mesh import Mesh, MeshConfig, Mode, Policy, QoS
@@ -280,7 +242,7 @@ async def run(a: argparse.Namespace) -> dict:
             await until(lambda: len(status) == len(ids) and all(m.phase in airborne for m in status.values()),
                         240, "all airborne")
             phases_a = {u: m.phase.value for u, m in status.items()}
-            s = Sampler(pids)
+            s = B.Sampler(pids)
             t_a = time.monotonic() + a.window
             while time.monotonic() < t_a:
                 s.sample()
@@ -298,7 +260,7 @@ async def run(a: argparse.Namespace) -> dict:
             q0 = {u: status[u].photo_queue for u in bulk}
             if bulk:
                 await until(lambda: any(status[u].photo_queue < q0[u] for u in bulk), 60, "forwarding started")
-            s = Sampler(pids)
+            s = B.Sampler(pids)
             b0 = time.time_ns()
             phases_b = {u: m.phase.value for u, m in status.items()}
             t_max = time.monotonic() + (a.max_bulk_s if bulk else a.window)  # no bulk: a control window

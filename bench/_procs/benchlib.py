@@ -171,11 +171,15 @@ def make_photo(jpeg: bytes, meta: dict, uav_id: int, seq: int, mission: str):
 # --------------------------------------------------------------------------- /proc
 
 
+def _stat_cpu_s(stat: str) -> float:
+    """utime + stime (s) of a /proc/.../stat line."""
+    fields = stat[stat.rindex(")") + 2:].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def proc_cpu_s(pid: int) -> float:
     """utime + stime of ``pid`` (s)."""
-    text = pathlib.Path(f"/proc/{pid}/stat").read_text()
-    fields = text[text.rindex(")") + 2:].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    return _stat_cpu_s(pathlib.Path(f"/proc/{pid}/stat").read_text())
 
 
 def proc_threads(pid: int) -> dict[int, tuple[str, float, int]]:
@@ -189,11 +193,10 @@ def proc_threads(pid: int) -> dict[int, tuple[str, float, int]]:
             status = (task / "status").read_text()
         except OSError:
             continue
-        fields = stat[stat.rindex(")") + 2:].split()
         switches = sum(int(line.split()[1]) for line in status.splitlines() if "ctxt_switches:" in line)
         tid = int(task.name)
         name = "main" if tid == pid else stat[stat.index("(") + 1:stat.rindex(")")]
-        out[tid] = (name, (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK"), switches)
+        out[tid] = (name, _stat_cpu_s(stat), switches)
     return out
 
 
@@ -206,3 +209,42 @@ def proc_mem_mb(pid: int, *fields: str) -> tuple[float, ...]:
         if name in fields:
             found[name] = int(rest.split()[0]) / 1024
     return tuple(found.get(f, float("nan")) for f in fields)
+
+
+class Sampler:
+    """CPU (by thread too) and RSS of processes ({key: pid}) over a window: created at its start,
+    :meth:`sample` for the memory meanwhile, :meth:`finish` at its end."""
+
+    def __init__(self, pids: dict[int, int]) -> None:
+        self.pids = pids
+        self.t0 = time.monotonic()
+        self.cpu0 = {u: proc_cpu_s(p) for u, p in pids.items()}
+        self.threads0 = {u: proc_threads(p) for u, p in pids.items()}
+        self.rss: dict[int, list[float]] = {u: [] for u in pids}
+        self.anon: dict[int, list[float]] = {u: [] for u in pids}
+
+    def sample(self) -> None:
+        for u, p in self.pids.items():
+            rss, anon = proc_mem_mb(p, "VmRSS", "RssAnon")
+            self.rss[u].append(rss)
+            self.anon[u].append(anon)
+
+    def finish(self) -> dict[int, dict]:
+        dt = time.monotonic() - self.t0
+        self.sample()
+        return {u: {"cpu_pct": (proc_cpu_s(p) - self.cpu0[u]) / dt * 100,
+                    "rss_mean": sum(self.rss[u]) / len(self.rss[u]), "rss_max": max(self.rss[u]),
+                    "anon_mean": sum(self.anon[u]) / len(self.anon[u]),
+                    "threads": self._threads(u, dt), "t0": self.t0, "t1": self.t0 + dt} for u, p in self.pids.items()}
+
+    def _threads(self, u: int, dt: float) -> dict[str, tuple[float, float]]:
+        """CPU % and context switches/s over the window by thread name (threads alive at both ends),
+        busiest first."""
+        before, after = self.threads0[u], proc_threads(self.pids[u])
+        by: dict[str, list[float]] = {}
+        for tid, (name, cpu_s, switches) in after.items():
+            if tid in before:
+                acc = by.setdefault(name, [0.0, 0.0])
+                acc[0] += (cpu_s - before[tid][1]) / dt * 100
+                acc[1] += (switches - before[tid][2]) / dt
+        return {n: (c, w) for n, (c, w) in sorted(by.items(), key=lambda kv: -kv[1][0])}
