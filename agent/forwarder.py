@@ -157,48 +157,54 @@ class Forwarder:
                 else:
                     await self.queue.changed.wait()
                 continue
-            payload = await asyncio.to_thread(self.queue.read, e)
-            try:
-                photo = messages.Photo.decode(payload)
-                photo_seq = photo.photo_seq
-            except messages.WireError as exc:  # cannot happen for what we wrote; never lose it silently
-                log.error("queued photo %s does not decode (%s); moved aside", e.path, exc)
-                e.path.rename(e.path.with_suffix(".corrupt"))
-                self.queue.ack(e)
-                continue
-            key = keys.uav_photo(self.site, self.uav_id, photo_seq)
-            t0 = time.monotonic()
-            try:
-                self.sent += 1
-                reply = await self.mesh.request(key, payload, timeout=self.timeout_s, qos=QoS.BULK)
-                ack = messages.PhotoAck.decode(reply)
-            except (MeshError, messages.WireError, TimeoutError) as exc:
-                self.failures += 1
-                self.rcu_reachable = False
-                self.last_error = f"{type(exc).__name__}: {exc}"
-                log.info("photo %s not delivered (%s); retry in %.1f s", key, exc, self.retry_s)
-                await asyncio.sleep(self.retry_s)
-                continue
-            if not ack.stored:
-                self.failures += 1
-                self.last_error = ack.message
-                log.warning("RCU did not store %s: %s", ack.photo_id, ack.message)
-                await asyncio.sleep(self.retry_s)
-                continue
-            problem = ack_mismatch(ack, photo)
-            if problem:
-                self.mismatched += 1
-                self.failures += 1
-                self.last_error = f"ack refused: {problem}"
-                log.warning("ack for %s on %s refused (%s); the photo stays queued, retried in %.0f s",
-                            photo.photo_id, key, problem, self.mismatch_hold_s)
-                self._held[e.seq] = time.monotonic() + self.mismatch_hold_s
-                continue
-            self.rcu_reachable = True
+            # the photo's buffers live only in _offer: none is held through the wait before a retry
+            delay_s = await self._offer(e)
+            if delay_s > 0:
+                await asyncio.sleep(delay_s)
+
+    async def _offer(self, e: Entry) -> float:
+        """Send one queued photo and take the RCU's answer; how long to wait before the next (s)."""
+        payload = await asyncio.to_thread(self.queue.read, e)
+        try:
+            photo = messages.Photo.decode(payload)
+            photo_seq = photo.photo_seq
+        except messages.WireError as exc:  # cannot happen for what we wrote; never lose it silently
+            log.error("queued photo %s does not decode (%s); moved aside", e.path, exc)
+            e.path.rename(e.path.with_suffix(".corrupt"))
             self.queue.ack(e)
-            self.acked += 1
-            if self.on_ack is not None:
-                self.on_ack(ack, time.monotonic() - t0)
+            return 0.0
+        key = keys.uav_photo(self.site, self.uav_id, photo_seq)
+        t0 = time.monotonic()
+        try:
+            self.sent += 1
+            reply = await self.mesh.request(key, payload, timeout=self.timeout_s, qos=QoS.BULK)
+            ack = messages.PhotoAck.decode(reply)
+        except (MeshError, messages.WireError, TimeoutError) as exc:
+            self.failures += 1
+            self.rcu_reachable = False
+            self.last_error = f"{type(exc).__name__}: {exc}"
+            log.info("photo %s not delivered (%s); retry in %.1f s", key, exc, self.retry_s)
+            return self.retry_s
+        if not ack.stored:
+            self.failures += 1
+            self.last_error = ack.message
+            log.warning("RCU did not store %s: %s", ack.photo_id, ack.message)
+            return self.retry_s
+        problem = ack_mismatch(ack, photo)
+        if problem:
+            self.mismatched += 1
+            self.failures += 1
+            self.last_error = f"ack refused: {problem}"
+            log.warning("ack for %s on %s refused (%s); the photo stays queued, retried in %.0f s",
+                        photo.photo_id, key, problem, self.mismatch_hold_s)
+            self._held[e.seq] = time.monotonic() + self.mismatch_hold_s
+            return 0.0
+        self.rcu_reachable = True
+        self.queue.ack(e)
+        self.acked += 1
+        if self.on_ack is not None:
+            self.on_ack(ack, time.monotonic() - t0)
+        return 0.0
 
 
 def ack_mismatch(ack: messages.PhotoAck, photo: messages.Photo) -> str:

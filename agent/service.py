@@ -48,6 +48,7 @@ from .policy import FlightPolicy
 from .steps import Step
 from .status import STARTING, health_text, uav_status
 from .telemetry import Telemetry
+from .ticks import TickClock
 from .vehicle import GUIDED_MODE, enu_of, guided, make_autopilot, send_target, set_start_params
 
 log = logging.getLogger("agent")
@@ -114,6 +115,7 @@ class Agent:
         self.flight = flight_nonce()   # fixed for this process: part of every photo_id
         self.rejoined = False
         self._guiding: asyncio.Task | None = None
+        self.tick_clock: TickClock | None = None
         self.ticks = 0                 # control ticks run
         self.tick_late_max_s = 0.0     # the latest a tick ran after its period (s), over the whole flight
 
@@ -208,8 +210,10 @@ class Agent:
             await lc.wait_stop()
             self.notifier.stopping()
             await self._on_stop()
-            log.info("control ticks: %d, worst lateness %.1f ms", self.ticks, self.tick_late_max_s * 1e3)
-            self.event("ticks", ticks=self.ticks, late_max_s=round(self.tick_late_max_s, 4))
+            log.info("control ticks: %d, worst lateness %.1f ms, %d in a telemetry sample's wake-up", self.ticks,
+                     self.tick_late_max_s * 1e3, self.tick_clock.with_sample)
+            self.event("ticks", ticks=self.ticks, late_max_s=round(self.tick_late_max_s, 4),
+                       with_sample=self.tick_clock.with_sample)
             log.info("cpu by section: %s", cpu.SECTIONS.summary())
             self.event("cpu", **cpu.SECTIONS.table())
 
@@ -244,8 +248,11 @@ class Agent:
                                       MIN_HORIZON_STATE_PERIODS / cfg.flight.state_rate_hz)
         log.info("a silent member's progress is presumed for %.2f s (closest spacing %.1f m at %.1f m/s)",
                  self.progress_horizon_s, spacing_m, speed_mps)
+        self.tick_clock = TickClock(1.0 / cfg.autopilot.target_rate_hz, early=cfg.autopilot.tick_with_telemetry,
+                                    clock=mono_s)
         self.telemetry = Telemetry(self.site, self.id, self.origin, rate_hz=cfg.flight.state_rate_hz,
-                                   progress=self.policy.progress_out, header=self._hdr, mcap=self.mcap)
+                                   progress=self.policy.progress_out, header=self._hdr, mcap=self.mcap,
+                                   on_sample=self.tick_clock.on_sample)
         if self.telemetry.drone_log is not None:
             self.telemetry.drone_log.set_plan(plan)
         self.photos = Photos(cfg.photos, self.queue, self.ap, uav_id=self.id, mission_id=plan.mission_id,
@@ -357,19 +364,11 @@ class Agent:
 
     # -------------------------------------------------------------- control
     async def _control_loop(self) -> None:
-        # ticks on a fixed grid of the target period: the stream keeps target_rate_hz whatever
-        # a tick's own work takes (a sleep of one period after each tick would run slow by it)
-        period = 1.0 / self.cfg.autopilot.target_rate_hz
-        last = mono_s()
-        due = last + period
+        # one tick per target period on a fixed grid (agent/ticks): the stream keeps target_rate_hz
+        # whatever a tick's own work takes; a tick may come early, in a telemetry sample's wake-up
         resync_from = 0.0      # decide only on telemetry received after this (monotonic s)
         while True:
-            await asyncio.sleep(due - mono_s())
-            now = mono_s()
-            late = now - due
-            dt, last = now - last, now
-            # a tick more than a period behind (a stall) starts a new grid: no burst to catch up
-            due = due + period if late < period else now + period
+            now, dt, late, _ = await self.tick_clock.next()
             self.ticks += 1
             self.tick_late_max_s = max(self.tick_late_max_s, late)
             if late > STALL_REPORT_S:

@@ -31,7 +31,8 @@ class Telemetry:
     """The newest vehicle state (``state``; None until the first) and its ENU position and velocity."""
 
     def __init__(self, site: str, uav_id: int, origin: frames.Origin, *, rate_hz: float,
-                 progress: Callable[[], float], header: Callable[[], dict], mcap: McapLog | None = None) -> None:
+                 progress: Callable[[], float], header: Callable[[], dict], mcap: McapLog | None = None,
+                 on_sample: Callable[[], None] | None = None) -> None:
         self.site = site
         self.id = uav_id
         self.origin = origin
@@ -39,6 +40,8 @@ class Telemetry:
         self.progress = progress
         self.header = header
         self.mcap = mcap
+        #: called after each sample is taken (the agent's control loop may tick in the same wake-up)
+        self.on_sample = on_sample
         #: this drone's fix, transforms, trail and scene in the MCAP (agent/drone_log)
         self.drone_log = DroneLog(mcap, uav_id) if mcap is not None else None
         self.state: VehicleState | None = None
@@ -65,6 +68,8 @@ class Telemetry:
             t0 = cpu.now_ns()
             self._sample(st, pub, key)
             cpu.SECTIONS.add("state", t0)
+            if self.on_sample is not None:
+                self.on_sample()
 
     def _sample(self, st: VehicleState, pub, key: str) -> None:
         """One telemetry sample: this vehicle's ENU position and velocity, and at the state

@@ -155,6 +155,8 @@ async def run(a: argparse.Namespace) -> dict:
                    "flight": {"state_rate_hz": a.hz}}
             if a.target_hz is not None:
                 cfg["autopilot"]["target_rate_hz"] = a.target_hz
+            if a.timer_ticks:
+                cfg["autopilot"]["tick_with_telemetry"] = False
             (tmp / f"agent{uid}.toml").write_text(B.toml_text(cfg))
             argv = B.skynet("agent", "--config", str(tmp / f"agent{uid}.toml"))
             if a.telemetry_hz > 0:  # see bench/_procs/agent_rates.py: the backend's 10 Hz telemetry caps state
@@ -307,6 +309,8 @@ def main() -> int:
     ap.add_argument("--hz", type=float, default=25.0, help="flight.state_rate_hz of every agent")
     ap.add_argument("--target-hz", type=float, default=None,
                     help="autopilot.target_rate_hz of every agent: its control ticks (default: the agent's own)")
+    ap.add_argument("--timer-ticks", action="store_true",
+                    help="autopilot.tick_with_telemetry = false: every control tick in a wake-up of its own")
     ap.add_argument("--phantoms", type=int, default=0, help="members that only publish state (see above)")
     ap.add_argument("--telemetry-hz", type=float, default=25.0,
                     help="position/attitude telemetry the agents ask their SITL for (0: the backend's own "

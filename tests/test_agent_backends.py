@@ -118,6 +118,11 @@ async def test_one_agent_one_sitl(backend, spawn, free_ports, tmp_path, plan):
         # climb, in fly_one_agent_one_sitl, comes before the first). Only a tick a whole period
         # late is lost (it starts a new grid): the 2 % are 4 of those in this 10 s span
         assert rate_hz >= 20.0 * 0.98, rate_hz
+        # each tick runs in the wake-up of a fix ([autopilot] tick_with_telemetry, agent/ticks):
+        # its target follows that fix by the processing time alone (about 2 ms here). A tick on
+        # a timer of its own comes at a random phase of the fix period, a median half of it
+        # after the newest fix (8 ms here at 100 Hz fixes), plus the same processing
+        assert after_fix_s < 0.5 / fix_hz, (after_fix_s, fix_hz)
 
 
 async def fly_one_agent_one_sitl(backend, spawn, free_ports, tmp_path, plan, tap: MavTap):

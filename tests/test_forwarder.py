@@ -5,6 +5,7 @@ import contextlib
 import hashlib
 import logging
 import time
+import tracemalloc
 
 import pytest
 
@@ -113,3 +114,28 @@ async def test_forged_acks_keep_the_photo_queued_and_only_a_true_ack_deletes_it(
             task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await task
+
+
+async def test_a_photo_waiting_for_the_rcu_is_not_held_in_memory_between_tries(tmp_path, free_port):
+    queue = PhotoQueue(tmp_path / "queue", 100_000_000)
+    photo_bytes = 4_500_000                      # a 12 MP frame's JPEG, as queued in flight
+    queue.put(photo_payload(3, b"\xff\xd8" + bytes(photo_bytes) + b"\xff\xd9"))
+    async with Mesh.open(MeshConfig(listen=(f"tcp/127.0.0.1:{free_port}",))) as mesh:   # no RCU on it
+        fwd = Forwarder(queue, mesh, SITE, 1, timeout_s=1.0, retry_s=3.0)
+        tracemalloc.start()
+        task = asyncio.create_task(fwd.run())
+        try:
+            await until(lambda: fwd.failures >= 1, 20, "the first try failing")
+            _, peak = tracemalloc.get_traced_memory()
+            await asyncio.sleep(0.5)                 # inside the 3 s wait before the retry
+            held, _ = tracemalloc.get_traced_memory()
+        finally:
+            tracemalloc.stop()
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+    # the try itself held the photo (read, then decoded): the control that the test sees it
+    assert peak > photo_bytes, peak
+    # waiting, nothing of it: less than a tenth of one copy is left (the mesh's and asyncio's own)
+    assert held < photo_bytes / 10, held
+    assert len(queue) == 1 and fwd.acked == 0
