@@ -2,9 +2,9 @@
 members, against a baseline doing the same I/O, and the state latency while
 4 MB photos are in flight.
 
-    .venv/bin/python bench/agent_load.py [--hz 25] [--telemetry-hz 25] [--target-hz HZ] [--phantoms 0]
-                                         [--backlog 120] [--bulk-uavs 1] [--window 8] [--size 12mp|demo] [--keep]
-                                         [--repeat 1]
+    .venv/bin/python bench/agent_load.py [--hz 25] [--telemetry-hz 25] [--target-hz HZ] [--timer-ticks]
+                                         [--own-core UAV] [--phantoms 0] [--backlog 120] [--bulk-uavs 1] [--window 8]
+                                         [--size 12mp|demo] [--keep] [--repeat 1]
 
 The baseline (bench/_procs/baseline_io.py) runs in the same windows: bare
 zenoh-python plus pymavlink on a fourth, idle SITL, asking for the agent's
@@ -15,7 +15,8 @@ ratio to it. ``--phantoms N`` adds N members that only publish UavState
 (from this process, at ``--hz``, uav ids after the plan's): the agents hear
 3 + N members' states, as in a larger formation (their flight policy still
 flies the plan's 3). After the run each agent's log gives its control
-ticks' worst lateness over the whole flight (``control ticks: ...``) and its main thread's CPU
+ticks' worst lateness over the whole flight and how many ran in a telemetry sample's wake-up
+(``control ticks: ...``; ``--timer-ticks`` gives every tick a wake-up of its own, agent/ticks.py) and its main thread's CPU
 by section of the flight loop (agent/cpu.py, ``cpu by section: ...``). Window A's
 CPU is also split by thread (/proc/PID/task: the main thread, Zenoh's runtime threads
 ``tx-0``, ``rx-0``, ..., and Python's own threads, ``python``, the MCAP writer among them),
@@ -52,7 +53,12 @@ peer and the via-gateway path. The agents without a backlog are the
 control within window B.
 
 The machine is shared (2 cores) and this run puts 8 processes on it: the
-numbers are noisy, and CPU contention shows in the latency tails.
+numbers are noisy, and CPU contention shows in the latency tails. On a site
+each agent has its drone's board to itself: ``--own-core UAV`` runs that
+agent and the baseline on core 1 and every other process of the run on core
+0, so that the agent's caches are not the other processes' between two of its
+wake-ups (core 0 then carries the SITLs, the other agents, the gateway and
+the observer).
 """
 
 from __future__ import annotations
@@ -113,7 +119,14 @@ async def run(a: argparse.Namespace) -> dict:
     tmp = pathlib.Path(tempfile.mkdtemp(prefix="agentload-"))
     procs: list[B.Proc] = []
 
-    def start(name: str, argv: list[str]) -> B.Proc:
+    if a.own_core:
+        # this thread's children (every process of the run) and its later threads (the observers'
+        # Zenoh runtimes) inherit core 0; the agent --own-core names and the baseline get core 1
+        os.sched_setaffinity(0, {0})
+
+    def start(name: str, argv: list[str], own_core: bool = False) -> B.Proc:
+        if own_core:
+            argv = ["taskset", "-c", "1", *argv]
         p = B.Proc(name, argv, tmp / f"{name}.log")
         procs.append(p)
         return p
@@ -162,7 +175,7 @@ async def run(a: argparse.Namespace) -> dict:
             if a.telemetry_hz > 0:  # see bench/_procs/agent_rates.py: the backend's 10 Hz telemetry caps state
                 argv = [sys.executable, str(HERE.parent / "_procs" / "agent_rates.py"), str(a.telemetry_hz),
                         *argv[3:]]
-            agents[uid] = start(f"agent{uid}", argv)
+            agents[uid] = start(f"agent{uid}", argv, own_core=uid == a.own_core)
         for uid, p in agents.items():
             p.wait_line(f"agent uav{uid} ready", 400)
         base = start("baseline", [sys.executable, str(HERE.parent / "_procs" / "baseline_io.py"),
@@ -170,7 +183,8 @@ async def run(a: argparse.Namespace) -> dict:
                                   "--listen", f"tcp/127.0.0.1:{base_port}",
                                   *[x for p in agent_ports + [obs_port] for x in ("--connect", f"tcp/127.0.0.1:{p}")],
                                   "--state-hz", str(a.hz), "--telemetry-hz", str(a.telemetry_hz or 25.0),
-                                  *[x for m, hz in DEFAULT_RATES_HZ.items() for x in ("--rate", f"{m}={hz:g}")]])
+                                  *[x for m, hz in DEFAULT_RATES_HZ.items() for x in ("--rate", f"{m}={hz:g}")]],
+                     own_core=bool(a.own_core))
         base.wait_line("baseline ready", 120)
         pids = {u: p.popen.pid for u, p in agents.items()}
         pids[0] = base.popen.pid   # row 0: the baseline
@@ -311,6 +325,9 @@ def main() -> int:
                     help="autopilot.target_rate_hz of every agent: its control ticks (default: the agent's own)")
     ap.add_argument("--timer-ticks", action="store_true",
                     help="autopilot.tick_with_telemetry = false: every control tick in a wake-up of its own")
+    ap.add_argument("--own-core", type=int, default=0, metavar="UAV",
+                    help="that agent and the baseline on core 1, every other process on core 0: "
+                         "the agent with a core of its own, as on its board (0: no pinning)")
     ap.add_argument("--phantoms", type=int, default=0, help="members that only publish state (see above)")
     ap.add_argument("--telemetry-hz", type=float, default=25.0,
                     help="position/attitude telemetry the agents ask their SITL for (0: the backend's own "
@@ -365,6 +382,8 @@ def report(a: argparse.Namespace, r: dict, t0: float, load0: float) -> None:
           f"{r['photo_mb']:.2f} MB photos in {where}")
     print(f"wall time {time.monotonic() - t0:.0f} s; load average before {load0:.2f}, after "
           f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs (shared machine: noisy numbers)")
+    if a.own_core:
+        print(f"uav{a.own_core} and the baseline on core 1, every other process on core 0 (--own-core)")
     for w in ("A", "B"):
         print(f"window {w}: phases at start {r[w + '_phases'][0]}, at end {r[w + '_phases'][1]}")
     dur_b = (r["B_ns"][1] - r["B_ns"][0]) / 1e9
