@@ -15,6 +15,9 @@ and names the photo sent: its ``photo_id`` and ``sha256`` (of the JPEG)
 must match, so that a forged or misrouted ack cannot delete an undelivered
 photo; a mismatch is logged at WARNING, counted in ``mismatched``, and the
 photo stays queued, put back behind the others for :data:`MISMATCH_HOLD_S`.
+A photo that reached nobody is offered again after ``retry_s``, or, while no
+RCU's liveliness token is on the mesh, as soon as one appears (at the latest
+after :data:`ABSENT_RETRY_S`).
 While the RCU is unreachable the queue grows;
 when the byte budget is full, :meth:`PhotoQueue.put` raises
 :class:`QueueFull` and the agent stops capturing (nothing is dropped).
@@ -42,6 +45,11 @@ _NAME = re.compile(r"^(\d{10})\.photo$")
 #: a photo whose ack did not match waits this long (s) while the photos behind it are sent: a
 #: forged ack (or an RCU storing other bytes under its id) must not hold up the whole queue
 MISMATCH_HOLD_S = 30.0
+#: While no RCU is on the mesh (no liveliness token on ``alive/rcu/*``), a photo that found nobody
+#: is offered again when an RCU joins, and at the latest after this long (s): reading and offering
+#: a 4.5 MB photo every retry_s to nobody costs a board CPU and memory for an outage's whole length,
+#: and a token that never reaches us (a broken route) must still not hold the photos for ever
+ABSENT_RETRY_S = 30.0
 
 
 class QueueFull(RuntimeError):
@@ -118,7 +126,7 @@ class Forwarder:
 
     def __init__(self, queue: PhotoQueue, mesh, site: str, uav_id: int, *,
                  timeout_s: float = 30.0, retry_s: float = 1.0, on_ack=None,
-                 mismatch_hold_s: float = MISMATCH_HOLD_S) -> None:
+                 mismatch_hold_s: float = MISMATCH_HOLD_S, absent_retry_s: float = ABSENT_RETRY_S) -> None:
         self.queue = queue
         self.mesh = mesh
         self.site = site
@@ -126,6 +134,10 @@ class Forwarder:
         self.timeout_s = timeout_s
         self.retry_s = retry_s
         self.mismatch_hold_s = mismatch_hold_s
+        self.absent_retry_s = absent_retry_s
+        self.rcus_alive: set[str] = set()   # the RCUs' liveliness tokens on the mesh
+        self._watching = False              # whether rcus_alive follows the mesh
+        self._rcu_joined = asyncio.Event()
         self.on_ack = on_ack
         self.sent = 0
         self.acked = 0
@@ -147,6 +159,41 @@ class Forwarder:
         return None, (min(self._held.values()) - now) if self._held else 0.0
 
     async def run(self) -> None:
+        watcher = asyncio.create_task(self._watch_rcus(), name="forwarder-rcus")
+        try:
+            await self._forward()
+        finally:
+            watcher.cancel()
+
+    async def _watch_rcus(self) -> None:
+        """Follow the RCUs' liveliness tokens (``rcus_alive``) while the mesh is up."""
+        if self.mesh is None:
+            return
+        try:
+            with self.mesh.liveliness(keys.alive_all(self.site, "rcu")) as sub:
+                self._watching = True
+                async for ev in sub:
+                    if ev.alive:
+                        self.rcus_alive.add(ev.key)
+                        self._rcu_joined.set()
+                    else:
+                        self.rcus_alive.discard(ev.key)
+        except MeshError as exc:
+            log.info("not following the RCU's liveliness (%s): photos are retried every %.1f s", exc, self.retry_s)
+        finally:
+            self._watching = False
+
+    async def _wait_retry(self, delay_s: float) -> None:
+        """The wait before a photo is offered again: ``delay_s``, or, when it reached nobody and no
+        RCU is on the mesh, until one joins (at most ``absent_retry_s``)."""
+        if self.rcu_reachable or self.rcus_alive or not self._watching:
+            await asyncio.sleep(delay_s)
+            return
+        self._rcu_joined.clear()
+        with contextlib.suppress(TimeoutError):
+            await asyncio.wait_for(self._rcu_joined.wait(), self.absent_retry_s)
+
+    async def _forward(self) -> None:
         while True:
             e, wait_s = self._next()
             if e is None:
@@ -160,7 +207,7 @@ class Forwarder:
             # the photo's buffers live only in _offer: none is held through the wait before a retry
             delay_s = await self._offer(e)
             if delay_s > 0:
-                await asyncio.sleep(delay_s)
+                await self._wait_retry(delay_s)
 
     async def _offer(self, e: Entry) -> float:
         """Send one queued photo and take the RCU's answer; how long to wait before the next (s)."""

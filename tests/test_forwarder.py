@@ -139,3 +139,38 @@ async def test_a_photo_waiting_for_the_rcu_is_not_held_in_memory_between_tries(t
     # waiting, nothing of it: less than a tenth of one copy is left (the mesh's and asyncio's own)
     assert held < photo_bytes / 10, held
     assert len(queue) == 1 and fwd.acked == 0
+
+
+async def test_a_photo_that_found_no_rcu_waits_for_one_to_join_then_goes_at_once(tmp_path, free_port):
+    queue = PhotoQueue(tmp_path / "queue", 1_000_000)
+    queue.put(photo_payload(5))
+
+    async def rcu(key: str, payload: bytes) -> bytes:
+        photo = messages.Photo.decode(payload)
+        return messages.PhotoAck(sender="rcu", seq=1, t_ns=time.time_ns(), photo_id=photo.photo_id, stored=True,
+                                 sha256=hashlib.sha256(photo.jpeg).hexdigest()).encode()
+
+    ep = f"tcp/127.0.0.1:{free_port}"
+    async with Mesh.open(MeshConfig(listen=(ep,))) as agent_mesh:
+        # retry_s 0.05: offered 20 times a second if it were retried blindly; an RCU's token is
+        # waited for up to 60 s, far beyond this test's waits
+        fwd = Forwarder(queue, agent_mesh, SITE, 1, timeout_s=5.0, retry_s=0.05, absent_retry_s=60.0)
+        task = asyncio.create_task(fwd.run())
+        try:
+            await until(lambda: fwd.failures >= 1, 20, "the first offer finding nobody")
+            await asyncio.sleep(1.0)
+            assert fwd._watching and not fwd.rcus_alive      # the mesh is followed, and no RCU is on it
+            assert fwd.sent == 1 and len(queue) == 1, fwd.sent   # not offered again to nobody
+            async with Mesh.open(MeshConfig(listen=("tcp/127.0.0.1:0",), connect=(ep,))) as rcu_mesh:
+                rcu_mesh.queryable(keys.uav_photo_all(SITE, 1), rcu)
+                token = rcu_mesh.token(keys.alive(SITE, "rcu", 0))
+                t_join = time.monotonic()
+                # offered when the token arrives: a link's set-up and one query, not the 60 s wait
+                await until(lambda: len(queue) == 0, 20, "the photo delivered once the RCU joined")
+                assert time.monotonic() - t_join < 20
+                assert fwd.acked == 1 and fwd.rcus_alive
+                token.close()
+        finally:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
