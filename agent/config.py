@@ -100,7 +100,7 @@ class AutopilotConfig:
     arm_timeout_s: float = 90.0
     source_system: int = 255
     target_rate_hz: float = 20.0
-    #: a control tick may run early, in the wake-up of a telemetry sample (agent/service.EARLY_TICK_FRACTION)
+    #: a control tick may run early, in the wake-up of a telemetry sample (agent/ticks.EARLY_TICK_FRACTION)
     tick_with_telemetry: bool = True
     signing_key_file: pathlib.Path | None = None
     vehicle_failsafe: VehicleFailsafe = VehicleFailsafe.BRAKE
