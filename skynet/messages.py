@@ -14,7 +14,7 @@ from typing import ClassVar
 import msgpack
 
 from skynet.wire import (MAX_ID, PHOTO_LIMIT, SCHEMA_VERSION, SMALL_LIMIT, FieldError, FormatError,  # noqa: F401
-                         Message, SizeError, Vec3, WireError, field, sender_tag)
+                         Message, SizeError, Vec3, WireError, fast_decode_any, field, sender_tag)
 
 
 class Phase(enum.Enum):
@@ -235,6 +235,9 @@ MESSAGE_TYPES: dict[str, type[Message]] = {
 
 def decode_any(data: bytes | bytearray | memoryview) -> Message:
     """Decode a message of any kind (by its ``k`` field)."""
+    msg = fast_decode_any(data, MESSAGE_TYPES)
+    if msg is not None:
+        return msg
     if len(data) > PHOTO_LIMIT:
         raise SizeError("payload", f"{len(data)} bytes exceeds {PHOTO_LIMIT}")
     try:

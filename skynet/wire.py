@@ -11,6 +11,10 @@ the field. Unknown fields are ignored (forward compatible); a wrong ``v`` or
 ``k`` is rejected. Field constraints live in the dataclass field metadata
 (see :func:`field`), so adding a message is declaring it; the messages
 themselves are in skynet.messages.
+
+The common case runs through skynet.fastcodec (msgspec, in C): the same
+bytes out, and a decode that takes a valid message in one pass and leaves
+every refusal to the checks here, which stay the reference.
 """
 
 from __future__ import annotations
@@ -25,6 +29,8 @@ from collections.abc import Callable
 from typing import Any, ClassVar, Self
 
 import msgpack
+
+from skynet import fastcodec
 
 #: 2: altitudes named by datum (alt_amsl_m, alt_rel_m); a version-1 peer is refused by name.
 SCHEMA_VERSION = 2
@@ -97,7 +103,10 @@ class Message:
         return out
 
     def encode(self) -> bytes:
-        data = msgpack.packb(self.to_dict(), use_bin_type=True)
+        if self.LIMIT <= SMALL_LIMIT:
+            data = _fast(type(self)).encode(self)    # the same bytes, from msgspec (skynet.fastcodec)
+        else:   # a photo: its JPEG copied once, by msgpack
+            data = msgpack.packb(self.to_dict(), use_bin_type=True)
         if len(data) > self.LIMIT:
             raise SizeError(self.KIND, f"encoded size {len(data)} exceeds {self.LIMIT} bytes")
         return data
@@ -120,6 +129,15 @@ class Message:
     def decode(cls, data: bytes | bytearray | memoryview) -> Self:
         if len(data) > cls.LIMIT:
             raise SizeError(cls.KIND, f"payload of {len(data)} bytes exceeds {cls.LIMIT}")
+        msg = _fast(cls).decode(data)
+        return msg if msg is not None else cls.decode_full(data)
+
+    @classmethod
+    def decode_full(cls, data: bytes | bytearray | memoryview) -> Self:
+        """:meth:`decode` without the fast path: it names what is wrong, or takes a message
+        another encoder wrote (other key order, another map header)."""
+        if len(data) > cls.LIMIT:
+            raise SizeError(cls.KIND, f"payload of {len(data)} bytes exceeds {cls.LIMIT}")
         try:
             obj = msgpack.unpackb(bytes(data), raw=False, strict_map_key=True,
                                   max_bin_len=cls.LIMIT, max_str_len=cls.LIMIT,
@@ -137,6 +155,24 @@ class Message:
         if obj.get("k") != cls.KIND:
             raise FormatError("k", f"message kind {obj.get('k')!r} is not {cls.KIND!r}")
         return _codec(cls).build(obj, "")
+
+
+_FAST: dict[type, fastcodec.FastCodec] = {}
+
+
+def _fast(cls: type[Message]) -> fastcodec.FastCodec:
+    f = _FAST.get(cls)
+    if f is None:
+        f = _FAST[cls] = fastcodec.FastCodec(cls, SCHEMA_VERSION, cls.KIND)
+    return f
+
+
+def fast_decode_any(data: bytes | bytearray | memoryview, types_by_kind: dict[str, type[Message]]) -> Message | None:
+    """A message of any kind in ``types_by_kind`` by the fast path, or None (see skynet.fastcodec)."""
+    cls = types_by_kind.get(fastcodec.kind_of(data, SCHEMA_VERSION))
+    if cls is None or len(data) > cls.LIMIT:
+        return None
+    return _fast(cls).decode(data)
 
 
 def _to_wire(v: Any) -> Any:
