@@ -109,7 +109,8 @@ def _validator(cls: type) -> Callable[[Any], bool]:
     hints = typing.get_type_hints(cls)
     terms = [_term(f"m.{f.name}", hints[f.name], f.metadata, env) for f in dataclasses.fields(cls)]
     src = "def valid(m):\n    return " + (" and ".join(t for t in terms if t) or "True")
-    exec(compile(src, f"<fastcodec {cls.__name__}>", "exec"), env)   # noqa: S102: code built from type hints
+    # the source is built from the class's own type hints and constraints, never from input
+    exec(compile(src, f"<fastcodec {cls.__name__}>", "exec"), env)  # noqa: S102
     return env["valid"]
 
 
