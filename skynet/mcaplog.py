@@ -95,8 +95,10 @@ def _finite(x: float) -> float | None:
 
 
 #: How often the writer thread takes what is queued (s): records reach the file's chunk this late at
-#: most, far inside chunk_seconds, and the producers never wake it
-POLL_S = 0.05
+#: most, inside chunk_seconds, and the producers never wake it. Each of its wake-ups takes the GIL
+#: from the flight loop: at 0.05 s an agent's writer cost it 0.7-0.9 % of a core, at 0.25 s 0.2 %
+#: and the main thread 25 fewer context switches a second (bench/agent_load.py)
+POLL_S = 0.25
 #: Payload bytes the queue may hold by default: three full-size photos.
 DEFAULT_QUEUE_MAX_BYTES = 96 * 1024 * 1024
 
