@@ -214,12 +214,14 @@ class Forwarder:
         payload = await asyncio.to_thread(self.queue.read, e)
         try:
             photo = messages.Photo.decode(payload)
-            photo_seq = photo.photo_seq
         except messages.WireError as exc:  # cannot happen for what we wrote; never lose it silently
             log.error("queued photo %s does not decode (%s); moved aside", e.path, exc)
             e.path.rename(e.path.with_suffix(".corrupt"))
             self.queue.ack(e)
             return 0.0
+        # what the ack must name; the decoded copy (the JPEG a second time) is gone before the request
+        photo_seq, photo_id, sha = photo.photo_seq, photo.photo_id, hashlib.sha256(photo.jpeg).hexdigest()
+        del photo
         key = keys.uav_photo(self.site, self.uav_id, photo_seq)
         t0 = time.monotonic()
         try:
@@ -237,13 +239,13 @@ class Forwarder:
             self.last_error = ack.message
             log.warning("RCU did not store %s: %s", ack.photo_id, ack.message)
             return self.retry_s
-        problem = ack_mismatch(ack, photo)
+        problem = ack_mismatch(ack, photo_id, sha)
         if problem:
             self.mismatched += 1
             self.failures += 1
             self.last_error = f"ack refused: {problem}"
             log.warning("ack for %s on %s refused (%s); the photo stays queued, retried in %.0f s",
-                        photo.photo_id, key, problem, self.mismatch_hold_s)
+                        photo_id, key, problem, self.mismatch_hold_s)
             self._held[e.seq] = time.monotonic() + self.mismatch_hold_s
             return 0.0
         self.rcu_reachable = True
@@ -254,12 +256,11 @@ class Forwarder:
         return 0.0
 
 
-def ack_mismatch(ack: messages.PhotoAck, photo: messages.Photo) -> str:
-    """Why ``ack`` does not acknowledge ``photo`` ("" when it does): it must
-    name the photo's ``photo_id`` and the SHA-256 of its JPEG."""
-    if ack.photo_id != photo.photo_id:
-        return f"photo_id {ack.photo_id!r} is not {photo.photo_id!r}"
-    sha = hashlib.sha256(photo.jpeg).hexdigest()
+def ack_mismatch(ack: messages.PhotoAck, photo_id: str, sha: str) -> str:
+    """Why ``ack`` does not acknowledge the photo ``photo_id`` whose JPEG's SHA-256 is ``sha``
+    ("" when it does): it must name both."""
+    if ack.photo_id != photo_id:
+        return f"photo_id {ack.photo_id!r} is not {photo_id!r}"
     if ack.sha256 != sha:
         return f"sha256 {ack.sha256 or '(none)'} is not the photo's {sha}"
     return ""

@@ -141,6 +141,43 @@ async def test_a_photo_waiting_for_the_rcu_is_not_held_in_memory_between_tries(t
     assert len(queue) == 1 and fwd.acked == 0
 
 
+async def test_a_photo_in_flight_is_held_once_not_twice(tmp_path, free_port):
+    """While the RCU takes the photo, the forwarder holds its queued bytes only: the decoded copy
+    (whose JPEG is the photo a second time) is gone before the request."""
+    queue = PhotoQueue(tmp_path / "queue", 100_000_000)
+    photo_bytes = 4_500_000                      # a 12 MP frame's JPEG, as queued in flight
+    queue.put(photo_payload(4, b"\xff\xd8" + bytes(photo_bytes) + b"\xff\xd9"))
+    traced_at_rcu: list[int] = []
+
+    async def rcu(key: str, payload: bytes) -> bytes:
+        # traced now: the forwarder's read of the queue entry, this handler's own copy of the
+        # request, and whatever else the forwarder keeps while it waits for this answer
+        traced_at_rcu.append(tracemalloc.get_traced_memory()[0])
+        photo = messages.Photo.decode(payload)
+        return messages.PhotoAck(sender="rcu", seq=1, t_ns=time.time_ns(), photo_id=photo.photo_id, stored=True,
+                                 sha256=hashlib.sha256(photo.jpeg).hexdigest()).encode()
+
+    ep = f"tcp/127.0.0.1:{free_port}"
+    async with Mesh.open(MeshConfig(listen=(ep,))) as agent_mesh, \
+            Mesh.open(MeshConfig(listen=("tcp/127.0.0.1:0",), connect=(ep,))) as rcu_mesh:
+        rcu_mesh.queryable(keys.uav_photo_all(SITE, 1), rcu)
+        token = rcu_mesh.token(keys.alive(SITE, "rcu", 0))
+        fwd = Forwarder(queue, agent_mesh, SITE, 1, timeout_s=10.0, retry_s=0.2)
+        tracemalloc.start()
+        task = asyncio.create_task(fwd.run())
+        try:
+            await until(lambda: fwd.acked == 1, 30, "the photo delivered")
+        finally:
+            tracemalloc.stop()
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+            token.close()
+    assert len(queue) == 0 and traced_at_rcu
+    # two copies (the forwarder's read, the handler's request), not three: the decoded one is gone
+    assert 1.9 * photo_bytes < traced_at_rcu[-1] < 2.5 * photo_bytes, traced_at_rcu
+
+
 async def test_a_photo_that_found_no_rcu_waits_for_one_to_join_then_goes_at_once(tmp_path, free_port):
     queue = PhotoQueue(tmp_path / "queue", 1_000_000)
     queue.put(photo_payload(5))
