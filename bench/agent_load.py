@@ -26,12 +26,12 @@ Real processes on loopback: `skynet gateway`, three `skynet sitl` (camera
 on, demo resolution: the agents take and queue their own photos too) and
 three `skynet agent` with ``flight.state_rate_hz = --hz``, flying the
 bridge-ch6 plan (from a plan file) in real time. The agent sends one
-UavState per autopilot telemetry sample, and its backend's own stream
-request gives 10 Hz telemetry in our SITL, so by default the agents run
-through bench/_procs/agent_rates.py, which asks for position and attitude
-at ``--telemetry-hz`` (the agent itself is unchanged); the msg/s column
-shows the state rate actually reached (about 30-37 Hz here, not 50: see
-that file). This process is the
+UavState per autopilot telemetry sample; its backend asks for position and
+attitude at 25 Hz (agent.autopilot.mavlink.DEFAULT_RATES_HZ). The agents run
+through bench/_procs/agent_rates.py, which asks for them at ``--telemetry-hz``
+instead (the agent itself is unchanged; at 25 Hz that is the same request);
+the msg/s column shows the state rate actually reached (about 30-37 Hz with
+50 Hz state and telemetry: see that file). This process is the
 observer: one Zenoh peer the agents connect to directly (as they connect to
 each other) and one client session through the gateway; both timestamp
 every UavState in the Zenoh callback. Latency = receive time - UavState.t_ns,
@@ -172,7 +172,7 @@ async def run(a: argparse.Namespace) -> dict:
                 cfg["autopilot"]["tick_with_telemetry"] = False
             (tmp / f"agent{uid}.toml").write_text(B.toml_text(cfg))
             argv = B.skynet("agent", "--config", str(tmp / f"agent{uid}.toml"))
-            if a.telemetry_hz > 0:  # see bench/_procs/agent_rates.py: the backend's 10 Hz telemetry caps state
+            if a.telemetry_hz > 0:  # bench/_procs/agent_rates.py: telemetry, hence state, at --telemetry-hz
                 argv = [sys.executable, str(HERE.parent / "_procs" / "agent_rates.py"), str(a.telemetry_hz),
                         *argv[3:]]
             agents[uid] = start(f"agent{uid}", argv, own_core=uid == a.own_core)
@@ -331,7 +331,7 @@ def main() -> int:
     ap.add_argument("--phantoms", type=int, default=0, help="members that only publish state (see above)")
     ap.add_argument("--telemetry-hz", type=float, default=25.0,
                     help="position/attitude telemetry the agents ask their SITL for (0: the backend's own "
-                         "request, 10 Hz in effect; see bench/_procs/agent_rates.py)")
+                         "request, 25 Hz; see bench/_procs/agent_rates.py)")
     ap.add_argument("--backlog", type=int, default=120, help="4.5 MB photos queued in each bulk agent")
     ap.add_argument("--bulk-uavs", default="1",
                     help="agents with a backlog, comma separated ('': none, window B is a control with the RCU up)")

@@ -38,9 +38,11 @@ from loopback.run import LoopbackRun
 from mesh_latency import udp_floor
 from skynet.messages import Phase
 
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent / "_procs"))
+import benchlib as B  # noqa: E402
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 MISSION = ROOT / "deploy" / "missions" / "viaduct-10.toml"
-CLK_TCK = os.sysconf("SC_CLK_TCK")
 #: The UDP floor: probes per second, probe size (bytes, about a UavState) and window (s)
 FLOOR_HZ, FLOOR_SIZE_B, FLOOR_S = 50.0, 200, 20.0
 #: Deadlines that end a hung run (not bounds on the system): start-up to formation, and the flight
@@ -51,11 +53,9 @@ FLIGHT_DEADLINE_S = 900.0
 def cpu_s(pid: int) -> float | None:
     """User + system CPU seconds of process ``pid`` (None once it is gone)."""
     try:
-        with open(f"/proc/{pid}/stat") as f:
-            fields = f.read().rsplit(")", 1)[1].split()
+        return B.proc_cpu_s(pid)
     except OSError:
         return None
-    return (int(fields[11]) + int(fields[12])) / CLK_TCK
 
 
 def cpu_table(run: LoopbackRun) -> dict[str, float]:

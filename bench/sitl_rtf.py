@@ -29,13 +29,10 @@ import numpy as np
 
 from agent.autopilot.mavlink import DEFAULT_RATES_HZ
 
-HZ = os.sysconf("SC_CLK_TCK")
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "_procs"))
+import benchlib as B  # noqa: E402
 
-
-def cpu_s(pid: int) -> float:
-    with open(f"/proc/{pid}/stat") as f:
-        fields = f.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / HZ
+cpu_s = B.proc_cpu_s
 
 
 #: GUIDED targets per second, as an agent streams them (agent [autopilot] target_rate_hz)

@@ -4,15 +4,16 @@
 
 The agent publishes one UavState per autopilot telemetry sample (rate-capped
 at flight.state_rate_hz), and its pymavlink backend asks for
-GLOBAL_POSITION_INT/ATTITUDE at 20 Hz and then REQUEST_DATA_STREAM(ALL,
-10 Hz), which our SITL applies last: telemetry, hence state, arrives at
-10 Hz whatever state_rate_hz says. To fly at 50 Hz state without editing the
-agent, this wrapper re-sends MAV_CMD_SET_MESSAGE_INTERVAL for those two
-messages at HZ after every stream request (what a 50 Hz configuration of the
-backend would do), then runs the ordinary CLI. Nothing else changes.
-The state loop skips a sample that comes less than 1/state_rate_hz after
-the last one, so 50 Hz telemetry gives about 30 Hz state (jitter makes
-every other sample early); 100 Hz telemetry gives about 50 Hz.
+GLOBAL_POSITION_INT/ATTITUDE at agent.autopilot.mavlink.DEFAULT_RATES_HZ
+(25 Hz, the default state rate) by MAV_CMD_SET_MESSAGE_INTERVAL. To fly
+at other telemetry rates without editing the agent, this wrapper re-sends
+MAV_CMD_SET_MESSAGE_INTERVAL for those two messages at HZ after every
+stream request (what such a configuration of the backend would do), then
+runs the ordinary CLI. Nothing else changes; at HZ = 25 it asks for what
+the backend already asked for. The state loop skips a sample that comes
+less than 0.8/state_rate_hz after the last one, so 50 Hz telemetry gives
+about 30 Hz state (jitter makes every other sample early); 100 Hz
+telemetry gives about 50 Hz.
 """
 
 from __future__ import annotations
