@@ -12,6 +12,7 @@ Positions ENU m, speeds m/s.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -100,17 +101,18 @@ def transfer_target(transfer: Transfer, uav_id: int, pos_enu_m: np.ndarray,
                              active=active)
     route = transfer.routes[i]
     slot = route[-1]
-    dist = float(np.linalg.norm(slot - pos_enu_m))
+    px, py, pz = (float(x) for x in pos_enu_m)
+    dist = math.dist(slot.tolist(), (px, py, pz))
     at_slot = dist <= transfer.params.arrive_tol_m
     v = float(transfer.speeds_mps[i])
     if at_slot:
         return TransferStep(d, True, (slot, np.zeros(3)))
     if d.c == 1:
-        rem = initcheck.remaining_route(route, pos_enu_m)
-        carrot = initcheck.point_along(rem, v * CARROT_LEAD_S)
-        step = carrot - pos_enu_m
-        vel = step / max(float(np.linalg.norm(step)), _MIN_STEP_M) * min(v, dist)
-        return TransferStep(d, False, (carrot, vel))
+        # scalar math: this runs at every control tick of the initialisation
+        cx, cy, cz = initcheck.carrot_on_route(route, (px, py, pz), v * CARROT_LEAD_S)
+        sx, sy, sz = cx - px, cy - py, cz - pz
+        k = min(v, dist) / max(math.sqrt(sx * sx + sy * sy + sz * sz), _MIN_STEP_M)
+        return TransferStep(d, False, (np.array((cx, cy, cz)), np.array((sx * k, sy * k, sz * k))))
     return TransferStep(d, False, None)
 
 

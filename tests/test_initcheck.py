@@ -7,7 +7,8 @@ import pytest
 from hypothesis import event, example, given, settings, strategies as st
 
 from agent.initcheck import (  # noqa: I001
-    _EPS, InitCheckError, InitParams, Reason, decide, decide_all, layered_routes, polyline_dist_matrix,
+    _EPS, InitCheckError, InitParams, Reason, _remaining_routes, carrot_on_route, decide, decide_all, layered_routes,
+    point_along, polyline_dist_matrix,
     precedence, precedence_is_acyclic, priority_order, remaining_route, route_length_m,
     seg_seg_dist, simulate,
 )
@@ -51,6 +52,33 @@ def test_seg_seg_dist_matches_dense_sampling(p1, q1, p2, q2, point1, point2):
     tol = 1e-9 + 2 * _EPS ** 0.5
     assert d <= brute + tol
     assert d >= brute - slack - tol
+
+
+coord = st.floats(-50.0, 50.0, allow_nan=False).map(lambda x: round(x, 1))  # round: vertices repeat
+point3 = st.tuples(coord, coord, coord)
+
+
+@settings(max_examples=300, deadline=None)
+@given(route=st.lists(point3, min_size=1, max_size=5), pos=point3, lead=st.floats(0.0, 80.0))
+def test_the_scalar_carrot_is_the_numpy_remaining_routes_point(route, pos, lead):
+    """carrot_on_route (the control loop's per-tick carrot) against point_along(remaining_route(...)):
+    the same segment among near-ties, the same point, on routes with repeated vertices and
+    zero-length legs too."""
+    r, p = R(route, float), R(pos, float)
+    want = point_along(remaining_route(r, p), lead)
+    got = carrot_on_route(r, p, lead)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+
+
+@settings(max_examples=200, deadline=None)
+@given(routes=st.lists(st.lists(point3, min_size=1, max_size=5), min_size=1, max_size=4), data=st.data())
+def test_every_uavs_remaining_route_at_once_is_each_ones_remaining_route(routes, data):
+    rs = [R(r, float) for r in routes]
+    pos = R([data.draw(point3) for _ in rs], float)
+    done = np.array([data.draw(st.booleans()) for _ in rs])
+    for i, got in enumerate(_remaining_routes(rs, pos, done)):
+        want = rs[i][-1:] if done[i] else remaining_route(rs[i], pos[i])
+        np.testing.assert_array_equal(got, want)
 
 
 def test_polyline_distance_and_remaining_route():

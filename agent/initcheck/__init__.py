@@ -105,14 +105,14 @@ decide (the checks of Fig. 4.3), simulate (kinematic transfer).
 """
 
 from .decide import Decision, Reason, decide, decide_all
-from .geometry import (_EPS, _remaining_routes, point_along, polyline_dist_matrix, remaining_route,
+from .geometry import (_EPS, _remaining_routes, carrot_on_route, point_along, polyline_dist_matrix, remaining_route,
                        route_length_m, route_piece, seg_seg_dist)
 from .params import InitCheckError, InitParams
 from .routes import layered_routes, precedence, precedence_is_acyclic, priority_order, remaining_times_s
 from .simulate import SimResult, simulate
 
 __all__ = [
-    "Decision", "InitCheckError", "InitParams", "Reason", "SimResult", "decide", "decide_all", "layered_routes",
+    "Decision", "InitCheckError", "carrot_on_route", "InitParams", "Reason", "SimResult", "decide", "decide_all", "layered_routes",
     "point_along", "polyline_dist_matrix", "precedence", "precedence_is_acyclic", "priority_order",
     "remaining_route", "remaining_times_s", "route_length_m", "route_piece", "seg_seg_dist", "simulate",
     "_EPS", "_remaining_routes",

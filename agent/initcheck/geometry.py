@@ -6,6 +6,7 @@ Positions in the site ENU frame, metres; a route is a (K, 3) polyline.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -120,22 +121,36 @@ def remaining_route(route: np.ndarray, pos_enu_m: np.ndarray, tol_m: float = NEA
 
 def _remaining_routes(routes: list[np.ndarray], pos: np.ndarray, done: np.ndarray,
                       tol_m: float = NEAR_TIE_M) -> list[np.ndarray]:
-    """:func:`remaining_route` for every UAV in one vectorised distance call (arrived: the slot)."""
-    multi = [i for i, r in enumerate(routes) if len(r) > 1 and not done[i]]
-    out = [routes[i][-1:] if done[i] else np.vstack([pos[i], routes[i][-1]]) for i in range(len(routes))]
-    if not multi:
-        return out
-    p = np.concatenate([routes[i][:-1] for i in multi])
-    q = np.concatenate([routes[i][1:] for i in multi])
-    owner = np.concatenate([[i] * (len(routes[i]) - 1) for i in multi])
-    d = seg_seg_dist(p, q, pos[owner], pos[owner])
-    start = 0
-    for i in multi:
-        di = d[start:start + len(routes[i]) - 1]
-        start += len(routes[i]) - 1
-        k = int(np.nonzero(di <= di.min() + tol_m)[0].max())
-        out[i] = np.vstack([pos[i][None, :], routes[i][k + 1:]])
+    """:func:`remaining_route` for every UAV (arrived: the slot), the nearest segment found in
+    scalar math (:func:`_nearest_segment`): a handful of 3-vectors per UAV, where numpy's
+    per-call overhead would be most of the cost."""
+    out = []
+    for i, route in enumerate(routes):
+        if done[i]:
+            out.append(route[-1:])
+        elif len(route) == 1:
+            out.append(np.vstack([pos[i], route[-1]]))
+        else:
+            k = _nearest_segment(route.tolist(), *(float(v) for v in pos[i]), tol_m)
+            out.append(np.vstack([pos[i][None, :], route[k + 1:]]))
     return out
+
+
+def _nearest_segment(pts: list, px: float, py: float, pz: float, tol_m: float) -> int:
+    """The index of the polyline ``pts``'s segment nearest to (px, py, pz), the later among
+    near-ties (within tol_m): :func:`remaining_route`'s choice, in scalar math with
+    :func:`seg_seg_dist`'s formulas for a point (s = clip01(-c / a), t = 0) in the same order."""
+    dists = []
+    for (ax, ay, az), (bx, by, bz) in zip(pts[:-1], pts[1:]):
+        dx, dy, dz = bx - ax, by - ay, bz - az
+        a = dx * dx + dy * dy + dz * dz
+        s = 0.0
+        if a > _EPS:
+            s = min(max(-(dx * (ax - px) + dy * (ay - py) + dz * (az - pz)) / a, 0.0), 1.0)
+        ex, ey, ez = (ax + dx * s) - px, (ay + dy * s) - py, (az + dz * s) - pz
+        dists.append(math.sqrt(ex * ex + ey * ey + ez * ez))
+    near = min(dists) + tol_m
+    return max(i for i, d in enumerate(dists) if d <= near)
 
 
 def route_piece(rem: np.ndarray, length_m: float) -> np.ndarray:
@@ -151,3 +166,26 @@ def route_piece(rem: np.ndarray, length_m: float) -> np.ndarray:
         left -= seg
     return np.asarray(pts)
 
+
+
+def carrot_on_route(route: np.ndarray, pos_enu_m, lead_m: float, tol_m: float = NEAR_TIE_M) -> tuple[float, float, float]:
+    """``point_along(remaining_route(route, pos_enu_m), lead_m)`` in scalar math: the same
+    segment (:func:`_nearest_segment`), for the
+    carrot the control loop flies at every tick of the initialisation (numpy's per-call overhead
+    on 3-vectors is most of that function's cost there)."""
+    pts = route.tolist()
+    px, py, pz = (float(v) for v in pos_enu_m)
+    if len(pts) == 1:
+        rem = [(px, py, pz), pts[0]]
+    else:
+        rem = [(px, py, pz), *pts[_nearest_segment(pts, px, py, pz, tol_m) + 1:]]
+    left = float(lead_m)
+    for (ax, ay, az), (bx, by, bz) in zip(rem[:-1], rem[1:]):
+        dx, dy, dz = bx - ax, by - ay, bz - az
+        length = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if left <= length and length > _EPS:
+            f = left / length
+            return (ax + dx * f, ay + dy * f, az + dz * f)
+        left -= length
+    x, y, z = rem[-1]
+    return (float(x), float(y), float(z))
