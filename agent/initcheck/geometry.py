@@ -1,4 +1,5 @@
-"""Geometry of transfer routes (pure numpy): distances between segments and
+"""Geometry of transfer routes (pure: numpy, and scalar math where the control
+loop runs it per tick on a few 3-vectors): distances between segments and
 polylines, lengths, points along a route, the remaining route from a position.
 
 Positions in the site ENU frame, metres; a route is a (K, 3) polyline.
