@@ -209,19 +209,23 @@ class Forwarder:
             if delay_s > 0:
                 await self._wait_retry(delay_s)
 
+    def _read(self, e: Entry) -> tuple[bytes, int, str, str]:
+        """A queued photo's payload and what the ack must name (photo_seq, photo_id, the JPEG's
+        SHA-256), on a worker thread: the read, the decode and the hash of several MB stay off the
+        control loop, and the decoded copy (the JPEG a second time) is gone before the request."""
+        payload = self.queue.read(e)
+        photo = messages.Photo.decode(payload)
+        return payload, photo.photo_seq, photo.photo_id, hashlib.sha256(photo.jpeg).hexdigest()
+
     async def _offer(self, e: Entry) -> float:
         """Send one queued photo and take the RCU's answer; how long to wait before the next (s)."""
-        payload = await asyncio.to_thread(self.queue.read, e)
         try:
-            photo = messages.Photo.decode(payload)
+            payload, photo_seq, photo_id, sha = await asyncio.to_thread(self._read, e)
         except messages.WireError as exc:  # cannot happen for what we wrote; never lose it silently
             log.error("queued photo %s does not decode (%s); moved aside", e.path, exc)
             e.path.rename(e.path.with_suffix(".corrupt"))
             self.queue.ack(e)
             return 0.0
-        # what the ack must name; the decoded copy (the JPEG a second time) is gone before the request
-        photo_seq, photo_id, sha = photo.photo_seq, photo.photo_id, hashlib.sha256(photo.jpeg).hexdigest()
-        del photo
         key = keys.uav_photo(self.site, self.uav_id, photo_seq)
         t0 = time.monotonic()
         try:

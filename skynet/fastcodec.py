@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
 import math
 import types
 import typing
@@ -49,16 +50,17 @@ def _header_len(first: int) -> int:
     return 3 if first == _MAP16 else 0
 
 
-_VK: dict[int, bytes] = {}   # version -> the bytes of "v", version, "k"
+@functools.cache
+def _vk(version: int) -> bytes:
+    """What every SkyNet encoder writes first: the entry ``v`` = ``version`` and the key ``k``."""
+    return msgpack.packb("v") + msgpack.packb(version) + msgpack.packb("k")
 
 
 def kind_of(data: bytes | bytearray | memoryview, version: int) -> str | None:
     """The ``k`` of a payload that begins with ``v`` = ``version`` and ``k`` as a SkyNet encoder
     writes them, else None."""
     h = _header_len(data[0]) if data else 0
-    entries = _VK.get(version)
-    if entries is None:
-        entries = _VK[version] = msgpack.packb("v") + msgpack.packb(version) + msgpack.packb("k")
+    entries = _vk(version)
     if not h or data[h:h + len(entries)] != entries:
         return None
     at = h + len(entries)
@@ -75,7 +77,7 @@ class FastCodec:
     def __init__(self, cls: type, version: int, kind: str) -> None:
         self.cls = cls
         n = len(dataclasses.fields(cls))
-        self._entries = msgpack.packb("v") + msgpack.packb(version) + msgpack.packb("k") + msgpack.packb(kind)
+        self._entries = _vk(version) + msgpack.packb(kind)
         self._head = _map_header(n + 2) + self._entries
         self._decoder = msgspec.msgpack.Decoder(cls)
         self._valid = _validator(cls)

@@ -127,9 +127,7 @@ class Message:
 
     @classmethod
     def decode(cls, data: bytes | bytearray | memoryview) -> Self:
-        if len(data) > cls.LIMIT:
-            raise SizeError(cls.KIND, f"payload of {len(data)} bytes exceeds {cls.LIMIT}")
-        msg = _fast(cls).decode(data)
+        msg = _fast(cls).decode(data) if len(data) <= cls.LIMIT else None
         return msg if msg is not None else cls.decode_full(data)
 
     @classmethod
