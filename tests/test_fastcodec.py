@@ -23,7 +23,7 @@ CLASSES = list(STRATEGIES)
 #: values put in a field's place: wrong types, non-finite numbers, out-of-range and edge numbers
 junk = st.one_of(
     st.none(), st.booleans(), st.text(max_size=5), st.binary(max_size=4),
-    st.integers(-2**64, 2**64), st.floats(allow_nan=True, allow_infinity=True),
+    st.integers(-2**63, 2**64 - 1), st.floats(allow_nan=True, allow_infinity=True),   # what msgpack packs
     st.sampled_from([-1e7, -1e6 - 1, -1000.5, -200.0001, -90.0001, -1.0, -0.0, 0.0, 1, 255, 256,
                      89.9999, 90.0001, 180.5, 1e6 + 1, 2**31, 2**31 + 1, 2**62 + 1, 2**63 - 1, 2**63]),
     st.lists(st.one_of(st.floats(allow_nan=True), st.integers(-10, 10), st.text(max_size=2)), max_size=5),
