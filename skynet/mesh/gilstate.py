@@ -17,20 +17,23 @@ import threading
 _ensure = ctypes.pythonapi.PyGILState_Ensure
 _ensure.restype = ctypes.c_int
 _ensure.argtypes = []
-_get_ident = threading.get_ident
-_pinned: set[int] = set()
+#: set on a thread once pinned. It lives in the thread's Python state, so a thread whose state was
+#: not kept, or a new thread (which may reuse a dead one's ident), finds it unset and pins
+_local = threading.local()
+_pins = 0
 
 __all__ = ["pin", "pinned_threads"]
 
 
 def pin() -> None:
-    """Keep this thread's Python state from now on (a set lookup after the first call)."""
-    ident = _get_ident()
-    if ident not in _pinned:
+    """Keep this thread's Python state from now on (an attribute lookup after the first call)."""
+    global _pins
+    if not getattr(_local, "pinned", False):
         _ensure()        # with the GIL held, as in a callback: only raises the thread's count
-        _pinned.add(ident)
+        _local.pinned = True
+        _pins += 1
 
 
 def pinned_threads() -> int:
-    """How many threads :func:`pin` has pinned."""
-    return len(_pinned)
+    """How many threads :func:`pin` has pinned in this process (living or ended)."""
+    return _pins
